@@ -1,0 +1,58 @@
+"""jaxvm: JAX differentiable vehicle-manipulator dynamics for batched learning.
+
+Singularity-free vehicle-manipulator dynamics (P. J. From, *Off-Shore Robotics*, ch. 2 and 5):
+the base pose lives on SE(3) or a subgroup, its velocity is a body-frame twist, and the arm is a
+tree of 1-DoF joints. Everything is a pure function of pytrees: it jits, vmaps and differentiates.
+"""
+
+from jaxvm import lie, properties
+from jaxvm.dynamics import (
+    bias_forces,
+    coriolis_matrix,
+    forward_dynamics,
+    gravity,
+    inverse_dynamics,
+    kinetic_energy,
+    mass_matrix,
+    mass_matrix_derivatives,
+    potential_energy,
+    spatial_momentum,
+    system_momentum,
+    total_energy,
+)
+from jaxvm.integrate import INTEGRATORS, rollout, step
+from jaxvm.kinematics import (
+    base_twist,
+    body_jacobian,
+    end_effector_pose,
+    end_effector_twist,
+    geometric_jacobians,
+    link_jacobians,
+    link_poses,
+    link_twists,
+    world_link_poses,
+)
+from jaxvm.mjcf import from_mjcf, to_mjcf
+from jaxvm.model import (
+    BASE_GROUPS,
+    BaseBody,
+    Link,
+    Model,
+    Site,
+    State,
+    build_model,
+    selection_matrix,
+    spatial_inertia,
+)
+
+__all__ = [
+    "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State",
+    "base_twist", "bias_forces", "body_jacobian", "build_model", "coriolis_matrix",
+    "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf",
+    "geometric_jacobians", "gravity", "inverse_dynamics", "kinetic_energy", "lie",
+    "link_jacobians", "link_poses", "link_twists", "mass_matrix", "mass_matrix_derivatives",
+    "potential_energy", "properties", "rollout", "selection_matrix", "spatial_inertia",
+    "spatial_momentum", "step", "system_momentum", "to_mjcf", "total_energy",
+    "world_link_poses",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,207 @@
+"""Lie-group helpers for SO(3) and SE(3) (thesis section 2.3, Murray-Li-Sastry conventions).
+
+Twists are ``V = (v, w)``: linear first, angular second.
+
+* ``Ad_g = [[R, p^ R], [0, R]]``                     (eq. 2.3)
+* ``ad_V = [[w^, v^], [0, w^]]``                     (eq. 2.19)
+* ``coad_skew(mu) V = -ad_V^T mu``                   (Kirchhoff / eq. 2.110)
+
+All functions act on the trailing axes and broadcast over leading ones, so they jit, vmap and
+differentiate. Exponentials use Taylor branches near zero with a "double where" so gradients stay
+finite at the identity.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def hat(w):
+    """3-vector -> 3x3 skew matrix with ``hat(w) @ x == cross(w, x)``."""
+    w0, w1, w2 = w[..., 0], w[..., 1], w[..., 2]
+    z = jnp.zeros_like(w0)
+    return jnp.stack(
+        [jnp.stack([z, -w2, w1], -1), jnp.stack([w2, z, -w0], -1), jnp.stack([-w1, w0, z], -1)],
+        -2,
+    )
+
+
+def vee(W):
+    """3x3 skew matrix -> 3-vector (inverse of :func:`hat`)."""
+    return jnp.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], -1)
+
+
+def twist_hat(V):
+    """Twist (v, w) -> 4x4 element of se(3)."""
+    top = jnp.concatenate([hat(V[..., 3:]), V[..., :3, None]], -1)
+    bottom = jnp.zeros(V.shape[:-1] + (1, 4), V.dtype)
+    return jnp.concatenate([top, bottom], -2)
+
+
+def _blocks(a, b, c, d):
+    return jnp.concatenate([jnp.concatenate([a, b], -1), jnp.concatenate([c, d], -1)], -2)
+
+
+def adjoint(R, p):
+    """``Ad_g`` of g = (R, p): maps twists in the frame of g's target to g's source frame."""
+    Z = jnp.zeros_like(R)
+    return _blocks(R, hat(p) @ R, Z, R)
+
+
+def adjoint_inv(R, p):
+    """``Ad_{g^-1}`` without forming the inverse: ``[[R^T, -R^T p^], [0, R^T]]``."""
+    Rt = jnp.swapaxes(R, -1, -2)
+    Z = jnp.zeros_like(R)
+    return _blocks(Rt, -Rt @ hat(p), Z, Rt)
+
+
+def ad(V):
+    """``ad_V = [[w^, v^], [0, w^]]`` so that ``ad(V1) @ V2`` is the Lie bracket [V1, V2]."""
+    W = hat(V[..., 3:])
+    return _blocks(W, hat(V[..., :3]), jnp.zeros_like(W), W)
+
+
+def coad_skew(mu):
+    """Skew matrix ``W(mu)`` with ``W(mu) @ V == -ad(V).T @ mu`` for a momentum mu = (P, L).
+
+    ``W = -[[0, P^], [P^, L^]]``: the rigid-body Coriolis matrix of Kirchhoff's equations
+    (thesis eq. 2.110, paper eq. 29). It is skew-symmetric.
+    """
+    P = hat(mu[..., :3])
+    L = hat(mu[..., 3:])
+    return -_blocks(jnp.zeros_like(P), P, P, L)
+
+
+def compose(R1, p1, R2, p2):
+    """(R1, p1) * (R2, p2)."""
+    return R1 @ R2, (R1 @ p2[..., None])[..., 0] + p1
+
+
+def inverse(R, p):
+    Rt = jnp.swapaxes(R, -1, -2)
+    return Rt, -(Rt @ p[..., None])[..., 0]
+
+
+def _safe_theta2(w, threshold):
+    theta2 = jnp.sum(w * w, -1)
+    small = theta2 < threshold
+    theta2_safe = jnp.where(small, jnp.ones_like(theta2), theta2)
+    return theta2, small, theta2_safe
+
+
+def _so3_coefficients(w):
+    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor branches."""
+    theta2, small, t2s = _safe_theta2(w, 1e-2)
+    t = jnp.sqrt(t2s)
+    s = jnp.sin(t)
+    half = jnp.sin(0.5 * t) / (0.5 * t)
+    A = jnp.where(small, 1 - theta2 / 6 + theta2**2 / 120 - theta2**3 / 5040, s / t)
+    B = jnp.where(small, 0.5 - theta2 / 24 + theta2**2 / 720 - theta2**3 / 40320, 0.5 * half**2)
+    C = jnp.where(
+        small,
+        1 / 6 - theta2 / 120 + theta2**2 / 5040 - theta2**3 / 362880 + theta2**4 / 39916800,
+        (t - s) / (t2s * t),
+    )
+    return A, B, C
+
+
+def so3_exp(w):
+    """Rodrigues' formula: exp(w^) for a rotation vector w."""
+    A, B, _ = _so3_coefficients(w)
+    W = hat(w)
+    eye = jnp.eye(3, dtype=w.dtype)
+    return eye + A[..., None, None] * W + B[..., None, None] * (W @ W)
+
+
+def se3_exp(V):
+    """exp of the twist V = (v, w): returns (R, p) with p = (I + B w^ + C w^2) v."""
+    v, w = V[..., :3], V[..., 3:]
+    A, B, C = _so3_coefficients(w)
+    W = hat(w)
+    W2 = W @ W
+    eye = jnp.eye(3, dtype=V.dtype)
+    R = eye + A[..., None, None] * W + B[..., None, None] * W2
+    Jl = eye + B[..., None, None] * W + C[..., None, None] * W2
+    return R, (Jl @ v[..., None])[..., 0]
+
+
+def so3_log(R):
+    """Rotation vector of R (valid for rotation angles below pi)."""
+    cos_t = jnp.clip(0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1), -1.0, 1.0)
+    axis_scaled = vee(R - jnp.swapaxes(R, -1, -2))  # = 2 sin(t) * axis
+    sin_t2 = 1 - cos_t**2
+    small = sin_t2 < 1e-8
+    t = jnp.arccos(cos_t)
+    factor = jnp.where(small, 0.5 + t**2 / 12, t / (2 * jnp.sqrt(jnp.where(small, 1.0, sin_t2))))
+    return factor[..., None] * axis_scaled
+
+
+def dexp_inv(xi, V):
+    """Truncated ``dexp^-1_xi(V) = V - 1/2 [xi, V] + 1/12 [xi, [xi, V]]`` (exact to the order
+    RKMK4 needs, Munthe-Kaas 1998)."""
+    A = ad(xi)
+    aV = (A @ V[..., None])[..., 0]
+    return V - 0.5 * aV + (A @ aV[..., None])[..., 0] / 12.0
+
+
+def quat_to_rot(qw):
+    """Unit quaternion (w, x, y, z) -> rotation matrix (MuJoCo's ordering)."""
+    qw = qw / jnp.linalg.norm(qw, axis=-1, keepdims=True)
+    w, x, y, z = qw[..., 0], qw[..., 1], qw[..., 2], qw[..., 3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def rot_to_quat(R):
+    """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    cands = jnp.stack(
+        [
+            jnp.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                       R[..., 1, 0] - R[..., 0, 1]], -1),
+            jnp.stack([R[..., 2, 1] - R[..., 1, 2], 1 + m00 - m11 - m22,
+                       R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1),
+            jnp.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
+                       1 - m00 + m11 - m22, R[..., 1, 2] + R[..., 2, 1]], -1),
+            jnp.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
+                       R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22], -1),
+        ],
+        -2,
+    )
+    diag = jnp.stack([tr, m00, m11, m22], -1)
+    best = jnp.argmax(diag, -1)
+    q = jnp.take_along_axis(cands, best[..., None, None], -2)[..., 0, :]
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    return q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def euler_zyx_to_rot(theta):
+    """Fossen's zyx Euler angles (roll phi, pitch theta, yaw psi) -> R_0b = Rz(psi) Ry(theta) Rx(phi)."""
+    cphi, sphi = jnp.cos(theta[..., 0]), jnp.sin(theta[..., 0])
+    cth, sth = jnp.cos(theta[..., 1]), jnp.sin(theta[..., 1])
+    cpsi, spsi = jnp.cos(theta[..., 2]), jnp.sin(theta[..., 2])
+    return jnp.stack(
+        [
+            jnp.stack([cpsi * cth, -spsi * cphi + cpsi * sth * sphi,
+                       spsi * sphi + cpsi * cphi * sth], -1),
+            jnp.stack([spsi * cth, cpsi * cphi + sphi * sth * spsi,
+                       -cpsi * sphi + sth * spsi * cphi], -1),
+            jnp.stack([-sth, cth * sphi, cth * cphi], -1),
+        ],
+        -2,
+    )
+
+
+def rot_to_euler_zyx(R):
+    """R_0b -> zyx Euler angles (phi, theta, psi); singular at theta = +-pi/2."""
+    phi = jnp.arctan2(R[..., 2, 1], R[..., 2, 2])
+    theta = -jnp.arcsin(jnp.clip(R[..., 2, 0], -1.0, 1.0))
+    psi = jnp.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return jnp.stack([phi, theta, psi], -1)

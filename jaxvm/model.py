@@ -1,0 +1,365 @@
+"""Model and State pytrees, the model builder and its validation (thesis section 2.3.1).
+
+A :class:`Model` is a kinematic tree: a base whose pose lives on SE(3) or one of its subgroups
+(Table 2.1), selected by the matrix H of eq. (2.4), and ``n`` arm bodies, each attached to its
+parent by a 1-DoF revolute or prismatic joint with a constant twist ``X_k`` (eq. 2.64)::
+
+    g_{parent, i}(q_i) = G_i exp(X_i^ q_i)
+
+with ``G_i`` the fixed offset of body i's frame in its parent's frame at ``q_i = 0`` and ``X_i``
+expressed in body i's own frame. Index 0 of every per-body array is the base; arm body ``k``
+(joint ``k``) is index ``k + 1``. Static structure (group, parents, joint types, names) lives in
+the pytree's metadata, so it never retraces; parameters are arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvm import lie
+
+# Selected twist components (v_x, v_y, v_z, w_x, w_y, w_z) for each base group: the columns of H.
+BASE_GROUPS: dict[str, tuple[int, ...]] = {
+    "SE3": (0, 1, 2, 3, 4, 5),
+    "SO3": (3, 4, 5),
+    "SE2": (0, 1, 5),
+    "T3": (0, 1, 2),
+    "Schoenflies": (0, 1, 2, 5),  # X(z): 3 translations + rotation about z
+    "T2": (0, 1),
+    "T1": (0,),
+    "SO2": (5,),
+    "fixed": (),
+    "SE2_nonholonomic": (0, 5),  # wheeled base of section 2.6: [v_x, w_z]
+}
+
+JOINT_TYPES = ("revolute", "prismatic")
+
+
+def selection_matrix(base: str) -> np.ndarray:
+    """H of eq. (2.4): ``V_0b^b = H V~``, a 6 x m matrix of unit columns."""
+    if base not in BASE_GROUPS:
+        raise ValueError(f"unknown base group {base!r}; choose one of {sorted(BASE_GROUPS)}")
+    cols = BASE_GROUPS[base]
+    H = np.zeros((6, len(cols)))
+    H[cols, range(len(cols))] = 1.0
+    return H
+
+
+def spatial_inertia(mass, com, inertia_com):
+    """6x6 spatial inertia about the body frame's origin, in (v, w) order.
+
+    ``[[m I, -m c^], [m c^, J_c - m c^ c^]]`` with c the centre of mass and J_c the full 3x3
+    inertia tensor about the centre of mass, both in the body frame.
+    """
+    mass = jnp.asarray(mass)
+    C = lie.hat(jnp.asarray(com))
+    eye = jnp.eye(3, dtype=C.dtype)
+    top = jnp.concatenate([mass[..., None, None] * eye, -mass[..., None, None] * C], -1)
+    bot = jnp.concatenate([mass[..., None, None] * C, inertia_com - mass[..., None, None] * C @ C], -1)
+    return jnp.concatenate([top, bot], -2)
+
+
+@dataclasses.dataclass(frozen=True)
+class Link:
+    """Plain-Python description of one arm body and the joint that attaches it to its parent.
+
+    Attributes:
+      name: unique body name.
+      parent: name of the parent body, or ``None`` for the base.
+      joint: ``"revolute"`` or ``"prismatic"``.
+      axis: joint axis in this body's frame (normalised by the builder).
+      pos, rot: offset G_i of this body's frame in the parent frame at q = 0.
+      anchor: a point on a revolute joint's axis, in this body's frame.
+      mass, com, inertia: mass, centre of mass and full 3x3 inertia tensor about the centre of
+        mass, in this body's frame.
+    """
+
+    name: str
+    parent: str | None
+    joint: str
+    axis: Sequence[float]
+    mass: float
+    inertia: Sequence[Sequence[float]]
+    pos: Sequence[float] = (0.0, 0.0, 0.0)
+    rot: Sequence[Sequence[float]] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    anchor: Sequence[float] = (0.0, 0.0, 0.0)
+    com: Sequence[float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class BaseBody:
+    """The vehicle: name, mass, centre of mass and inertia tensor about the centre of mass."""
+
+    name: str = "base"
+    mass: float = 1.0
+    inertia: Sequence[Sequence[float]] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    com: Sequence[float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Site:
+    """A frame rigidly attached to a body (an end effector, a sensor)."""
+
+    name: str
+    body: str
+    pos: Sequence[float] = (0.0, 0.0, 0.0)
+    rot: Sequence[Sequence[float]] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Vehicle-manipulator model: static structure + array parameters (a pytree).
+
+    Arrays (index 0 = base, k + 1 = arm body k):
+      inertia:    (n+1, 6, 6) spatial inertia of each body about its frame origin.
+      joint_twist:(n, 6) X_k in body k's frame (eq. 2.64): (p x a, a) revolute, (a, 0) prismatic.
+      joint_axis: (n, 3) unit axis a_k; joint_anchor: (n, 3) point on the axis.
+      offset_rot, offset_pos: (n, 3, 3), (n, 3) the fixed offsets G_k.
+      site_rot, site_pos: (s, 3, 3), (s, 3) site frames in their bodies.
+      gravity: (3,) gravitational acceleration in the inertial frame.
+    """
+
+    inertia: jax.Array
+    joint_twist: jax.Array
+    joint_axis: jax.Array
+    joint_anchor: jax.Array
+    offset_rot: jax.Array
+    offset_pos: jax.Array
+    site_rot: jax.Array
+    site_pos: jax.Array
+    gravity: jax.Array
+    base: str = dataclasses.field(metadata=dict(static=True))
+    parent: tuple[int, ...] = dataclasses.field(metadata=dict(static=True))
+    joint_types: tuple[str, ...] = dataclasses.field(metadata=dict(static=True))
+    body_names: tuple[str, ...] = dataclasses.field(metadata=dict(static=True))
+    site_names: tuple[str, ...] = dataclasses.field(metadata=dict(static=True))
+    site_body: tuple[int, ...] = dataclasses.field(metadata=dict(static=True))
+
+    # -- static sizes and structure ------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of arm joints."""
+        return len(self.parent)
+
+    @property
+    def m(self) -> int:
+        """Dimension of the base velocity V~ (columns of H)."""
+        return len(BASE_GROUPS[self.base])
+
+    @property
+    def nv(self) -> int:
+        return self.m + self.n
+
+    @property
+    def H(self) -> np.ndarray:
+        return selection_matrix(self.base)
+
+    @property
+    def is_revolute(self) -> np.ndarray:
+        return np.array([t == "revolute" for t in self.joint_types], bool)
+
+    @property
+    def body_parent(self) -> tuple[int, ...]:
+        """Parent body index for bodies 1..n (0 is the base)."""
+        return tuple(p + 1 for p in self.parent)
+
+    @property
+    def support(self) -> np.ndarray:
+        """(n+1, n) bool: ``support[i, k]`` iff joint k lies on the path from the base to body i."""
+        S = np.zeros((self.n + 1, self.n), bool)
+        for k in range(self.n):
+            S[k + 1] = S[self.parent[k] + 1]
+            S[k + 1, k] = True
+        return S
+
+    def body_id(self, name: str) -> int:
+        if name not in self.body_names:
+            raise KeyError(f"no body named {name!r}; bodies are {list(self.body_names)}")
+        return self.body_names.index(name)
+
+    def site_id(self, name: str) -> int:
+        if name not in self.site_names:
+            raise KeyError(f"no site named {name!r}; sites are {list(self.site_names)}")
+        return self.site_names.index(name)
+
+    @property
+    def body_mass(self) -> jax.Array:
+        return self.inertia[:, 0, 0]
+
+    def astype(self, dtype) -> Model:
+        """The same model with every floating-point parameter cast to ``dtype``."""
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Configuration and velocity of a vehicle-manipulator system.
+
+    Attributes:
+      R, p: base pose g_0b in SE(3) (rotation matrix and position in the inertial frame).
+      q: (n,) joint positions.
+      v: (m + n,) velocity ``[V~_0b^b, qdot]``: the body-frame base twist selected by H (eq. 2.4)
+        followed by the joint rates.
+    """
+
+    R: jax.Array
+    p: jax.Array
+    q: jax.Array
+    v: jax.Array
+
+    @property
+    def g0b(self) -> jax.Array:
+        """Base pose as a 4x4 homogeneous matrix (eq. 2.1)."""
+        top = jnp.concatenate([self.R, self.p[..., None]], -1)
+        bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], self.R.dtype),
+                                  self.R.shape[:-2] + (1, 4))
+        return jnp.concatenate([top, bottom], -2)
+
+    @staticmethod
+    def make(model: Model, R=None, p=None, q=None, v=None, dtype=None) -> State:
+        """A state with defaults: identity pose, zero joints, zero velocity."""
+        dtype = dtype or model.inertia.dtype
+        R = jnp.eye(3, dtype=dtype) if R is None else jnp.asarray(R, dtype)
+        p = jnp.zeros(3, dtype) if p is None else jnp.asarray(p, dtype)
+        q = jnp.zeros(model.n, dtype) if q is None else jnp.asarray(q, dtype)
+        v = jnp.zeros(model.nv, dtype) if v is None else jnp.asarray(v, dtype)
+        if q.shape[-1:] != (model.n,):
+            raise ValueError(f"q must have {model.n} entries, got shape {q.shape}")
+        if v.shape[-1:] != (model.nv,):
+            raise ValueError(f"v must have m + n = {model.nv} entries, got shape {v.shape}")
+        if R.shape[-2:] != (3, 3) or p.shape[-1:] != (3,):
+            raise ValueError(f"R must be 3x3 and p a 3-vector, got {R.shape} and {p.shape}")
+        return State(R=R, p=p, q=q, v=v)
+
+
+# -- validation --------------------------------------------------------------------------------
+def _as_array(value, shape, what, body):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"body {body!r}: {what} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"body {body!r}: {what} contains NaN or inf: {arr.tolist()}")
+    return arr
+
+
+def _check_inertia(mass, inertia, body):
+    if not np.isfinite(mass):
+        raise ValueError(f"body {body!r}: mass is not finite ({mass})")
+    if mass <= 0:
+        raise ValueError(f"body {body!r}: mass must be positive, got {mass}")
+    J = _as_array(inertia, (3, 3), "inertia tensor", body)
+    if not np.allclose(J, J.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(J).max())):
+        raise ValueError(f"body {body!r}: inertia tensor is not symmetric: {J.tolist()}")
+    eig = np.linalg.eigvalsh(0.5 * (J + J.T))
+    if eig.min() <= 0:
+        raise ValueError(
+            f"body {body!r}: inertia tensor is not positive definite (eigenvalues {eig.tolist()})")
+    return J
+
+
+def build_model(
+    base: str,
+    links: Sequence[Link],
+    base_body: BaseBody | None = None,
+    sites: Sequence[Site] = (),
+    gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    dtype=jnp.float32,
+) -> Model:
+    """Build and validate a :class:`Model`.
+
+    Raises ``ValueError`` naming the offending body for a non-positive mass, a non-PD or
+    asymmetric inertia tensor, a zero-length joint axis, NaN/inf, mismatched shapes, an unknown
+    joint type or base group, and a parent that is not an earlier body (the tree must be listed
+    parents first; a parent that is the body itself or a later body would make a cycle).
+    """
+    selection_matrix(base)  # validates the group name
+    base_body = base_body or BaseBody()
+    names = [base_body.name]
+    inertias = []
+    if base == "fixed":
+        inertias.append(np.zeros((6, 6)))
+    else:
+        J = _check_inertia(base_body.mass, base_body.inertia, base_body.name)
+        com = _as_array(base_body.com, (3,), "centre of mass", base_body.name)
+        inertias.append(np.asarray(spatial_inertia(base_body.mass, com, J), float))
+    parents, types, twists, axes, anchors, offR, offp = [], [], [], [], [], [], []
+    for _k, link in enumerate(links):
+        body = link.name
+        if body in names:
+            raise ValueError(f"body {body!r}: duplicate body name")
+        if link.parent is None or link.parent == base_body.name:
+            parent = -1
+        elif link.parent == body:
+            raise ValueError(f"body {body!r}: parent is the body itself, not a tree")
+        elif link.parent in names:
+            parent = names.index(link.parent) - 1
+        else:
+            raise ValueError(
+                f"body {body!r}: parent {link.parent!r} is not an earlier body "
+                f"(list parents before children; known: {names})")
+        if link.joint not in JOINT_TYPES:
+            raise ValueError(f"body {body!r}: joint type must be one of {JOINT_TYPES}, got {link.joint!r}")
+        axis = _as_array(link.axis, (3,), "joint axis", body)
+        norm = np.linalg.norm(axis)
+        if norm < 1e-12:
+            raise ValueError(f"body {body!r}: joint axis has zero length")
+        axis = axis / norm
+        anchor = _as_array(link.anchor, (3,), "joint anchor", body)
+        pos = _as_array(link.pos, (3,), "offset position", body)
+        rot = _as_array(link.rot, (3, 3), "offset rotation", body)
+        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) <= 0:
+            raise ValueError(f"body {body!r}: offset rotation is not a rotation matrix")
+        J = _check_inertia(link.mass, link.inertia, body)
+        com = _as_array(link.com, (3,), "centre of mass", body)
+        if link.joint == "revolute":
+            twist = np.concatenate([np.cross(anchor, axis), axis])
+        else:
+            twist = np.concatenate([axis, np.zeros(3)])
+        names.append(body)
+        parents.append(parent)
+        types.append(link.joint)
+        twists.append(twist)
+        axes.append(axis)
+        anchors.append(anchor)
+        offR.append(rot)
+        offp.append(pos)
+        inertias.append(np.asarray(spatial_inertia(link.mass, com, J), float))
+
+    s_names, s_body, s_rot, s_pos = [], [], [], []
+    for site in sites:
+        if site.body not in names:
+            raise ValueError(f"site {site.name!r}: unknown body {site.body!r}")
+        s_names.append(site.name)
+        s_body.append(names.index(site.body))
+        s_rot.append(_as_array(site.rot, (3, 3), f"site {site.name!r} rotation", site.body))
+        s_pos.append(_as_array(site.pos, (3,), f"site {site.name!r} position", site.body))
+    g = _as_array(gravity, (3,), "gravity", "<model>")
+    n = len(links)
+
+    def arr(x, shape):
+        return jnp.asarray(np.asarray(x, float).reshape(shape), dtype)
+
+    return Model(
+        inertia=arr(inertias, (n + 1, 6, 6)),
+        joint_twist=arr(twists, (n, 6)),
+        joint_axis=arr(axes, (n, 3)),
+        joint_anchor=arr(anchors, (n, 3)),
+        offset_rot=arr(offR, (n, 3, 3)),
+        offset_pos=arr(offp, (n, 3)),
+        site_rot=arr(s_rot, (len(sites), 3, 3)),
+        site_pos=arr(s_pos, (len(sites), 3)),
+        gravity=arr(g, (3,)),
+        base=base,
+        parent=tuple(parents),
+        joint_types=tuple(types),
+        body_names=tuple(names),
+        site_names=tuple(s_names),
+        site_body=tuple(s_body),
+    )
