@@ -22,9 +22,8 @@ body's own frame about its frame origin; ``tau`` is collocated with v (eq. 2.14)
 from __future__ import annotations
 
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 
-from jaxvm import kinematics, lie
+from jaxvm import kinematics, lie, linalg
 from jaxvm.model import Model, State
 
 
@@ -174,7 +173,7 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None):
     """Accelerations ``vdot = M^-1 (tau - C v - n + sum P_i^T f_ext_i)`` by Cholesky of M."""
     M = mass_matrix(model, state.q)
     rhs = tau - bias_forces(model, state, f_ext)
-    return jsl.cho_solve(jsl.cho_factor(M, lower=True), rhs)
+    return linalg.spd_solve(M, rhs)
 
 
 def kinetic_energy(model: Model, state: State):
