@@ -4,14 +4,23 @@ integration, Munthe-Kaas 1998).
 The state evolves as ``g_0b' = g_0b (H V~)^``, ``q' = qdot``, ``v' = forward_dynamics``. Integrators:
 
 * ``"euler"``: semi-implicit Lie-Euler: v+ = v + h vdot, g+ = g exp(h H V~+), q+ = q + h qdot+.
-* ``"rkmk4"`` (alias ``"rk4"``): Runge-Kutta-Munthe-Kaas 4 in exponential coordinates with dexp^-1.
-* ``"cf4"``: the commutator-free 4th-order method of Celledoni, Marthinsen and Owren (2003).
+* ``"rkmk4"`` (alias ``"rk4"``): Runge-Kutta-Munthe-Kaas 4 in exponential coordinates
+  g = g_n exp(xi), xi' = dexp^-1_{-xi}(V) (right trivialisation; truncated after the ad^2 term,
+  enough for order 4), classical RK4 on (xi, q, v).
+* ``"cf4"``: the commutator-free 4th-order method of Celledoni, Marthinsen and Owren (2003),
+  written in right-acting form: its stage and update exponentials multiply g from the right, in
+  the reverse order of the left-acting original (g' = g V^ is h' = -V^ h for h = g^-1).
+
+Observed global orders (tests/test_integrate.py): 1 for euler, 4 for rkmk4, cf4 and rk4_quaternion
+(and 4 for rk4_euler_zyx on motions that stay away from pitch +-90 degrees).
 
 Baselines on the same dynamics, for comparison (the body-frame velocity equations are identical;
 only the attitude kinematics differ):
 
 * ``"rk4_euler_zyx"``: classical RK4 on (eta, q, nu) with eta' = J(eta) nu (eqs. 2.39-2.42),
-  singular at pitch +-90 degrees.
+  singular at pitch +-90 degrees. The state keeps R, so the angles are re-extracted from R at the
+  start of every step: only the steps that pass near the singularity lose accuracy (an O(1e-2)
+  attitude error per crossing at h = 0.01 in the tests, against 1e-10 for RKMK4).
 * ``"rk4_quaternion"``: classical RK4 on (p, quaternion, q, nu) with renormalisation.
 
 ``g_0b`` always stays on SE(3): every Lie-group update is a product with an exponential.
@@ -48,8 +57,11 @@ def _step_rkmk4(model, s, tau, dt, f_ext):
     m = model.m
 
     def f(xi, q, v):
+        # g = g0 exp(xi) with g' = g V^ gives xi' = dexp^-1_{-xi}(V) (right trivialisation):
+        # xi' = V + 1/2 [xi, V] + 1/12 [xi, [xi, V]] + O(xi^4). lie.dexp_inv is the left-trivialised
+        # dexp^-1_xi (for g' = V^ g), hence the argument -xi; with +xi the method is only 2nd order.
         R, p = _right_exp(s.R, s.p, xi)
-        return (lie.dexp_inv(xi, kinematics.base_twist(model, v)), v[m:],
+        return (lie.dexp_inv(-xi, kinematics.base_twist(model, v)), v[m:],
                 _accel(model, R, p, q, v, tau, f_ext))
 
     xi0 = jnp.zeros(6, s.v.dtype)
