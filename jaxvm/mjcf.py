@@ -5,16 +5,34 @@ feature that MuJoCo understands is honoured), then maps it:
 
 * a free joint on the root body -> an SE3 base whose frame is the root body's own frame
   (``base=`` may select a subgroup of SE3 instead, e.g. ``"SO3"``);
+* the joints that :func:`to_mjcf` writes for subgroup bases, on the root body, -> that base:
+  a ball joint -> SO3; slides x, y, z -> T3; slides x, y -> T2; slides x, y + hinge z -> SE2
+  (or ``base="SE2_nonholonomic"``); slides x, y, z + hinge z -> Schoenflies; a single slide x
+  or hinge z only with ``base="T1"`` / ``base="SO2"`` (otherwise it is an arm joint on a fixed
+  base);
 * no joint between the world and the robot -> a fixed base (the world frame);
-* hinge -> revolute, slide -> prismatic; q follows MuJoCo's joint order one to one;
-* bodies without a joint are welded into their parent (their inertia is added to it).
+* hinge -> revolute, slide -> prismatic; q follows MuJoCo's qpos one to one (a joint ``ref`` is
+  folded into the body offset, since MuJoCo moves the body by ``qpos - ref``);
+* bodies without a joint are welded into their parent (their inertia is added to it, their
+  sites are re-expressed in the parent's frame).
 
 Unsupported elements raise ``ValueError`` naming the element: ball or free joints inside the arm,
-bodies with several joints, tendons and equality constraints.
+bodies with several joints, tendons and equality constraints. Joint armature, damping,
+stiffness and friction loss are ignored with a warning; joint limits, actuators and contacts are
+ignored.
 
-MuJoCo's free joint uses the world-frame linear and body-frame angular velocity; jaxvm uses the
-body-frame twist. :func:`to_mujoco_state` and :func:`from_mujoco_state` convert explicitly:
-``v_jaxvm = T v_mujoco`` with ``T = blockdiag(R^T, I, I)``.
+Velocity coordinates differ at the boundary: MuJoCo's free joint uses the world-frame linear and
+body-frame angular velocity, slide joints on the root move along the (fixed) world axes, while
+jaxvm uses the body-frame twist. :func:`to_mujoco_state` and :func:`from_mujoco_state` convert
+explicitly, :func:`velocity_transform` gives ``T`` with ``v_jaxvm = T(Q) v_mujoco``, and
+:func:`to_mujoco_dynamics` maps M and the bias forces to MuJoCo's coordinates::
+
+    M_mj = T^T M T,        qfrc_bias_mj = T^T (C v + n + M Tdot v_mj),
+
+where ``Tdot v_mj`` has the linear part ``-w x v_b`` (w, v_b the base's body angular and linear
+velocity) on the translational base directions and zero elsewhere: ``d/dt R^T = -w^ R^T``.
+The state conversions are for the MuJoCo model of :func:`to_mjcf` (root body at the world
+origin when q = 0): for subgroup bases the base pose must lie in the subgroup itself.
 """
 
 from __future__ import annotations
@@ -26,6 +44,11 @@ import mujoco
 import numpy as np
 
 from jaxvm.model import BaseBody, Link, Model, Site, State, build_model
+
+# Joint types as plain ints: a pybind enum on the left of ``==`` (as in ``x in (enum, ...)``) is
+# never equal to a numpy integer such as ``mj.jnt_type[j]``, so compare ints only.
+_FREE, _BALL, _SLIDE, _HINGE = (int(t) for t in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL,
+                                                  mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE))
 
 
 def _quat_to_rot(q):
@@ -79,8 +102,76 @@ def _name(mj, objtype, i, prefix):
     return name if name else f"{prefix}{i}"
 
 
+# Root-joint signatures of the base groups, as to_mjcf writes them ("sx" = slide along x, "hz" =
+# hinge about z through the body origin). T1 and SO2 look like one arm joint on a fixed base, so
+# they are read as a base only when asked for with ``base=``.
+_ROOT_PATTERNS = {
+    ("free",): "SE3",
+    ("ball",): "SO3",
+    ("sx", "sy", "sz"): "T3",
+    ("sx", "sy"): "T2",
+    ("sx", "sy", "hz"): "SE2",
+    ("sx", "sy", "sz", "hz"): "Schoenflies",
+    ("sx",): "T1",
+    ("hz",): "SO2",
+}
+
+
+def _joint_signature(mj, j):
+    jtype = int(mj.jnt_type[j])
+    if jtype == _FREE:
+        return "free"
+    if jtype == _BALL:
+        return "ball" if np.allclose(mj.jnt_pos[j], 0, atol=1e-12) else None
+    axis = mj.jnt_axis[j] / np.linalg.norm(mj.jnt_axis[j])
+    label = next((c for c, e in zip("xyz", np.eye(3), strict=True) if np.allclose(axis, e, atol=1e-12)), None)
+    if label is None or mj.qpos0[mj.jnt_qposadr[j]] != 0:
+        return None
+    if jtype == _SLIDE:
+        return "s" + label
+    return "hz" if label == "z" and np.allclose(mj.jnt_pos[j], 0, atol=1e-12) else None
+
+
+def _root_group(mj, b, joints, base, body_name):
+    """The base group of a world child whose joints make a vehicle, or None for an arm root."""
+    sig = tuple(_joint_signature(mj, j) for j in joints)
+    group = _ROOT_PATTERNS.get(sig)
+    if group is None:
+        if any(int(mj.jnt_type[j]) in (_BALL, _FREE) for j in joints):
+            raise ValueError(
+                f"unsupported root joints {[_name(mj, mujoco.mjtObj.mjOBJ_JOINT, j, 'joint') for j in joints]} "
+                f"on body {body_name[b]!r}: a vehicle needs one free joint, one ball joint at the body origin "
+                "or the slide/hinge joints that to_mjcf writes")
+        return None
+    if group in ("T1", "SO2") and base != group:
+        return None  # one hinge/slide on a world child: an arm joint on a fixed base
+    if base is None or base == group:
+        return group
+    if group == "SE3" and base != "fixed":
+        return base  # a subgroup of the free body's motion
+    if group == "SE2" and base == "SE2_nonholonomic":
+        return base
+    raise ValueError(f"base={base!r} does not match the root joints of body {body_name[b]!r}, "
+                     f"which make a {group} base")
+
+
 def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
-    """Build a :class:`Model` from an MJCF/URDF path, an XML string or an ``mujoco.MjModel``."""
+    """Build a :class:`Model` from an MJCF/URDF path, an XML string or a ``mujoco.MjModel``.
+
+    Args:
+      source: a file path (MJCF or URDF; includes resolve relative to it), an XML string
+        (starting with ``<``) or a compiled ``mujoco.MjModel`` (e.g. from ``mujoco.MjSpec``, the
+        way to put a URDF robot on a free joint: MuJoCo's URDF import has none).
+      base: the base group; ``None`` reads it from the root body's joints (see the module
+        docstring). With a free joint any group but ``"fixed"`` may be asked for (the vehicle is
+        then restricted to that subgroup); ``"T1"``/``"SO2"`` read a lone root slide/hinge as
+        the base instead of an arm joint.
+      dtype: parameter dtype, float32 by default (pass ``jnp.float64`` for validation).
+
+    Raises ``ValueError`` naming the element for what jaxvm cannot represent (tendons, equality
+    constraints, ball/free joints inside the arm, bodies with several joints, several moving
+    root bodies) and ``FileNotFoundError`` for a missing file.
+    """
     import jax.numpy as jnp
 
     mj = _load(source)
@@ -95,15 +186,16 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
     for j in range(mj.njnt):
         joints_of[mj.jnt_bodyid[j]].append(j)
 
-    # The robot's root: the world child whose subtree has degrees of freedom.
+    # The robot's root: the world child whose subtree has degrees of freedom. It is the vehicle
+    # when its own joints form one of the base patterns (free, ball, the slides/hinge of to_mjcf).
     has_dof = np.zeros(mj.nbody, bool)
     for b in range(mj.nbody - 1, 0, -1):
         has_dof[b] |= bool(joints_of[b])
         has_dof[mj.body_parentid[b]] |= has_dof[b]
     roots = [b for b in range(1, mj.nbody) if mj.body_parentid[b] == 0 and has_dof[b]]
-    free_roots = [b for b in roots if joints_of[b] and mj.jnt_type[joints_of[b][0]] == mujoco.mjtJoint.mjJNT_FREE]
-    if len(free_roots) > 1 or (free_roots and len(roots) > 1):
-        raise ValueError(f"unsupported: several floating bodies {[body_name[b] for b in roots]}; "
+    vehicles = [(b, g) for b in roots if (g := _root_group(mj, b, joints_of[b], base, body_name)) is not None]
+    if vehicles and len(roots) > 1:
+        raise ValueError(f"unsupported: several moving root bodies {[body_name[b] for b in roots]}; "
                          "jaxvm models one vehicle per model")
 
     # Local rigid transform and inertia of every MuJoCo body.
@@ -115,23 +207,23 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
 
     # owner[b] = (jaxvm body index, R, p of MuJoCo body b in that body's frame); -1 = world/base.
     owner = {}
-    if free_roots:
-        root = free_roots[0]
-        group = base or "SE3"
+    if vehicles:
+        root, group = vehicles[0]
         owner[root] = (0, np.eye(3), np.zeros(3))
         base_I = I_loc[root]
         base_name = body_name[root]
         start = root
     else:
         if base not in (None, "fixed"):
-            raise ValueError(f"base={base!r} needs a free joint on the root body; this model has none")
+            raise ValueError(f"base={base!r} needs a free joint (or the joints to_mjcf writes for that group) "
+                             "on the root body; this model has none")
         group = "fixed"
         owner[0] = (0, np.eye(3), np.zeros(3))
         base_I = None
         base_name = "world"
         start = 0
 
-    links, index_of = [], {}
+    links = []
     base_extra = np.zeros((6, 6))
     for b in range(1, mj.nbody):
         if b == start:
@@ -155,10 +247,10 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
             raise ValueError(f"unsupported: body {body_name[b]!r} has {len(joints)} joints; "
                              "jaxvm needs one joint per body")
         j = joints[0]
-        jtype = mj.jnt_type[j]
+        jtype = int(mj.jnt_type[j])
         jname = _name(mj, mujoco.mjtObj.mjOBJ_JOINT, j, "joint")
-        if jtype in (mujoco.mjtJoint.mjJNT_BALL, mujoco.mjtJoint.mjJNT_FREE):
-            kind = "ball" if jtype == mujoco.mjtJoint.mjJNT_BALL else "free"
+        if jtype in (_BALL, _FREE):
+            kind = "ball" if jtype == _BALL else "free"
             raise ValueError(f"unsupported element: {kind} joint {jname!r} in body {body_name[b]!r} "
                              "inside the arm (only hinge and slide joints are supported there)")
         for attr, label in (("dof_armature", "armature"), ("dof_damping", "damping"),
@@ -169,7 +261,9 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
                 warnings.warn(f"joint {jname!r}: {label}={arr[idx]} is ignored by jaxvm", stacklevel=2)
         axis = mj.jnt_axis[j].copy()
         anchor = mj.jnt_pos[j].copy()
-        joint = "revolute" if jtype == mujoco.mjtJoint.mjJNT_HINGE else "prismatic"
+        if jtype not in (_HINGE, _SLIDE):
+            raise ValueError(f"unsupported joint type {jtype} of joint {jname!r}")
+        joint = "revolute" if jtype == _HINGE else "prismatic"
         ref = mj.qpos0[mj.jnt_qposadr[j]]
         if ref != 0:  # MuJoCo moves the joint by qpos - ref: fold exp(-X ref) into the offset
             if joint == "revolute":
@@ -179,7 +273,6 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
                 R = R @ Rr
             else:
                 p = p - R @ (axis / np.linalg.norm(axis)) * ref
-        index_of[b] = len(links) + 1
         owner[b] = (len(links) + 1, np.eye(3), np.zeros(3))
         links.append(dict(name=body_name[b], parent=own, joint=joint, axis=axis, anchor=anchor,
                           R=R, p=p, I=I_loc[b].copy(), jname=jname))
@@ -204,8 +297,12 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         own, Ro, po = owner[b]
         sites.append(Site(name=_name(mj, mujoco.mjtObj.mjOBJ_SITE, s, "site"), body=names[own],
                           pos=Ro @ mj.site_pos[s] + po, rot=Ro @ _quat_to_rot(mj.site_quat[s])))
-    return build_model(group, link_objs, base_body=base_body, sites=sites,
-                       gravity=mj.opt.gravity.copy(), dtype=dtype)
+    gravity = mj.opt.gravity.copy()
+    if int(mj.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_GRAVITY):
+        gravity[:] = 0.0
+    if mj.opt.density or mj.opt.viscosity:
+        warnings.warn("fluid forces (option density/viscosity) are ignored by jaxvm", stacklevel=2)
+    return build_model(group, link_objs, base_body=base_body, sites=sites, gravity=gravity, dtype=dtype)
 
 
 def _fmt(x):
@@ -232,6 +329,11 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         full = [Jc[0, 0], Jc[1, 1], Jc[2, 2], Jc[0, 1], Jc[0, 2], Jc[1, 2]]
         return f'<inertial pos="{_fmt(com)}" mass="{mass:.17g}" fullinertia="{_fmt(full)}"/>'
 
+    def sites_xml(i, indent):
+        return [f'{" " * indent}<site name="{model.site_names[s]}" pos="{_fmt(model.site_pos[s])}" '
+                f'quat="{_fmt(_rot_to_quat(np.asarray(model.site_rot[s], float)))}" size="0.01"/>'
+                for s, sb in enumerate(model.site_body) if sb == i]
+
     def body_xml(i, indent):
         k = i - 1
         pad = " " * indent
@@ -251,10 +353,7 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
                     out.append(f'{pad}  <geom type="capsule" fromto="0 0 0 {_fmt(cp)}" size="0.02" '
                                'rgba="0.8 0.5 0.2 1"/>')
             out.append(f'{pad}  <geom type="sphere" size="0.03" rgba="0.3 0.3 0.8 1"/>')
-        for s, sb in enumerate(model.site_body):
-            if sb == i:
-                out.append(f'{pad}  <site name="{model.site_names[s]}" pos="{_fmt(model.site_pos[s])}" '
-                           f'quat="{_fmt(_rot_to_quat(np.asarray(model.site_rot[s], float)))}" size="0.01"/>')
+        out += sites_xml(i, indent + 2)
         for c in children[i]:
             out += body_xml(c, indent + 2)
         out.append(f"{pad}</body>")
@@ -280,6 +379,7 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
     lines = [f'<mujoco model="{name}">', f'  <option gravity="{_fmt(g)}">', '    <flag contact="disable"/>',
              "  </option>", "  <worldbody>", '    <light pos="0 0 3" dir="0 0 -1"/>']
     if model.base == "fixed":
+        lines += sites_xml(0, 4)
         for c in children[0]:
             lines += body_xml(c, 4)
     else:
@@ -290,9 +390,7 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
             mass, com, Jc = _parameters(I[0])
             half = np.sqrt(np.maximum(np.linalg.eigvalsh(Jc), 1e-9) * 6 / mass).clip(0.05, 2.0) / 2
             lines.append(f'      <geom type="box" size="{_fmt(half)}" pos="{_fmt(com)}" rgba="0.9 0.8 0.1 1"/>')
-        for s, sb in enumerate(model.site_body):
-            if sb == 0:
-                lines.append(f'      <site name="{model.site_names[s]}" pos="{_fmt(model.site_pos[s])}" size="0.01"/>')
+        lines += sites_xml(0, 6)
         for c in children[0]:
             lines += body_xml(c, 6)
         lines.append("    </body>")
@@ -300,34 +398,128 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
     return "\n".join(lines)
 
 
+# -- state conversion at the boundary ---------------------------------------------------------
+def _rz(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _translations(model: Model) -> list[int]:
+    """Translational base directions (indices into V~ = into the base columns of v)."""
+    from jaxvm.model import BASE_GROUPS
+
+    return [j for j, c in enumerate(BASE_GROUPS[model.base]) if c < 3]
+
+
+def _check_base(model: Model):
+    if model.base == "SE2_nonholonomic":
+        raise ValueError("state conversion is undefined for the 'SE2_nonholonomic' base: its MuJoCo "
+                         "model (slides x, y + hinge z) has 3 velocities where jaxvm has 2")
+
+
+def _check_in_subgroup(model: Model, R, p, R_expected, p_expected, tol=1e-6):
+    if np.abs(R - R_expected).max() > tol or np.abs(p - p_expected).max() > tol:
+        raise ValueError(f"the base pose is not in the {model.base} subgroup that to_mjcf's root joints reach "
+                         f"from the identity (R={R.tolist()}, p={p.tolist()})")
+
+
 def to_mujoco_state(model: Model, state: State):
-    """(qpos, qvel) of the ``to_mjcf``/``from_mjcf`` MuJoCo model for an SE3 or fixed base."""
+    """(qpos, qvel) of the :func:`to_mjcf` MuJoCo model (and of from_mjcf's source for SE3/fixed).
+
+    SE3: ``qpos = [p, quat(R), q]``, ``qvel = [R v_b, w_b, qdot]``; SO3 (ball): ``[quat(R), q]``,
+    ``[w_b, qdot]``; T3/T2/T1 (slides): position and world velocity; SE2/Schoenflies/SO2 (slides +
+    z hinge): ``[x, y, (z,) yaw]`` and ``[R v_b, w_z]``. For a subgroup base the pose must lie in
+    the subgroup itself (e.g. SE2: ``R = Rz(yaw)``, ``p_z = 0``); ``ValueError`` otherwise.
+    """
+    _check_base(model)
     R, p = np.asarray(state.R, float), np.asarray(state.p, float)
     q, v = np.asarray(state.q, float), np.asarray(state.v, float)
-    if model.base == "fixed":
+    base = model.base
+    m = model.m
+    if base == "fixed":
         return q.copy(), v.copy()
-    if model.base != "SE3":
-        raise ValueError(f"state conversion is defined for SE3 and fixed bases, not {model.base!r}")
-    qpos = np.concatenate([p, _rot_to_quat(R), q])
-    qvel = np.concatenate([R @ v[:3], v[3:6], v[6:]])
+    if base == "SE3":
+        return np.concatenate([p, _rot_to_quat(R), q]), np.concatenate([R @ v[:3], v[3:6], v[6:]])
+    if base == "SO3":
+        _check_in_subgroup(model, R, p, R, np.zeros(3))
+        return np.concatenate([_rot_to_quat(R), q]), v.copy()
+    trans = _translations(model)
+    n_t = len(trans)
+    yaw = np.arctan2(R[1, 0], R[0, 0]) if n_t < m else 0.0
+    p_expected = np.zeros(3)
+    p_expected[:n_t] = p[:n_t]
+    _check_in_subgroup(model, R, p, _rz(yaw), p_expected)
+    qpos = np.concatenate([p[:n_t], [yaw] if n_t < m else [], q])
+    qvel = v.copy()
+    qvel[:n_t] = R[:n_t, :n_t] @ v[:n_t]
     return qpos, qvel
 
 
 def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
     """jaxvm State from MuJoCo's (qpos, qvel); inverse of :func:`to_mujoco_state`."""
+    _check_base(model)
     qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
-    if model.base == "fixed":
+    base = model.base
+    m = model.m
+    if base == "fixed":
         return State.make(model, q=qpos, v=qvel, dtype=dtype)
-    if model.base != "SE3":
-        raise ValueError(f"state conversion is defined for SE3 and fixed bases, not {model.base!r}")
-    R = _quat_to_rot(qpos[3:7])
-    v = np.concatenate([R.T @ qvel[:3], qvel[3:6], qvel[6:]])
-    return State.make(model, R=R, p=qpos[:3], q=qpos[7:], v=v, dtype=dtype)
+    if base == "SE3":
+        R = _quat_to_rot(qpos[3:7])
+        v = np.concatenate([R.T @ qvel[:3], qvel[3:6], qvel[6:]])
+        return State.make(model, R=R, p=qpos[:3], q=qpos[7:], v=v, dtype=dtype)
+    if base == "SO3":
+        return State.make(model, R=_quat_to_rot(qpos[:4]), p=np.zeros(3), q=qpos[4:], v=qvel, dtype=dtype)
+    n_t = len(_translations(model))
+    R = _rz(qpos[n_t]) if n_t < m else np.eye(3)
+    p = np.zeros(3)
+    p[:n_t] = qpos[:n_t]
+    v = qvel.copy()
+    v[:n_t] = R[:n_t, :n_t].T @ qvel[:n_t]
+    return State.make(model, R=R, p=p, q=qpos[m:], v=v, dtype=dtype)
 
 
 def velocity_transform(model: Model, state: State) -> np.ndarray:
-    """T with ``v_jaxvm = T v_mujoco`` (so ``M_mujoco = T^T M T``)."""
+    """T(Q) with ``v_jaxvm = T v_mujoco`` (so ``M_mujoco = T^T M T``), for :func:`to_mujoco_state`.
+
+    ``T = blockdiag(R^T, I)`` on the translational base directions (all of R^T for SE3, its
+    z-rotation block for SE2/Schoenflies, the identity for T3/T2/T1), the identity elsewhere.
+    """
+    _check_base(model)
     T = np.eye(model.nv)
-    if model.base == "SE3":
-        T[:3, :3] = np.asarray(state.R, float).T
+    trans = _translations(model)
+    if trans:
+        R = np.asarray(state.R, float)
+        T[np.ix_(trans, trans)] = R.T[:len(trans), :len(trans)]
     return T
+
+
+def velocity_transform_rate(model: Model, state: State) -> np.ndarray:
+    """``Tdot v_mujoco`` in jaxvm's velocity coordinates (``vdot_jaxvm = T vdot_mj + Tdot v_mj``).
+
+    From ``d/dt R^T = -w^ R^T``: the translational base entries are those of ``-w x v_b`` (w and
+    v_b the base's body angular and linear velocity), all other entries are zero.
+    """
+    from jaxvm.kinematics import base_twist
+
+    _check_base(model)
+    out = np.zeros(model.nv)
+    trans = _translations(model)
+    if trans:
+        V = np.asarray(base_twist(model, state.v), float)
+        out[trans] = -np.cross(V[3:], V[:3])[:len(trans)]
+    return out
+
+
+def to_mujoco_dynamics(model: Model, state: State):
+    """(M, qfrc_bias) in MuJoCo's coordinates for the MuJoCo model of :func:`to_mjcf`.
+
+    ``M_mj = T^T M T`` and ``qfrc_bias_mj = T^T (C v + n + M Tdot v_mj)``: MuJoCo's equation
+    ``M_mj qacc + qfrc_bias_mj = qfrc`` is jaxvm's ``M vdot + C v + n = tau`` with
+    ``vdot = T qacc + Tdot v_mj`` and ``qfrc = T^T tau`` (power is invariant).
+    """
+    from jaxvm.dynamics import bias_forces, mass_matrix
+
+    T = velocity_transform(model, state)
+    M = np.asarray(mass_matrix(model, state.q), float)
+    b = np.asarray(bias_forces(model, state), float)
+    return T.T @ M @ T, T.T @ (b + M @ velocity_transform_rate(model, state))
