@@ -94,6 +94,7 @@ def test_convergence_order(integrator, steps, order):
     ref = _reference()
     errors = [distance(_solve(integrator, n), ref) for n in steps]
     orders = observed_orders(errors)
+    print(f"{integrator}: errors {np.array(errors)}, observed orders {orders}")
     assert np.all(np.abs(orders - order) < 0.25), (errors, orders)
 
 
@@ -106,6 +107,7 @@ def test_quaternion_baseline_normalised_and_agrees_with_rkmk4_to_its_order():
         assert abs(float(jnp.linalg.norm(lie.rot_to_quat(quat.R))) - 1) < 1e-14
         diffs.append(distance(quat, rkmk))
     # Both are 4th order with different error constants: their difference shrinks like h^4.
+    print(f"|rk4_quaternion - rkmk4|: {np.array(diffs)}, orders {observed_orders(diffs)}")
     assert np.all(np.abs(observed_orders(diffs) - 4) < 0.5), diffs
     assert diffs[-1] < 1e-6
 
@@ -162,13 +164,14 @@ def _sphere_errors(R0, V0, integrators, t_end=3.0, n=300):
 
 
 def test_euler_angle_baseline_fails_through_pitch_90_while_rkmk4_does_not():
-    """A tumbling body whose attitude passes exactly through pitch 90 degrees (gimbal lock) at
-    t = 1.5 s: there T_Theta (eq. 2.42) blows up and the zyx-Euler RK4 step across it loses the
-    solution, whereas RKMK4 on SE(3) follows the exact solution R0 exp(t w^) to 1e-10. The same
-    Euler-angle integrator is accurate on a motion that stays away from the singularity."""
+    """A tumbling body whose attitude passes within 1e-3 rad of pitch 90 degrees (gimbal lock) at
+    t = 1.5 s: there T_Theta (eq. 2.42) blows up (|T| ~ 1e3) and the zyx-Euler RK4 steps across it
+    lose the solution, whereas RKMK4 on SE(3) follows the exact solution R0 exp(t w^) to 1e-10. The
+    same Euler-angle integrator is accurate on a motion that stays away from the singularity.
+    (A near miss is used because the error of an exact hit depends on where it falls in a step.)"""
     w = np.array([0.6, 0.8, -0.5])
     V0 = np.concatenate([[0.2, 0.0, -0.1], w])
-    R_lock = np.asarray(lie.euler_zyx_to_rot(jnp.array([0.3, np.pi / 2, 0.5])))
+    R_lock = np.asarray(lie.euler_zyx_to_rot(jnp.array([0.3, np.pi / 2 - 1e-3, 0.5])))
     R0 = R_lock @ np.asarray(lie.so3_exp(jnp.asarray(-1.5 * w)))
     err = _sphere_errors(R0, V0, ("rkmk4", "rk4_euler_zyx"))
     V1 = np.array([0.2, 0.0, -0.1, 0.1, 0.1, 1.0])  # spinning about z from upright: |pitch| < 20 deg
@@ -216,6 +219,8 @@ def test_rollout_gradients_match_finite_differences():
         g = float(g_tau.ravel()[idx])
         assert abs(fd - g) < 1e-6 * max(abs(g), 1e-3 * flat.max()), (idx, fd, g)
     fd_alpha = (f(taus0, 1.0 + eps) - f(taus0, 1.0 - eps)) / (2 * eps)
+    print(f"grad vs central differences: direction rel. err {rel(fd_dir, float(jnp.sum(g_tau * d))):.1e}, "
+          f"mass scale rel. err {rel(fd_alpha, float(g_alpha)):.1e}")
     assert abs(float(g_alpha)) > 1e-4
     assert rel(fd_alpha, float(g_alpha)) < 1e-6, (fd_alpha, float(g_alpha))
 

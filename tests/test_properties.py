@@ -46,6 +46,7 @@ def test_skew_form_makes_mdot_minus_2c_skew(name):
     model = random_model(rng, base=base, parents=parents, prismatic=prismatic)
     qs, vs = _samples(rng, model)
     skew, power, norm, _ = _residuals(model, qs, vs, "skew")
+    print(f"{name}: max ||N + N^T|| = {skew.max():.1e}, min ||N|| = {norm.min():.2f}")
     assert skew.max() < 1e-9, skew.max()
     assert np.abs(power).max() < 1e-9
     assert norm.min() > 1e-2  # N itself is far from zero: the check is not vacuous
@@ -124,6 +125,7 @@ def test_mass_matrix_bounded_while_euler_angle_inertia_becomes_singular():
         conds.append(st[0] / st[-1])
     conds = np.array(conds).reshape(2, -1)
     cond_M = s_ref[0] / s_ref[-1]
+    print(f"cond(M) = {cond_M:.3g} at every pitch; cond(M~) at 90 deg - {deltas}: {conds[0]}")
     assert cond_M < 1e4
     for side in conds:
         assert side[0] < 1e2 * cond_M  # far from the singularity M~ is as well conditioned as M
