@@ -126,19 +126,37 @@ def se3_exp(V):
 
 
 def so3_log(R):
-    """Rotation vector of R (valid for rotation angles below pi)."""
+    """Rotation vector of R, valid up to and including rotation angles of pi.
+
+    Near zero the factor t / (2 sin t) is a Taylor series; near pi the axis comes from the
+    symmetric part ``a a^T = ((R + R^T)/2 - cos t I) / (1 - cos t)``, its sign from R - R^T.
+    """
     cos_t = jnp.clip(0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1), -1.0, 1.0)
-    axis_scaled = vee(R - jnp.swapaxes(R, -1, -2))  # = 2 sin(t) * axis
-    sin_t2 = 1 - cos_t**2
-    small = sin_t2 < 1e-8
-    t = jnp.arccos(cos_t)
-    factor = jnp.where(small, 0.5 + t**2 / 12, t / (2 * jnp.sqrt(jnp.where(small, 1.0, sin_t2))))
-    return factor[..., None] * axis_scaled
+    skew = vee(R - jnp.swapaxes(R, -1, -2))  # = 2 sin(t) * axis
+    sin2 = 0.25 * jnp.sum(skew * skew, -1)
+    near_zero = cos_t > 1 - 1e-6
+    near_pi = cos_t < -0.9
+    sin_t = jnp.sqrt(jnp.where(near_zero, 1.0, sin2))
+    t = jnp.arctan2(sin_t, cos_t)
+    safe_sin = jnp.where(near_zero | near_pi, 1.0, sin_t)
+    # t / (2 sin t) = 1/2 + t^2/12 + ... with t^2 = 2 (1 - cos t) + O(t^4)
+    factor = jnp.where(near_zero, 0.5 + (1 - cos_t) / 6, t / (2 * safe_sin))
+    generic = factor[..., None] * skew
+    # near pi: the column of the symmetric part with the largest diagonal gives the axis
+    S = 0.5 * (R + jnp.swapaxes(R, -1, -2)) - cos_t[..., None, None] * jnp.eye(3, dtype=R.dtype)
+    S = S / jnp.where(near_pi, 1 - cos_t, 1.0)[..., None, None]
+    k = jnp.argmax(jnp.diagonal(S, axis1=-2, axis2=-1), -1)
+    col = jnp.take_along_axis(S, k[..., None, None], -1)[..., 0]
+    diag = jnp.take_along_axis(jnp.diagonal(S, axis1=-2, axis2=-1), k[..., None], -1)
+    axis = col / jnp.sqrt(jnp.maximum(diag, 1e-30))
+    axis = axis * jnp.where(jnp.sum(axis * skew, -1, keepdims=True) < 0, -1.0, 1.0)
+    return jnp.where(near_pi[..., None], t[..., None] * axis, generic)
 
 
 def dexp_inv(xi, V):
-    """Truncated ``dexp^-1_xi(V) = V - 1/2 [xi, V] + 1/12 [xi, [xi, V]]`` (exact to the order
-    RKMK4 needs, Munthe-Kaas 1998)."""
+    """Left-trivialised ``dexp^-1_xi(V) = V - 1/2 [xi, V] + 1/12 [xi, [xi, V]]``, truncated at the
+    order RKMK4 needs (Munthe-Kaas 1998), for ``g = exp(xi) g_0`` with ``g' = V^ g``. For the
+    right-acting update ``g = g_0 exp(xi)``, ``g' = g V^`` (body twists) use ``dexp_inv(-xi, V)``."""
     A = ad(xi)
     aV = (A @ V[..., None])[..., 0]
     return V - 0.5 * aV + (A @ aV[..., None])[..., 0] / 12.0

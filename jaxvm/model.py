@@ -64,6 +64,16 @@ def spatial_inertia(mass, com, inertia_com):
     return jnp.concatenate([top, bot], -2)
 
 
+def inertia_parameters(I6):
+    """Inverse of :func:`spatial_inertia`: (mass, centre of mass, inertia about the centre of mass)."""
+    I6 = np.asarray(I6, float)
+    mass = I6[0, 0]
+    mC = I6[3:, :3]
+    com = np.array([mC[2, 1], mC[0, 2], mC[1, 0]]) / mass
+    C = np.array([[0, -com[2], com[1]], [com[2], 0, -com[0]], [-com[1], com[0], 0]])
+    return mass, com, I6[3:, 3:] + mass * C @ C
+
+
 @dataclasses.dataclass(frozen=True)
 class Link:
     """Plain-Python description of one arm body and the joint that attaches it to its parent.
