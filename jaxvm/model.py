@@ -71,7 +71,8 @@ def inertia_parameters(I6):
     mC = I6[3:, :3]
     com = np.array([mC[2, 1], mC[0, 2], mC[1, 0]]) / mass
     C = np.array([[0, -com[2], com[1]], [com[2], 0, -com[0]], [-com[1], com[0], 0]])
-    return mass, com, I6[3:, 3:] + mass * C @ C
+    J = I6[3:, 3:] + mass * C @ C
+    return mass, com, 0.5 * (J + J.T)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,7 +266,7 @@ def _check_inertia(mass, inertia, body):
     if mass <= 0:
         raise ValueError(f"body {body!r}: mass must be positive, got {mass}")
     J = _as_array(inertia, (3, 3), "inertia tensor", body)
-    if not np.allclose(J, J.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(J).max())):
+    if not np.allclose(J, J.T, rtol=0.0, atol=1e-7 * max(1e-12, np.abs(J).max())):
         raise ValueError(f"body {body!r}: inertia tensor is not symmetric: {J.tolist()}")
     eig = np.linalg.eigvalsh(0.5 * (J + J.T))
     if eig.min() <= 0:
