@@ -2,7 +2,7 @@
 
 The base is unactuated (tau_V = 0) and starts at rest, so the total momentum stays zero; the base
 can still turn through the arm's motion (the geometric phase that the vehicle-arm coupling makes
-possible). We differentiate a 200-step RKMK4 rollout with ``jax.grad`` and optimise smooth joint
+possible). We differentiate a 100-step RKMK4 rollout with ``jax.grad`` and optimise smooth joint
 torque profiles with Adam, for a batch of random initial guesses at once (``vmap``), then keep the
 best. Run: ``python -m training.reorient`` (prints the result, saves ``reorient.png``).
 """
@@ -20,7 +20,7 @@ import optax
 import jaxvm
 
 HORIZON_S = 4.0
-STEPS = 200
+STEPS = 100
 N_BASIS = 6  # sine basis functions per joint: zero torque at both ends
 
 
@@ -70,8 +70,8 @@ def make_loss(model, target_R):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--yaw-deg", type=float, default=15.0, help="target base rotation about z")
-    parser.add_argument("--guesses", type=int, default=8, help="initial guesses optimised in parallel")
-    parser.add_argument("--iters", type=int, default=300)
+    parser.add_argument("--guesses", type=int, default=6, help="initial guesses optimised in parallel")
+    parser.add_argument("--iters", type=int, default=250)
     parser.add_argument("--plot", default="reorient.png")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
