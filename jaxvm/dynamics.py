@@ -23,22 +23,71 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jaxvm import kinematics, lie, linalg
-from jaxvm.model import Model, State
+from jaxvm import kinematics, lie
+from jaxvm import linalg as la
+from jaxvm.model import BASE_GROUPS, Model, State
 
 
-def _mv(A, x):
-    return (A @ x[..., None])[..., 0]
+def _inertia_scalars(model: Model):
+    return [la.unpack_matrix(model.inertia[i]) for i in range(model.n + 1)]
 
 
-def _mtv(A, x):
-    return (jnp.swapaxes(A, -1, -2) @ x[..., None])[..., 0]
+def _crba(model: Model, frames, inertias):
+    """Composite-rigid-body algorithm in body frames: M as scalar rows (eq. 2.13).
+
+    Equal to ``sum_i P_i^T I_i P_i`` for symmetric body inertias: the composite inertia of the
+    subtree of body i, ``Ic_i = I_i + sum_c Ad_{g_ic}^{-T} Ic_c Ad_{g_ic}^{-1}``, gives
+    ``M_kj = X_k . (Ad^T ... Ic_{j+1} X_j)`` for joint k on the path to joint j, the base columns
+    ``H^T (...)`` and the base block ``H^T Ic_0 H``.
+    """
+    m, n = model.m, model.n
+    cols = BASE_GROUPS[model.base]
+    Ic = [[list(r) for r in I] for I in inertias]
+    for k in reversed(range(n)):
+        par = model.parent[k] + 1
+        low = kinematics.inertia_to_parent(frames[k], Ic[k + 1])
+        for i in range(6):
+            for j in range(i + 1):
+                Ic[par][i][j] = Ic[par][j][i] = la.add(Ic[par][i][j], low[i][j])
+    nv = m + n
+    M = [[0.0] * nv for _ in range(nv)]
+    for a, ca in enumerate(cols):
+        for b, cb in enumerate(cols):
+            M[a][b] = Ic[0][ca][cb]
+    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
+    for k in range(n):
+        F = la.matvec(Ic[k + 1], X[k])
+        M[m + k][m + k] = la.dot(X[k], F)
+        j = k
+        while True:
+            F = kinematics.coad_inv_apply(frames[j], F)
+            j = model.parent[j]
+            if j < 0:
+                for a, ca in enumerate(cols):
+                    M[a][m + k] = M[m + k][a] = F[ca]
+                break
+            M[m + j][m + k] = M[m + k][m + j] = la.dot(X[j], F)
+    return M
+
+
+def _mass_matrix_dense(model: Model, q):
+    P = kinematics.link_jacobians(model, q)
+    return jnp.einsum("iam,iab,ibn->mn", P, model.inertia, P)
 
 
 def mass_matrix(model: Model, q):
-    """Inertia matrix M(q), (m+n, m+n), symmetric positive definite (eq. 2.13)."""
-    P = kinematics.link_jacobians(model, q)
-    return jnp.einsum("iam,iab,ibn->mn", P, model.inertia, P)
+    """Inertia matrix M(q), (m+n, m+n), symmetric positive definite (eq. 2.13).
+
+    ``sum_i P_i^T I_i P_i``; on accelerators (see :func:`jaxvm.linalg.use_unrolled`) by the
+    composite-rigid-body algorithm unrolled into elementwise operations.
+    """
+    if model.nv == 0:
+        return jnp.zeros((0, 0), model.inertia.dtype)
+    if not la.use_unrolled():
+        return _mass_matrix_dense(model, q)
+    like = jnp.zeros(q.shape[:-1], jnp.result_type(q.dtype, model.inertia.dtype))
+    M = _crba(model, kinematics.joint_frames(model, q), _inertia_scalars(model))
+    return la.pack_matrix(M, like)
 
 
 def _mass_matrix_derivatives_from_jacobians(model: Model, P):
@@ -113,12 +162,45 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange"):
     raise ValueError(f"form must be 'lagrange' or 'skew', got {form!r}")
 
 
-def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True):
-    """Generalised forces tau with ``M vdot + C v + n - sum_i P_i^T f_ext_i = tau``.
+def _rnea(model: Model, R0, frames, inertias, v, vdot, f_ext, with_gravity: bool):
+    """Recursive Newton-Euler on unrolled scalars; ``vdot=None`` means zero accelerations."""
+    m, n = model.m, model.n
+    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
+    vs = la.unpack_vector(v, model.nv)
+    qd = vs[m:]
+    V = [kinematics.base_twist_scalars(model, v)]
+    if vdot is None:
+        acc = (0.0,) * 6
+        qdd = (0.0,) * n
+    else:
+        acc = kinematics.base_twist_scalars(model, vdot)
+        qdd = la.unpack_vector(vdot, model.nv)[m:]
+    if with_gravity:
+        g = la.unpack_vector(model.gravity)
+        acc = la.vsub(acc[:3], la.matTvec(R0, g)) + acc[3:]
+    a = [acc]
+    for k, par in enumerate(model.parent):
+        Xqd = la.vscale(qd[k], X[k])
+        Vk = la.vadd(kinematics.ad_inv_apply(frames[k], V[par + 1]), Xqd)
+        ak = la.vadd(kinematics.ad_inv_apply(frames[k], a[par + 1]), la.vscale(qdd[k], X[k]))
+        ak = la.vadd(ak, kinematics.ad_apply(Vk, Xqd))
+        V.append(Vk)
+        a.append(ak)
+    F = []
+    for i in range(n + 1):
+        I = inertias[i]
+        Fi = la.vadd(la.matvec(I, a[i]), kinematics.coad_neg_apply(V[i], la.matvec(I, V[i])))
+        if f_ext is not None:
+            Fi = la.vsub(Fi, la.unpack_vector(f_ext[..., i, :], 6))
+        F.append(Fi)
+    for k in reversed(range(n)):
+        par = model.parent[k] + 1
+        F[par] = la.vadd(F[par], kinematics.coad_inv_apply(frames[k], F[k + 1]))
+    tau_b = tuple(F[0][c] for c in BASE_GROUPS[model.base])
+    return tau_b + tuple(la.dot(X[k], F[k + 1]) for k in range(n))
 
-    Recursive Newton-Euler on body twists (Featherstone's RNEA written with Ad/ad): gravity enters
-    as a base acceleration ``-(R_0b^T g, 0)``.
-    """
+
+def _inverse_dynamics_dense(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True):
     m = model.m
     dtype = state.v.dtype
     H = jnp.asarray(model.H, dtype)
@@ -149,9 +231,45 @@ def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity:
     return jnp.concatenate([H.T @ F[0], tau_q])
 
 
+def _mv(A, x):
+    return (A @ x[..., None])[..., 0]
+
+
+def _mtv(A, x):
+    return (jnp.swapaxes(A, -1, -2) @ x[..., None])[..., 0]
+
+
+def _out_like(model: Model, state: State, *arrays):
+    dtype = jnp.result_type(state.v.dtype, model.inertia.dtype, *[x.dtype for x in arrays if x is not None])
+    shape = jnp.broadcast_shapes(state.v.shape[:-1], state.q.shape[:-1], state.R.shape[:-2])
+    return jnp.zeros(shape, dtype)
+
+
+def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True):
+    """Generalised forces tau with ``M vdot + C v + n - sum_i P_i^T f_ext_i = tau``.
+
+    Recursive Newton-Euler on body twists (Featherstone's RNEA written with Ad/ad): gravity enters
+    as a base acceleration ``-(R_0b^T g, 0)``. Unrolled into elementwise operations.
+    """
+    if model.nv == 0:
+        return jnp.zeros((0,), state.v.dtype)
+    vdot = jnp.asarray(vdot)
+    if not la.use_unrolled():
+        return _inverse_dynamics_dense(model, state, vdot, f_ext, with_gravity)
+    tau = _rnea(model, la.unpack_matrix(state.R), kinematics.joint_frames(model, state.q),
+                _inertia_scalars(model), state.v, vdot, f_ext, with_gravity)
+    return la.pack_vector(tau, _out_like(model, state, vdot))
+
+
 def bias_forces(model: Model, state: State, f_ext=None):
     """``C(q, v) v + n(Q) - sum P_i^T f_ext_i`` (RNEA with zero acceleration)."""
-    return inverse_dynamics(model, state, jnp.zeros_like(state.v), f_ext)
+    if model.nv == 0:
+        return jnp.zeros((0,), state.v.dtype)
+    if not la.use_unrolled():
+        return _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
+    tau = _rnea(model, la.unpack_matrix(state.R), kinematics.joint_frames(model, state.q),
+                _inertia_scalars(model), state.v, None, f_ext, True)
+    return la.pack_vector(tau, _out_like(model, state))
 
 
 def gravity(model: Model, g0b, q):
@@ -169,11 +287,114 @@ def gravity(model: Model, g0b, q):
     return bias_forces(model, st)
 
 
+def _leaf_constants(model: Model):
+    """Per joint k, as if body k+1 were a leaf: ``[U (6), 1/D, I^a (36)]`` with ``U = I X_k``,
+    ``D = X_k . U`` and ``I^a = I - U U^T / D``: model-only terms of the articulated-body
+    algorithm, packed in one (n, 43) array so that under ``vmap`` they are one unbatched buffer."""
+    I, X = model.inertia[..., 1:, :, :], model.joint_twist
+    U = jnp.sum(I * X[..., None, :], -1)
+    invD = 1.0 / jnp.sum(X * U, -1)
+    Ia = I - U[..., :, None] * U[..., None, :] * invD[..., None, None]
+    return jnp.concatenate([U, invD[..., None], Ia.reshape(Ia.shape[:-2] + (36,))], -1)
+
+
+def _aba(model: Model, state: State, tau, f_ext):
+    """Articulated-body algorithm (Featherstone) on unrolled scalars, floating base included.
+
+    Solves the same equations as ``M vdot = tau - C v - n + sum P_i^T f_ext_i`` (the RNEA of
+    :func:`inverse_dynamics` run backwards), in O(n): no M and no (m+n)-sized factorisation.
+    Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
+    ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, solved by an unrolled Cholesky.
+    """
+    m, n = model.m, model.n
+    cols = BASE_GROUPS[model.base]
+    frames = kinematics.joint_frames(model, state.q)
+    inertias = _inertia_scalars(model)
+    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
+    vs = la.unpack_vector(state.v, model.nv)
+    ts = la.unpack_vector(tau, model.nv)
+    qd = vs[m:]
+    # pass 1: velocities, velocity-product accelerations, bias forces
+    V = [kinematics.base_twist_scalars(model, state.v)]
+    c = [None]
+    for k, par in enumerate(model.parent):
+        Xqd = la.vscale(qd[k], X[k])
+        Vk = la.vadd(kinematics.ad_inv_apply(frames[k], V[par + 1]), Xqd)
+        V.append(Vk)
+        c.append(kinematics.ad_apply(Vk, Xqd))
+    IA = [[list(r) for r in I] for I in inertias]
+    pA = []
+    for i in range(n + 1):
+        pi = kinematics.coad_neg_apply(V[i], la.matvec(inertias[i], V[i]))
+        if f_ext is not None:
+            pi = la.vsub(pi, la.unpack_vector(f_ext[..., i, :], 6))
+        pA.append(list(pi))
+    # pass 2: articulated inertias, leaves to base
+    U, invD, u = [None] * n, [None] * n, [None] * n
+    leaf = _leaf_constants(model)
+    has_child = {par for par in model.parent}
+    for k in reversed(range(n)):
+        i, par = k + 1, model.parent[k] + 1
+        if k in has_child:
+            Uk = la.matvec(IA[i], X[k])
+            invD[k] = 1.0 / la.dot(X[k], Uk)
+            Ud = la.vscale(invD[k], Uk)
+            Ia = [[la.sub(IA[i][r][s], la.mul(Ud[r], Uk[s])) if s <= r else 0.0 for s in range(6)]
+                  for r in range(6)]
+            for r in range(6):
+                for s in range(r):
+                    Ia[s][r] = Ia[r][s]
+        else:  # a leaf: U, D and I^a depend on the model only
+            lk = leaf[..., k, :]
+            Uk = tuple(lk[..., r] for r in range(6))
+            invD[k] = lk[..., 6]
+            Ia = [[lk[..., 7 + 6 * r + s] for s in range(6)] for r in range(6)]
+        u[k] = la.sub(ts[m + k], la.dot(X[k], pA[i]))
+        U[k] = Uk
+        pa = la.vadd(la.vadd(pA[i], la.matvec(Ia, c[i])), la.vscale(la.mul(u[k], invD[k]), Uk))
+        low = kinematics.inertia_to_parent(frames[k], Ia)
+        for r in range(6):
+            for s in range(r + 1):
+                IA[par][r][s] = IA[par][s][r] = la.add(IA[par][r][s], low[r][s])
+        pA[par] = list(la.vadd(pA[par], kinematics.coad_inv_apply(frames[k], pa)))
+    # base: gravity offset and the m x m articulated base block
+    g = la.unpack_vector(model.gravity)
+    a_g = la.vneg(la.matTvec(la.unpack_matrix(state.R), g)) + (0.0, 0.0, 0.0)
+    if m:
+        rhs0 = la.vadd(la.matvec(IA[0], a_g), pA[0])
+        Mb = [[IA[0][ca][cb] for cb in cols] for ca in cols]
+        vdot_b = la.spd_solve_unrolled(Mb, [la.sub(ts[a], rhs0[ca]) for a, ca in enumerate(cols)])
+        a0 = list(a_g)
+        for a, ca in enumerate(cols):
+            a0[ca] = la.add(a0[ca], vdot_b[a])
+    else:
+        vdot_b, a0 = (), a_g
+    # pass 3: accelerations, base to leaves
+    acc = [tuple(a0)]
+    qdd = [0.0] * n
+    for k, par in enumerate(model.parent):
+        ak = la.vadd(kinematics.ad_inv_apply(frames[k], acc[par + 1]), c[k + 1])
+        qdd[k] = la.mul(la.sub(u[k], la.dot(U[k], ak)), invD[k])
+        acc.append(la.vadd(ak, la.vscale(qdd[k], X[k])))
+    return tuple(vdot_b) + tuple(qdd)
+
+
 def forward_dynamics(model: Model, state: State, tau, f_ext=None):
-    """Accelerations ``vdot = M^-1 (tau - C v - n + sum P_i^T f_ext_i)`` by Cholesky of M."""
-    M = mass_matrix(model, state.q)
-    rhs = tau - bias_forces(model, state, f_ext)
-    return linalg.spd_solve(M, rhs)
+    """Accelerations ``vdot = M^-1 (tau - C v - n + sum P_i^T f_ext_i)``.
+
+    On the CPU (see :func:`jaxvm.linalg.use_unrolled`): M by :func:`mass_matrix`, the bias by
+    RNEA and a Cholesky solve. On accelerators: the articulated-body algorithm unrolled into
+    elementwise operations, which under ``jit(vmap(...))`` XLA fuses into a few loop kernels (no
+    batched GEMM or cuSOLVER call). Both solve the same equations (M is SPD, eq. 2.13).
+    """
+    tau = jnp.asarray(tau)
+    if model.nv == 0:
+        return jnp.zeros((0,), state.v.dtype)
+    if not la.use_unrolled():
+        M = _mass_matrix_dense(model, state.q)
+        rhs = tau - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
+        return la.spd_solve(M, rhs)
+    return la.pack_vector(_aba(model, state, tau, f_ext), _out_like(model, state, tau))
 
 
 def kinetic_energy(model: Model, state: State):

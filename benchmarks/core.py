@@ -1,0 +1,437 @@
+"""Core throughput benchmark: jaxvm forward dynamics and RK4 steps against MJX, by batch size.
+
+For a 6-joint arm on a free-floating SE(3) base (12 velocity coordinates, built deterministically
+below), in float32 by default:
+
+* forward dynamics: evaluations/s of ``jit(vmap(jaxvm.forward_dynamics))``;
+* jaxvm RK4: env-steps/s of ``jit(vmap(scan K x jaxvm.step(..., integrator="rk4")))``;
+* MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
+  ``jaxvm.to_mjcf`` (no geoms, contacts disabled, ``opt.integrator = RK4``, ``impl="jax"``),
+  with the same generalised forces applied through ``qfrc_applied``.
+
+Method: every function is lowered and compiled outside the timing (compile time is reported
+separately), run twice to warm up, then timed ``--reps`` times with ``block_until_ready``; each
+repetition runs enough calls to last ``--min-rep-s``; the median is reported. The forward-dynamics
+inputs rotate over three independent input sets so that small batches are not timed from cache.
+K is ``--steps`` (100) but shrinks at the largest batches so that a call stays near 2^24 steps.
+``--baseline`` also times the pre-optimisation forward dynamics (benchmarks/baseline_v0.py) at
+the same batch sizes.
+
+    python benchmarks/core.py --max-log2 12 --out benchmarks/results   # CPU
+    python benchmarks/core.py --max-log2 20 --out $OUT                 # GPU
+
+Writes ``core_<device>.json`` and ``core_<device>.png`` (log-log) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jaxvm  # noqa: E402
+
+
+# -- the system ----------------------------------------------------------------------------------
+def _rot(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    A = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * A + (1 - np.cos(angle)) * A @ A
+
+
+def _box_inertia(mass, size, R):
+    x, y, z = size
+    d = mass * np.array([y * y + z * z, x * x + z * z, x * x + y * y]) / 12
+    return R @ np.diag(d) @ R.T
+
+
+def make_arm(dtype=jnp.float32) -> jaxvm.Model:
+    """A UR5-like 6R arm (masses and lengths of that class) on a 60 kg vehicle with an SE(3) base.
+
+    Every inertia tensor is a box's, rotated by a fixed tilt so that it is full (not diagonal),
+    and every centre of mass is off the joint axes: nothing in the model is special-cased.
+    Deterministic: the same numbers every run.
+    """
+    rng = np.random.default_rng(20240611)
+
+    def tilt():
+        return _rot(rng.normal(size=3), rng.uniform(0.1, 0.4))
+
+    # name, parent, axis, pos in parent, mass, box size, com
+    spec = [
+        ("shoulder", None, (0, 0, 1), (0.3, 0.0, -0.25), 3.7, (0.12, 0.12, 0.15), (0.0, 0.0, 0.05)),
+        ("upper_arm", "shoulder", (0, 1, 0), (0.0, 0.136, 0.089), 8.4, (0.10, 0.10, 0.45), (0.0, 0.0, 0.21)),
+        ("forearm", "upper_arm", (0, 1, 0), (0.0, -0.12, 0.425), 2.3, (0.08, 0.08, 0.40), (0.0, 0.0, 0.19)),
+        ("wrist1", "forearm", (0, 1, 0), (0.0, 0.0, 0.392), 1.2, (0.07, 0.07, 0.09), (0.0, 0.09, 0.0)),
+        ("wrist2", "wrist1", (0, 0, 1), (0.0, 0.093, 0.0), 1.2, (0.07, 0.07, 0.09), (0.0, 0.0, 0.09)),
+        ("wrist3", "wrist2", (0, 1, 0), (0.0, 0.0, 0.095), 0.19, (0.06, 0.06, 0.03), (0.0, 0.06, 0.0)),
+    ]
+    links = []
+    for name, parent, axis, pos, mass, size, com in spec:
+        links.append(jaxvm.Link(
+            name=name, parent=parent, joint="revolute", axis=axis, pos=pos,
+            rot=_rot(rng.normal(size=3), 0.05), mass=mass, inertia=_box_inertia(mass, size, tilt()),
+            com=np.asarray(com) + 0.01 * rng.normal(size=3), anchor=(0.0, 0.0, 0.0)))
+    base = jaxvm.BaseBody("vehicle", 60.0, _box_inertia(60.0, (1.2, 0.8, 0.5), tilt()),
+                          com=(0.02, -0.01, 0.05))
+    sites = [jaxvm.Site("tool", "wrist3", pos=(0.0, 0.08, 0.0))]
+    return jaxvm.build_model("SE3", links, base_body=base, sites=sites, dtype=dtype)
+
+
+def make_inputs(model, batch, seed, dtype):
+    """A batch of random states (random attitude, joints, velocities) and generalised forces."""
+    rng = np.random.default_rng(seed)
+    quat = rng.normal(size=(batch, 4))
+    R = jaxvm.lie.quat_to_rot(jnp.asarray(quat / np.linalg.norm(quat, axis=1, keepdims=True), dtype))
+    state = jaxvm.State(R=jnp.asarray(R, dtype), p=jnp.asarray(rng.normal(size=(batch, 3)), dtype),
+                        q=jnp.asarray(rng.uniform(-np.pi, np.pi, size=(batch, model.n)), dtype),
+                        v=jnp.asarray(0.5 * rng.normal(size=(batch, model.nv)), dtype))
+    # forces of the size of the inertia: accelerations of order 1 (a 0.2 kg wrist does not spin up)
+    scale = np.sqrt(np.diag(np.asarray(jaxvm.dynamics._mass_matrix_dense(model, jnp.zeros(model.n, dtype)))))
+    tau = jnp.asarray(scale**2 * rng.normal(size=(batch, model.nv)), dtype)
+    return state, tau
+
+
+# -- timing --------------------------------------------------------------------------------------
+def _block(x):
+    return jax.block_until_ready(x)
+
+
+def time_compiled(fn, arg_sets, reps, min_rep_s):
+    """Median seconds per call of a compiled fn, cycling over arg_sets; and the raw repetitions."""
+    for args in arg_sets[:2]:
+        _block(fn(*args))  # warm-up (first execution, allocations)
+    t = time.perf_counter()
+    _block(fn(*arg_sets[0]))
+    one = max(time.perf_counter() - t, 1e-7)
+    inner = max(1, int(min_rep_s / one))
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        out = None
+        for i in range(inner):
+            out = fn(*arg_sets[i % len(arg_sets)])
+        _block(out)
+        times.append((time.perf_counter() - t) / inner)
+    return statistics.median(times), times, inner
+
+
+def compile_fn(f, *args):
+    t = time.perf_counter()
+    compiled = jax.jit(f).lower(*args).compile()
+    return compiled, time.perf_counter() - t
+
+
+# -- the three workloads ---------------------------------------------------------------------------
+def fd_fn(fd):
+    return jax.vmap(fd, in_axes=(None, 0, 0))
+
+
+def rk4_fn(steps, dt):
+    def rollout(model, state, tau):
+        def body(s, _):
+            return jaxvm.step(model, s, tau, dt, integrator="rk4"), None
+
+        return jax.lax.scan(body, state, None, length=steps)[0]
+
+    return jax.vmap(rollout, in_axes=(None, 0, 0))
+
+
+def mjx_setup(model, dt):
+    import mujoco
+    from mujoco import mjx
+
+    mj = mujoco.MjModel.from_xml_string(jaxvm.to_mjcf(model, geoms=False))
+    mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    mj.opt.timestep = dt
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    mx = mjx.put_model(mj, impl="jax")
+    return mj, mx
+
+
+def mjx_data(mj, mx, model, state, tau):
+    """Batched MJX Data holding the same states (MuJoCo's free-joint velocity convention)."""
+    from mujoco import mjx
+
+    d0 = mjx.make_data(mx, impl="jax")
+    R, p, q, v = state.R, state.p, state.q, state.v
+    quat = jax.vmap(jaxvm.lie.rot_to_quat)(R)
+    qpos = jnp.concatenate([p, quat, q], -1)
+    qvel = jnp.concatenate([jnp.einsum("bij,bj->bi", R, v[:, :3]), v[:, 3:]], -1)
+    # jaxvm's tau is collocated with the body twist; MuJoCo's qfrc with (world linear, body angular)
+    # velocity: qfrc = T^T tau with T = blockdiag(R^T, I, I), i.e. the force rotated to the world.
+    qfrc = jnp.concatenate([jnp.einsum("bij,bj->bi", R, tau[:, :3]), tau[:, 3:]], -1)
+
+    def one(qp, qv, f):
+        return d0.replace(qpos=qp, qvel=qv, qfrc_applied=f)
+
+    return jax.vmap(one)(qpos, qvel, qfrc)
+
+
+def mjx_fn(steps):
+    from mujoco import mjx
+
+    def rollout(mx, d):
+        def body(d, _):
+            return mjx.step(mx, d), None
+
+        return jax.lax.scan(body, d, None, length=steps)[0]
+
+    return jax.vmap(rollout, in_axes=(None, 0))
+
+
+def agreement(out_j, out_m, steps):
+    """Max |difference| of qpos/qvel between the jaxvm RK4 and MJX RK4 rollouts of one timed
+    batch (same initial states, same forces, float32): checks that both simulate one system."""
+    qpos_j = jnp.concatenate([out_j.p, jax.vmap(jaxvm.lie.rot_to_quat)(out_j.R), out_j.q], -1)
+    qvel_j = jnp.concatenate([jnp.einsum("bij,bj->bi", out_j.R, out_j.v[:, :3]), out_j.v[:, 3:]], -1)
+    qm = np.array(out_m.qpos)
+    qm[:, 3:7] *= np.sign(qm[:, 3:4])  # same quaternion hemisphere (w >= 0)
+    return dict(steps=steps, batch=int(qm.shape[0]),
+                max_abs_qpos_diff=float(np.abs(qm - np.asarray(qpos_j)).max()),
+                max_abs_qvel_diff=float(np.abs(np.asarray(out_m.qvel) - np.asarray(qvel_j)).max()),
+                max_abs_qvel=float(np.abs(np.asarray(qvel_j)).max()))
+
+
+# -- driver -----------------------------------------------------------------------------------------
+def _slug(s):
+    return "".join(c if c.isalnum() else "_" for c in s).strip("_").lower()
+
+
+def plot(result, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    B = [r["batch"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+
+    def series(key, label, style):
+        pts = [(r["batch"], r[key]) for r in rows if r.get(key)]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), style, label=label)
+
+    series("fd_evals_per_s", "jaxvm forward dynamics (evals/s)", "o-")
+    series("baseline_fd_evals_per_s", "jaxvm FD before optimisation (evals/s)", "o:")
+    series("rk4_steps_per_s", "jaxvm RK4 (env-steps/s)", "s-")
+    series("mjx_steps_per_s", "MJX RK4 (env-steps/s)", "^-")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xticks(B)
+    ax.set_xlabel("batch size")
+    ax.set_ylabel("per second")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title(f"{result['system']['name']}, {result['dtype']}, {result['device']} "
+                 f"(jax {result['jax_version']})", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--max-log2", type=int, default=None,
+                    help="largest batch is 2**max_log2 (default 20 on GPU, 12 on CPU)")
+    ap.add_argument("--min-log2", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=100, help="K: RK4 steps per scanned call")
+    ap.add_argument("--max-steps-per-call", type=int, default=2**24,
+                    help="K shrinks (to at least 10) so that batch * K stays under this")
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--min-rep-s", type=float, default=0.05)
+    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--baseline", action="store_true", help="also time benchmarks/baseline_v0.py")
+    ap.add_argument("--baseline-max-log2", type=int, default=None)
+    ap.add_argument("--mjx-max-log2", type=int, default=None)
+    ap.add_argument("--compile-workers", type=int, default=12)
+    ap.add_argument("--budget-s", type=float, default=None,
+                    help="stop before a new batch size once this much wall time has passed")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
+    ap.add_argument("--tag", default=None, help="file name suffix (default: the device name)")
+    args = ap.parse_args(argv)
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    dtype = jnp.dtype(args.dtype)
+    t_start = time.perf_counter()
+    dev = jax.devices()[0]
+    gpu = dev.platform == "gpu"
+    max_log2 = args.max_log2 if args.max_log2 is not None else (20 if gpu else 12)
+    batches = [2**k for k in range(args.min_log2, max_log2 + 1, 2)]
+    model = make_arm(dtype)
+    dt = args.dt
+
+    result = dict(
+        benchmark="core", device=dev.device_kind, platform=dev.platform,
+        jax_version=jax.__version__, jaxlib_version=jax.lib.__version__ if hasattr(jax, "lib") else None,
+        python=platform.python_version(), host_cpus=os.cpu_count(), dtype=args.dtype, dt=dt,
+        jaxvm_implementation="unrolled" if jaxvm.linalg.use_unrolled() else "dense",
+        reps=args.reps, statistic="median", integrator="jaxvm rk4 (RKMK4) / MuJoCo mjINT_RK4",
+        system=dict(name="6R arm on an SE3 base", base="SE3", n_joints=model.n, nv=model.nv,
+                    bodies=model.n + 1),
+        rows=[])
+    try:
+        import mujoco
+
+        result["mujoco_version"] = mujoco.__version__
+        from importlib.metadata import version
+
+        result["mujoco_mjx_version"] = version("mujoco-mjx")
+    except Exception as e:  # noqa: BLE001
+        result["mujoco_version"] = f"unavailable: {e}"
+        args.no_mjx = True
+
+    tag = args.tag or _slug(dev.device_kind)
+    os.makedirs(args.out, exist_ok=True)
+    json_path = os.path.join(args.out, f"core_{tag}.json")
+    png_path = os.path.join(args.out, f"core_{tag}.png")
+
+    if not args.no_mjx:
+        mj, mx = mjx_setup(model, dt)
+
+    fd = fd_fn(jaxvm.forward_dynamics)
+    fd_base = None
+    if args.baseline:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        import baseline_v0
+
+        fd_base = fd_fn(baseline_v0.forward_dynamics)
+        # the same function: check the rewrite against the old code on a batch
+        s, t = make_inputs(model, 64, 3, dtype)
+        a, b = jax.jit(fd)(model, s, t), jax.jit(fd_base)(model, s, t)
+        result["baseline_rel_diff"] = float(jnp.linalg.norm(a - b) / jnp.linalg.norm(b))
+
+    def save():
+        with open(json_path, "w") as f:
+            json.dump(result, f, indent=1)
+
+    # Pipeline: trace and lower each batch size's programs (main thread, from abstract inputs),
+    # hand them to a thread pool to compile (XLA releases the GIL), and time batch sizes from the
+    # largest down as their programs become ready, so the numbers that matter most come first
+    # and a run cut short still leaves them. compile_s is each compile's own wall time, with
+    # other compiles running beside it (and, for small batches, other timings too).
+    def steps_for(B):
+        return max(10, min(args.steps, args.max_steps_per_call // B))
+
+    def abstract_inputs(B):
+        sds = jax.ShapeDtypeStruct
+        state = jaxvm.State(R=sds((B, 3, 3), dtype), p=sds((B, 3), dtype), q=sds((B, model.n), dtype),
+                            v=sds((B, model.nv), dtype))
+        return state, sds((B, model.nv), dtype)
+
+    def do_compile(key, lowered):
+        t = time.perf_counter()
+        c = lowered.compile()
+        return c, time.perf_counter() - t
+
+    order = sorted(batches, reverse=True)
+    pool = concurrent.futures.ThreadPoolExecutor(max(1, args.compile_workers))
+    futures = {}
+    lower_s = 0.0
+    for B in order:
+        t0 = time.perf_counter()
+        s, t = abstract_inputs(B)
+        jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt), (model, s, t))}
+        if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):
+            jobs["fd0"] = (fd_base, (model, s, t))
+        if not args.no_mjx and (args.mjx_max_log2 is None or B <= 2**args.mjx_max_log2):
+            d = jax.eval_shape(lambda s, t: mjx_data(mj, mx, model, s, t), s, t)
+            jobs["mjx"] = (mjx_fn(steps_for(B)), (mx, d))
+        for name, (f, a) in jobs.items():
+            futures[(name, B)] = pool.submit(do_compile, (name, B), jax.jit(f).lower(*a))
+        lower_s += time.perf_counter() - t0
+    result["lower_s_total"] = lower_s
+    result["compile_note"] = (f"compiled up to {args.compile_workers} at a time in threads while later batch "
+                              "sizes were traced and earlier ones timed: compile_s includes that contention")
+    print(f"traced and lowered {len(futures)} programs in {lower_s:.1f} s", flush=True)
+    compiled, compile_s = {}, {}
+
+    def ready(B):
+        for key in [k for k in futures if k[1] == B]:
+            compiled[key], compile_s[key] = futures.pop(key).result()
+
+    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'MJX st/s':>11} {'ratio':>7}"
+           f" {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
+    print(hdr, flush=True)
+    for B in order:
+        if args.budget_s and time.perf_counter() - t_start > args.budget_s:
+            result["stopped_early"] = f"time budget {args.budget_s} s reached before batch {B}"
+            break
+        ready(B)
+        K = steps_for(B)
+        row = dict(batch=B, steps_per_call=K)
+        sets = [make_inputs(model, B, 100 + i, dtype) for i in range(3)]
+        c = compiled.pop(("fd", B))
+        row["fd_compile_s"] = compile_s[("fd", B)]
+        t, raw, inner = time_compiled(c, [(model, *s) for s in sets], args.reps, args.min_rep_s)
+        row.update(fd_s_per_call=t, fd_evals_per_s=B / t, fd_reps_s=raw, fd_calls_per_rep=inner)
+        row["fd_finite"] = bool(jnp.all(jnp.isfinite(c(model, *sets[0]))))
+        if ("fd0", B) in compiled:
+            c = compiled.pop(("fd0", B))
+            row["baseline_fd_compile_s"] = compile_s[("fd0", B)]
+            t, _, _ = time_compiled(c, [(model, *s) for s in sets], args.reps, args.min_rep_s)
+            row.update(baseline_fd_evals_per_s=B / t)
+        c = compiled.pop(("rk4", B))
+        row["rk4_compile_s"] = compile_s[("rk4", B)]
+        t, raw, _ = time_compiled(c, [(model, *sets[0])], args.reps, args.min_rep_s)
+        row.update(rk4_s_per_call=t, rk4_steps_per_s=B * K / t, rk4_reps_s=raw)
+        out_j = c(model, *sets[0])
+        row["rk4_finite"] = bool(jnp.all(jnp.isfinite(out_j.v)))
+        if ("mjx", B) in compiled:
+            c = compiled.pop(("mjx", B))
+            row["mjx_compile_s"] = compile_s[("mjx", B)]
+            d = mjx_data(mj, mx, model, *sets[0])
+            t, raw, _ = time_compiled(c, [(mx, d)], args.reps, args.min_rep_s)
+            row.update(mjx_s_per_call=t, mjx_steps_per_s=B * K / t, mjx_reps_s=raw)
+            out_m = c(mx, d)
+            row["mjx_finite"] = bool(jnp.all(jnp.isfinite(out_m.qvel)))
+            if "agreement_with_mjx" not in result and B >= 4:
+                result["agreement_with_mjx"] = agreement(out_j, out_m, K)
+                print("jaxvm vs MJX after the timed rollout:", result["agreement_with_mjx"], flush=True)
+            row["ratio_rk4_vs_mjx"] = row["rk4_steps_per_s"] / row["mjx_steps_per_s"]
+            del d, out_m
+        del sets, c, out_j
+        result["rows"].append(row)
+        save()
+        plot(result, png_path)
+        print(f"{B:>8} {K:>4} {row['fd_evals_per_s']:>11.3e} {row['rk4_steps_per_s']:>11.3e} "
+              f"{row.get('mjx_steps_per_s', float('nan')):>11.3e} {row.get('ratio_rk4_vs_mjx', float('nan')):>7.2f}"
+              f" {row.get('baseline_fd_evals_per_s', float('nan')):>10.3e} | {row['fd_compile_s']:.1f} "
+              f"{row['rk4_compile_s']:.1f} {row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
+
+    pool.shutdown(wait=False, cancel_futures=True)
+    result["rows"].sort(key=lambda r: r["batch"])
+    rows = result["rows"]
+    best = dict(fd_evals_per_s=max(r["fd_evals_per_s"] for r in rows),
+                rk4_steps_per_s=max(r["rk4_steps_per_s"] for r in rows))
+    if any("mjx_steps_per_s" in r for r in rows):
+        best["mjx_steps_per_s"] = max(r.get("mjx_steps_per_s", 0) for r in rows)
+        best["ratio_best_rk4_vs_best_mjx"] = best["rk4_steps_per_s"] / best["mjx_steps_per_s"]
+    if any("baseline_fd_evals_per_s" in r for r in rows):
+        best["baseline_fd_evals_per_s"] = max(r.get("baseline_fd_evals_per_s", 0) for r in rows)
+    result["best"] = best
+    result["wall_s"] = time.perf_counter() - t_start
+    save()
+    plot(result, png_path)
+    print("best:", json.dumps(best), flush=True)
+    print("wrote", json_path, png_path)
+    return result
+
+
+if __name__ == "__main__":
+    main()
