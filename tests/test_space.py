@@ -211,3 +211,32 @@ def test_dem_rejects_trees_and_prismatic_joints():
         dem.from_space_manipulator(random_model(rng, parents=(None, 0, 0), prismatic=()))
     with pytest.raises(ValueError, match="revolute"):
         dem.from_space_manipulator(random_model(rng, parents=(None, 0, 1), prismatic=(1,)))
+
+
+def test_free_floating_model_matches_mjx_with_gravity_off():
+    from mujoco import mjx
+
+    from tests.test_mujoco import JIT_OPTIONS
+
+    model = presets.sc_3dof(dtype=jnp.float64)
+    mj = mujoco.MjModel.from_xml_string(jaxvm.to_mjcf(model, geoms=False))
+    mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    mj.opt.timestep = 2e-3
+    mx = mjx.put_model(mj)
+    state = initial_state(np.random.default_rng(4), model, 0.5)
+    qpos, qvel = mjcf.to_mujoco_state(model, state)
+    tau = jnp.concatenate([jnp.zeros(6), jnp.array([0.5, -0.3, 0.2])])
+    dx = mjx.make_data(mx).replace(qpos=jnp.asarray(qpos), qvel=jnp.asarray(qvel), qfrc_applied=tau)
+    steps = 20
+    out = jax.jit(lambda d: jax.lax.fori_loop(0, steps, lambda i, d: mjx.step(mx, d), d),
+                  compiler_options=JIT_OPTIONS)(dx)
+    ours = jax.jit(lambda s: jaxvm.rollout(model, s, jnp.tile(tau, (steps, 1)), 2e-3, "rk4")[0],
+                   compiler_options=JIT_OPTIONS)(state)
+    theirs = mjcf.from_mujoco_state(model, np.asarray(out.qpos), np.asarray(out.qvel), dtype=jnp.float64)
+    assert float(jnp.abs(ours.q - state.q).max()) > 1e-3  # it moved
+    np.testing.assert_allclose(theirs.q, ours.q, atol=1e-9)
+    np.testing.assert_allclose(theirs.p, ours.p, atol=1e-9)
+    # attitude and velocities: MJX's RK4 moves the quaternion by one averaged exponential (2nd order)
+    np.testing.assert_allclose(theirs.R, ours.R, atol=1e-7)
+    np.testing.assert_allclose(theirs.v, ours.v, atol=1e-7)
+    assert float(jnp.abs(jaxvm.spatial_momentum(model, theirs)[:3]).max()) < 1e-9
