@@ -24,8 +24,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import jaxvm  # noqa: E402
 from core import compile_fn, time_compiled  # noqa: E402
+
+import jaxvm  # noqa: E402
 from jaxvm import dem, presets, space  # noqa: E402
 
 
