@@ -37,8 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvm import dynamics, kinematics, linalg
-from jaxvm.model import BaseBody, Link, Model, Site, State, build_model
-from jaxvm.model import inertia_parameters as _parameters
+from jaxvm.model import BaseBody, Link, Model, Site, State, build_model, inertia_parameters
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +66,7 @@ def dem_link_vectors(model: Model, end_effector: str | None = None) -> DEMLinkVe
     _serial_revolute(model)
     n = model.n
     I = np.asarray(model.inertia, float)
-    params = [_parameters(I[i]) for i in range(n + 1)]
+    params = [inertia_parameters(I[i]) for i in range(n + 1)]
     mass = np.array([p[0] for p in params])
     com = np.array([p[1] for p in params])
     anchor = np.asarray(model.joint_anchor, float)
@@ -101,7 +100,7 @@ def _end_point(model: Model, name: str) -> np.ndarray:
         return np.asarray(model.site_pos[s], float)
     if model.body_id(name) != model.n:
         raise ValueError(f"end effector {name!r} must be the last body {model.body_names[-1]!r}")
-    return np.asarray(_parameters(np.asarray(model.inertia[-1], float))[1])
+    return np.asarray(inertia_parameters(np.asarray(model.inertia[-1], float))[1])
 
 
 def from_space_manipulator(model: Model, end_effector: str | None = None) -> Model:
@@ -113,10 +112,10 @@ def from_space_manipulator(model: Model, end_effector: str | None = None) -> Mod
     vec = dem_link_vectors(model, end_effector)
     I = np.asarray(model.inertia, float)
     names = model.body_names
-    m0, _, J0 = _parameters(I[0])
+    m0, _, J0 = inertia_parameters(I[0])
     links = []
     for i in range(1, model.n + 1):
-        _, _, Ji = _parameters(I[i])
+        _, _, Ji = inertia_parameters(I[i])
         links.append(Link(
             name=names[i], parent=names[i - 1] if i > 1 else None, joint="revolute",
             axis=np.asarray(model.joint_axis[i - 1], float), anchor=(0.0, 0.0, 0.0),

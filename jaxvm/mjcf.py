@@ -43,7 +43,7 @@ import warnings
 import mujoco
 import numpy as np
 
-from jaxvm.model import BaseBody, Link, Model, Site, State, build_model
+from jaxvm.model import BaseBody, Link, Model, Site, State, build_model, inertia_parameters
 
 # Joint types as plain ints: a pybind enum on the left of ``==`` (as in ``x in (enum, ...)``) is
 # never equal to a numpy integer such as ``mj.jnt_type[j]``, so compare ints only.
@@ -70,15 +70,6 @@ def _hat(c):
 def _spatial(mass, com, Jc):
     C = _hat(com)
     return np.block([[mass * np.eye(3), -mass * C], [mass * C, Jc - mass * C @ C]])
-
-
-def _parameters(I6):
-    """Spatial inertia -> (mass, centre of mass, inertia tensor about the centre of mass)."""
-    mass = I6[0, 0]
-    mC = I6[3:, :3]
-    com = np.array([mC[2, 1], mC[0, 2], mC[1, 0]]) / mass
-    C = _hat(com)
-    return mass, com, I6[3:, 3:] + mass * C @ C
 
 
 def _adjoint_inv(R, p):
@@ -280,12 +271,12 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
     names = [base_name] + [lk["name"] for lk in links]
     link_objs = []
     for lk in links:
-        mass, com, Jc = _parameters(lk["I"])
+        mass, com, Jc = inertia_parameters(lk["I"])
         link_objs.append(Link(name=lk["name"], parent=names[lk["parent"]] if lk["parent"] else None,
                               joint=lk["joint"], axis=lk["axis"], anchor=lk["anchor"], pos=lk["p"],
                               rot=lk["R"], mass=mass, com=com, inertia=Jc))
     if base_I is not None:
-        mass, com, Jc = _parameters(base_I + base_extra)
+        mass, com, Jc = inertia_parameters(base_I + base_extra)
         base_body = BaseBody(name=base_name, mass=mass, com=com, inertia=Jc)
     else:
         base_body = BaseBody(name=base_name)
@@ -325,7 +316,7 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         children[par + 1].append(k + 1)
 
     def inertial(i):
-        mass, com, Jc = _parameters(I[i])
+        mass, com, Jc = inertia_parameters(I[i])
         full = [Jc[0, 0], Jc[1, 1], Jc[2, 2], Jc[0, 1], Jc[0, 2], Jc[1, 2]]
         return f'<inertial pos="{_fmt(com)}" mass="{mass:.17g}" fullinertia="{_fmt(full)}"/>'
 
@@ -387,7 +378,7 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         lines += ["      " + j for j in base_joints[model.base]]
         lines.append("      " + inertial(0))
         if geoms:
-            mass, com, Jc = _parameters(I[0])
+            mass, com, Jc = inertia_parameters(I[0])
             half = np.sqrt(np.maximum(np.linalg.eigvalsh(Jc), 1e-9) * 6 / mass).clip(0.05, 2.0) / 2
             lines.append(f'      <geom type="box" size="{_fmt(half)}" pos="{_fmt(com)}" rgba="0.9 0.8 0.1 1"/>')
         lines += sites_xml(0, 6)
