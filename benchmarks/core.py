@@ -258,7 +258,9 @@ def main(argv=None):
     ap.add_argument("--baseline", action="store_true", help="also time benchmarks/baseline_v0.py")
     ap.add_argument("--baseline-max-log2", type=int, default=None)
     ap.add_argument("--mjx-max-log2", type=int, default=None)
-    ap.add_argument("--compile-workers", type=int, default=12)
+    ap.add_argument("--compile-workers", type=int, default=None,
+                    help="compile threads (default 12 on GPU, 0 = compile in the main thread on CPU: two "
+                         "concurrent XLA CPU compiles hung once on a 2-vCPU machine)")
     ap.add_argument("--budget-s", type=float, default=None,
                     help="stop before a new batch size once this much wall time has passed")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
@@ -340,7 +342,18 @@ def main(argv=None):
         return c, time.perf_counter() - t
 
     order = sorted(batches, reverse=True)
-    pool = concurrent.futures.ThreadPoolExecutor(max(1, args.compile_workers))
+    workers = args.compile_workers if args.compile_workers is not None else (12 if gpu else 0)
+
+    class _Now:  # workers == 0: compile at once in the main thread, no threads
+        def submit(self, fn, *a):
+            f = concurrent.futures.Future()
+            f.set_result(fn(*a))
+            return f
+
+        def shutdown(self, **_):
+            pass
+
+    pool = concurrent.futures.ThreadPoolExecutor(workers) if workers > 0 else _Now()
     futures = {}
     lower_s = 0.0
     for B in order:
@@ -356,8 +369,9 @@ def main(argv=None):
             futures[(name, B)] = pool.submit(do_compile, (name, B), jax.jit(f).lower(*a))
         lower_s += time.perf_counter() - t0
     result["lower_s_total"] = lower_s
-    result["compile_note"] = (f"compiled up to {args.compile_workers} at a time in threads while later batch "
-                              "sizes were traced and earlier ones timed: compile_s includes that contention")
+    result["compile_note"] = (f"compiled up to {workers} at a time in threads while later batch sizes were "
+                              "traced and earlier ones timed: compile_s includes that contention" if workers
+                              else "compiled one at a time in the main thread")
     print(f"traced and lowered {len(futures)} programs in {lower_s:.1f} s", flush=True)
     compiled, compile_s = {}, {}
 

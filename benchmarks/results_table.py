@@ -50,7 +50,7 @@ def table(path):
                   f"{a['max_abs_qpos_diff']:.2g}, max |qvel difference| {a['max_abs_qvel_diff']:.2g} "
                   f"(max |qvel| {a['max_abs_qvel']:.2g})."]
     comp = [(row["batch"], row.get("fd_compile_s"), row.get("rk4_compile_s"), row.get("mjx_compile_s")) for row in rows]
-    lines += ["", "Compile times (s; compiled side by side in threads, so with contention) per batch: "
+    lines += ["", f"Compile times (s; {r.get('compile_note', '')}) per batch: "
               + ", ".join(f"{B}: FD {_f(a)} / RK4 {_f(c)} / MJX {_f(d)}" for B, a, c, d in comp) + "."]
     if r.get("stopped_early"):
         lines += ["", f"Stopped early: {r['stopped_early']}."]
