@@ -1,0 +1,71 @@
+"""jaxvm's Gymnasium environments: pure functional JAX tasks plus their Gymnasium and SB3 faces.
+
+``import envs`` registers, in the namespace ``jaxvm``, every task whose module is present:
+``jaxvm/SpaceArm-v0`` (envs.space_arm), ``jaxvm/ShipArm-v0`` (envs.ship_arm) and
+``jaxvm/AUVArm-v0`` (envs.auv_arm), each with an ``entry_point`` (the single ``gymnasium.Env``
+of envs.gym_env) and a ``vector_entry_point`` (the on-device ``VectorEnv`` of envs.vector_env)::
+
+    import gymnasium as gym, envs
+    env = gym.make("jaxvm/SpaceArm-v0", render_mode="rgb_array")
+    vec = gym.make_vec("jaxvm/SpaceArm-v0", num_envs=1024, autoreset_mode="SameStep")
+
+Keyword arguments other than the faces' own go to the task's constructor (e.g. ``dem=True``).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+
+import gymnasium
+
+# task name -> (module, FunctionalEnv class)
+TASKS = {
+    "SpaceArm": ("envs.space_arm", "SpaceArmEnv"),
+    "ShipArm": ("envs.ship_arm", "ShipArmEnv"),
+    "AUVArm": ("envs.auv_arm", "AUVArmEnv"),
+}
+
+
+def available_tasks() -> list[str]:
+    """The tasks whose modules exist (and so are registered)."""
+    return [name for name, (module, _) in TASKS.items() if importlib.util.find_spec(module) is not None]
+
+
+def task_class(name: str):
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known: {sorted(TASKS)}")
+    module, cls = TASKS[name]
+    return getattr(importlib.import_module(module), cls)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_task(name, items):
+    return task_class(name)(**dict(items))
+
+
+def make_functional(name: str, **kwargs):
+    """The FunctionalEnv of task ``name`` built with ``kwargs``; the same object for the same
+    (hashable) kwargs, so every face built on it shares one set of compiled functions."""
+    try:
+        return _cached_task(name, tuple(sorted(kwargs.items())))
+    except TypeError as e:  # unhashable kwargs (a Model, an array): build a new one
+        if "unhashable" not in str(e):
+            raise
+        return task_class(name)(**kwargs)
+
+
+def register_all() -> list[str]:
+    """Register ``jaxvm/<Task>-v0`` for every available task (idempotent); returns the ids."""
+    ids = []
+    for name in available_tasks():
+        env_id = f"jaxvm/{name}-v0"
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="envs.gym_env:JaxvmEnv",
+                               vector_entry_point="envs.vector_env:JaxvmVectorEnv", kwargs={"task": name})
+        ids.append(env_id)
+    return ids
+
+
+ENV_IDS = register_all()
