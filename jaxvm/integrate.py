@@ -37,8 +37,12 @@ from jaxvm.model import Model, State
 INTEGRATORS = ("euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion")
 
 
-def _accel(model, R, p, q, v, tau, f_ext):
-    return dynamics.forward_dynamics(model, State(R=R, p=p, q=q, v=v), tau, f_ext)
+def _accel(dyn, model, R, p, q, v, tau, f_ext):
+    return dyn(model, State(R=R, p=p, q=q, v=v), tau, f_ext)
+
+
+def _rigid_body(model, state, tau, f_ext):
+    return dynamics.forward_dynamics(model, state, tau, f_ext)
 
 
 def _right_exp(R, p, xi):
@@ -46,14 +50,14 @@ def _right_exp(R, p, xi):
     return lie.compose(R, p, dR, dp)
 
 
-def _step_euler(model, s, tau, dt, f_ext):
-    vdot = _accel(model, s.R, s.p, s.q, s.v, tau, f_ext)
+def _step_euler(model, s, tau, dt, f_ext, dyn):
+    vdot = _accel(dyn, model, s.R, s.p, s.q, s.v, tau, f_ext)
     v = s.v + dt * vdot
     R, p = _right_exp(s.R, s.p, dt * kinematics.base_twist(model, v))
     return State(R=R, p=p, q=s.q + dt * v[model.m:], v=v)
 
 
-def _step_rkmk4(model, s, tau, dt, f_ext):
+def _step_rkmk4(model, s, tau, dt, f_ext, dyn):
     m = model.m
 
     def f(xi, q, v):
@@ -62,7 +66,7 @@ def _step_rkmk4(model, s, tau, dt, f_ext):
         # dexp^-1_xi (for g' = V^ g), hence the argument -xi; with +xi the method is only 2nd order.
         R, p = _right_exp(s.R, s.p, xi)
         return (lie.dexp_inv(-xi, kinematics.base_twist(model, v)), v[m:],
-                _accel(model, R, p, q, v, tau, f_ext))
+                _accel(dyn, model, R, p, q, v, tau, f_ext))
 
     xi0 = jnp.zeros(6, s.v.dtype)
     k1 = f(xi0, s.q, s.v)
@@ -75,11 +79,11 @@ def _step_rkmk4(model, s, tau, dt, f_ext):
     return State(R=R, p=p, q=q, v=v)
 
 
-def _step_cf4(model, s, tau, dt, f_ext):
+def _step_cf4(model, s, tau, dt, f_ext, dyn):
     m = model.m
 
     def f(R, p, q, v):
-        return kinematics.base_twist(model, v), v[m:], _accel(model, R, p, q, v, tau, f_ext)
+        return kinematics.base_twist(model, v), v[m:], _accel(dyn, model, R, p, q, v, tau, f_ext)
 
     V1, qd1, a1 = f(s.R, s.p, s.q, s.v)
     R2, p2 = _right_exp(s.R, s.p, 0.5 * dt * V1)
@@ -112,7 +116,7 @@ def _classical_rk4(fun, y, dt):
         lambda a, b, c, d, e: a + dt / 6 * (b + 2 * c + 2 * d + e), y, k1, k2, k3, k4)
 
 
-def _step_rk4_euler_zyx(model, s, tau, dt, f_ext):
+def _step_rk4_euler_zyx(model, s, tau, dt, f_ext, dyn):
     m = model.m
 
     def fun(y):
@@ -120,7 +124,7 @@ def _step_rk4_euler_zyx(model, s, tau, dt, f_ext):
         R = lie.euler_zyx_to_rot(theta)
         V = kinematics.base_twist(model, v)
         return (R @ V[:3], euler_rate_matrix(theta) @ V[3:], v[m:],
-                _accel(model, R, p, q, v, tau, f_ext))
+                _accel(dyn, model, R, p, q, v, tau, f_ext))
 
     p, theta, q, v = _classical_rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v), dt)
     return State(R=lie.euler_zyx_to_rot(theta), p=p, q=q, v=v)
@@ -133,7 +137,7 @@ def _quat_mul(a, b):
                       w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def _step_rk4_quaternion(model, s, tau, dt, f_ext):
+def _step_rk4_quaternion(model, s, tau, dt, f_ext, dyn):
     m = model.m
 
     def fun(y):
@@ -141,7 +145,7 @@ def _step_rk4_quaternion(model, s, tau, dt, f_ext):
         R = lie.quat_to_rot(quat)
         V = kinematics.base_twist(model, v)
         dquat = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, v.dtype), V[3:]]))
-        return R @ V[:3], dquat, v[m:], _accel(model, R, p, q, v, tau, f_ext)
+        return R @ V[:3], dquat, v[m:], _accel(dyn, model, R, p, q, v, tau, f_ext)
 
     p, quat, q, v = _classical_rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v), dt)
     return State(R=lie.quat_to_rot(quat / jnp.linalg.norm(quat)), p=p, q=q, v=v)
@@ -157,14 +161,21 @@ _STEPPERS = {
 }
 
 
-def step(model: Model, state: State, tau, dt, integrator: str = "rkmk4", f_ext=None) -> State:
-    """Advance one step of length dt under generalised forces tau (held constant in the step)."""
+def step(model: Model, state: State, tau, dt, integrator: str = "rkmk4", f_ext=None,
+         dynamics=None) -> State:
+    """Advance one step of length dt under generalised forces tau (held constant in the step).
+
+    ``dynamics(model, state, tau, f_ext) -> vdot`` replaces the rigid-body
+    :func:`jaxvm.forward_dynamics` (e.g. :func:`jaxvm.hydro.forward_dynamics` with its
+    parameters bound); it is evaluated at every stage of the integrator.
+    """
     if integrator not in _STEPPERS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    return _STEPPERS[integrator](model, state, jnp.asarray(tau, state.v.dtype), dt, f_ext)
+    dyn = _rigid_body if dynamics is None else dynamics
+    return _STEPPERS[integrator](model, state, jnp.asarray(tau, state.v.dtype), dt, f_ext, dyn)
 
 
-def rollout(model: Model, state: State, taus, dt, integrator: str = "rkmk4", f_ext=None):
+def rollout(model: Model, state: State, taus, dt, integrator: str = "rkmk4", f_ext=None, dynamics=None):
     """Integrate over a sequence of generalised forces ``taus`` (T, m+n) with ``lax.scan``.
 
     Returns the final state and the stacked trajectory (each leaf with a leading T axis) of the
@@ -172,7 +183,7 @@ def rollout(model: Model, state: State, taus, dt, integrator: str = "rkmk4", f_e
     """
 
     def body(s, tau):
-        s2 = step(model, s, tau, dt, integrator, f_ext)
+        s2 = step(model, s, tau, dt, integrator, f_ext, dynamics)
         return s2, s2
 
     return jax.lax.scan(body, state, taus)

@@ -1,0 +1,505 @@
+"""Marine hydrodynamics for underwater vehicle-manipulator systems (thesis section 2.4, eqs. 2.39-2.58).
+
+The equations of motion of the whole system (vehicle = body 0, arm links = bodies 1..n) are, body
+by body in its own frame about its frame origin (Fossen's form, applied to every body)::
+
+    I_i a_i - ad_{V_i}^T I_i V_i + A_i a_ri - ad_{V_ri}^T A_i V_ri = w_i      (+ joint reactions)
+
+with ``V_i`` the body twist, ``V_ri = V_i - (R_0i^T v_c, 0)`` its twist relative to a uniform
+ocean current ``v_c`` given in the inertial frame (eq. 2.43; the seed prints ``nu - R_0b nu_c``,
+the rotation must be transposed to bring the inertial current into the body frame),
+``a_ri = d/dt V_ri`` and ``A_i`` the body's symmetric 6x6 added mass. ``w_i`` collects weight at
+the centre of gravity, buoyancy at the centre of buoyancy, linear + quadratic damping on the
+relative twist and MuJoCo's optional inertia-box fluid model. Projected on the generalised
+velocities this is eq. (2.58)::
+
+    (M_RB + M_A)(q) vdot + C(Q, v) v + D v + n(Q) = tau,    tau = [H^T B u ; tau_q]   (eqs. 2.44, 2.55)
+
+Implementation: the added mass is added to each body's spatial inertia (``M = sum P_i^T (I_i +
+A_i) P_i``, section 2.4.3) and the rigid-body algorithms of :mod:`jaxvm.dynamics` run on that
+augmented model, with gravity switched off (gravity acts on the rigid mass only and enters as a
+per-body weight wrench). With zero current their ``-ad_V^T (I + A) V`` bias is exactly
+``C_RB + C_A`` (eq. 2.57 with M = M_RB + M_A); with a current the difference to the textbook
+terms, ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` with ``Vdot_c = d/dt (R_0i^T v_c, 0)``, is
+passed as an external wrench. Nothing here relies on the rigid-body structure of an inertia
+(mass, centre of mass, 3x3 tensor): :mod:`jaxvm.dynamics` reads the full 6x6 matrices on both of
+its paths (dense and unrolled, see :mod:`jaxvm.linalg`), so added mass works on either.
+
+Conventions: twists (v, w), wrenches (force, torque) in each body's frame about its origin;
+``Hydro`` holds per-body arrays indexed like ``Model.inertia`` (0 = vehicle).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvm import dynamics, integrate, kinematics, lie
+from jaxvm.model import Model, State, inertia_parameters
+
+
+# -- parameters -----------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class BodyHydro:
+    """Plain-Python hydrodynamic description of one body, in the body's frame.
+
+    Attributes:
+      added_mass: M_A about the body's frame origin: a 6-vector (diagonal, e.g. ``-X_udot, ...``)
+        or a symmetric positive semi-definite 6x6 matrix (Fossen's sign: positive).
+      volume: displaced volume (m^3); buoyancy ``rho * volume * |g|`` acts at ``cob``.
+      cob: centre of buoyancy.
+      drag_linear, drag_quadratic: D_l and D_q (6-vectors = diagonals, or 6x6), positive: the
+        damping wrench at ``drag_center`` is ``-(D_l V_d + D_q (|V_d| * V_d))`` with V_d the
+        relative twist at that point.
+      drag_center: point of the body where the damping acts (body frame origin by default).
+    """
+
+    added_mass: Sequence | None = None
+    volume: float = 0.0
+    cob: Sequence[float] = (0.0, 0.0, 0.0)
+    drag_linear: Sequence | None = None
+    drag_quadratic: Sequence | None = None
+    drag_center: Sequence[float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Thrusters:
+    """Thruster configuration matrix B (6 x k, eq. 2.44) and per-thruster force limits."""
+
+    matrix: Sequence
+    lower: Sequence[float]
+    upper: Sequence[float]
+
+    @staticmethod
+    def from_geometry(positions, directions, lower, upper) -> Thrusters:
+        """B from thruster positions and unit thrust directions in the vehicle frame:
+        column j is ``(e_j, r_j x e_j)``."""
+        r = np.asarray(positions, float)
+        e = np.asarray(directions, float)
+        e = e / np.linalg.norm(e, axis=-1, keepdims=True)
+        k = len(r)
+        return Thrusters(np.vstack([e.T, np.cross(r, e).T]), np.broadcast_to(lower, (k,)),
+                         np.broadcast_to(upper, (k,)))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Hydro:
+    """Hydrodynamic parameters of a system (a pytree; build it with :func:`build`).
+
+    Per body (index as in ``Model.inertia``): ``added_mass`` (nb, 6, 6), ``volume`` (nb,),
+    ``cob`` (nb, 3), ``drag_linear``/``drag_quadratic`` (nb, 6, 6), ``drag_center`` (nb, 3);
+    MuJoCo's inertia box (``box`` full side lengths, ``box_rot`` principal axes in the body
+    frame, ``box_com``); fluid ``density`` and dynamic ``viscosity``; thrusters
+    ``thruster_matrix`` (6, k) with ``thruster_lower``/``thruster_upper``; ``joint_limit`` (n,)
+    symmetric joint-torque limits; ``inertia_box`` (static) switches the box model on.
+    """
+
+    added_mass: jax.Array
+    volume: jax.Array
+    cob: jax.Array
+    drag_linear: jax.Array
+    drag_quadratic: jax.Array
+    drag_center: jax.Array
+    box: jax.Array
+    box_rot: jax.Array
+    box_com: jax.Array
+    density: jax.Array
+    viscosity: jax.Array
+    thruster_matrix: jax.Array
+    thruster_lower: jax.Array
+    thruster_upper: jax.Array
+    joint_limit: jax.Array
+    inertia_box: bool = dataclasses.field(default=False, metadata=dict(static=True))
+
+
+def _matrix6(value, what, body, psd):
+    if value is None:
+        return np.zeros((6, 6))
+    arr = np.asarray(value, float)
+    if arr.shape == (6,):
+        arr = np.diag(arr)
+    if arr.shape != (6, 6):
+        raise ValueError(f"body {body!r}: {what} must be a 6-vector or 6x6, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"body {body!r}: {what} contains NaN or inf")
+    if psd:
+        scale = max(1.0, np.abs(arr).max())
+        if not np.allclose(arr, arr.T, rtol=0, atol=1e-6 * scale):
+            raise ValueError(f"body {body!r}: {what} is not symmetric")
+        arr = 0.5 * (arr + arr.T)
+        eig = np.linalg.eigvalsh(arr)
+        if eig.min() < -1e-9 * scale:
+            raise ValueError(f"body {body!r}: {what} is not positive semi-definite "
+                             f"(eigenvalues {eig.tolist()})")
+    else:  # damping: the symmetric part must dissipate
+        eig = np.linalg.eigvalsh(0.5 * (arr + arr.T))
+        if eig.min() < -1e-9 * max(1.0, np.abs(arr).max()):
+            raise ValueError(f"body {body!r}: {what} has a negative eigenvalue in its symmetric part "
+                             f"({eig.tolist()}): it would add energy (use positive coefficients)")
+    return arr
+
+
+def _vector3(value, what, body):
+    arr = np.asarray(value, float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"body {body!r}: {what} must be a finite 3-vector, got {arr.tolist()}")
+    return arr
+
+
+def inertia_box(I6):
+    """MuJoCo's inertia box of a body from its 6x6 spatial inertia: (side lengths, principal
+    axes as the columns of a rotation in the body frame, centre of mass).
+
+    ``box_k = sqrt(6 max(I_j + I_l - I_k, 1e-12) / m)`` with I the principal moments
+    (``mj_inertiaBoxFluidModel``); zero for a massless body.
+    """
+    I6 = np.asarray(I6, float)
+    if I6[0, 0] <= 0:
+        return np.zeros(3), np.eye(3), np.zeros(3)
+    mass, com, J = inertia_parameters(I6)
+    moments, Q = np.linalg.eigh(J)
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] = -Q[:, 0]
+    box = np.sqrt(6.0 * np.maximum(moments.sum() - 2 * moments, 1e-12) / mass)
+    return box, Q, com
+
+
+def build(model: Model, bodies: Mapping[str, BodyHydro] | None = None, density: float = 1025.0,
+          viscosity: float = 0.0, thrusters: Thrusters | None = None, joint_limit=None,
+          inertia_box_model: bool = False, dtype=None) -> Hydro:
+    """Validate and pack the hydrodynamic parameters of ``model``.
+
+    Args:
+      bodies: ``{body name: BodyHydro}``; bodies not named get no hydrodynamics.
+      density: fluid density rho (kg/m^3); viscosity: dynamic viscosity (Pa s, box model only).
+      thrusters: the vehicle's thrusters (none: ``tau`` drives the base directly).
+      joint_limit: symmetric joint-torque limits (scalar or n; default unlimited).
+      inertia_box_model: add MuJoCo's inertia-box fluid forces (``density``, ``viscosity``,
+        current = MuJoCo's ``wind``).
+
+    Raises ``ValueError`` naming the body for an unknown body, a non-symmetric or indefinite added
+    mass, a negative volume, a damping that adds energy, NaN/inf or wrong shapes, and for a
+    non-positive density, negative viscosity, crossed thruster limits or negative joint limits.
+    """
+    bodies = dict(bodies or {})
+    nb = model.n + 1
+    for name in bodies:
+        if name not in model.body_names:
+            raise ValueError(f"body {name!r}: no such body in the model; bodies are {list(model.body_names)}")
+    if not np.isfinite(density) or density <= 0:
+        raise ValueError(f"density must be positive, got {density}")
+    if not np.isfinite(viscosity) or viscosity < 0:
+        raise ValueError(f"viscosity must be non-negative, got {viscosity}")
+    A, vol, cob, Dl, Dq, dc, box, box_rot, box_com = ([] for _ in range(9))
+    I = np.asarray(model.inertia, float)
+    for i, name in enumerate(model.body_names):
+        b = bodies.get(name, BodyHydro())
+        A.append(_matrix6(b.added_mass, "added mass", name, psd=True))
+        if not np.isfinite(b.volume) or b.volume < 0:
+            raise ValueError(f"body {name!r}: volume must be non-negative, got {b.volume}")
+        if model.base == "fixed" and i == 0 and (b.volume or b.added_mass is not None):
+            raise ValueError(f"body {name!r}: the base is fixed; it has no hydrodynamics")
+        vol.append(float(b.volume))
+        cob.append(_vector3(b.cob, "centre of buoyancy", name))
+        Dl.append(_matrix6(b.drag_linear, "linear damping", name, psd=False))
+        Dq.append(_matrix6(b.drag_quadratic, "quadratic damping", name, psd=False))
+        dc.append(_vector3(b.drag_center, "drag centre", name))
+        bx, Q, c = inertia_box(I[i])
+        box.append(bx)
+        box_rot.append(Q)
+        box_com.append(c)
+    total = I + np.asarray(A)
+    if model.base != "fixed":
+        eig = np.linalg.eigvalsh(total[0])
+        if eig.min() <= 0:
+            raise ValueError(f"body {model.body_names[0]!r}: rigid-body plus added mass is not positive "
+                             f"definite (eigenvalues {eig.tolist()})")
+    if thrusters is None:
+        B, lo, hi = np.zeros((6, 0)), np.zeros(0), np.zeros(0)
+    else:
+        B = np.asarray(thrusters.matrix, float)
+        lo, hi = np.asarray(thrusters.lower, float), np.asarray(thrusters.upper, float)
+        if B.ndim != 2 or B.shape[0] != 6 or lo.shape != (B.shape[1],) or hi.shape != (B.shape[1],):
+            raise ValueError(f"thrusters: B must be 6 x k with k lower and upper limits, got {B.shape}, "
+                             f"{lo.shape}, {hi.shape}")
+        if not (np.all(np.isfinite(B)) and np.all(lo <= hi)):
+            bad = np.nonzero(~(lo <= hi))[0].tolist()
+            raise ValueError(f"thrusters: B must be finite and lower <= upper (thrusters {bad})")
+    lim = np.full(model.n, np.inf) if joint_limit is None else np.broadcast_to(
+        np.asarray(joint_limit, float), (model.n,)).copy()
+    if np.any(np.isnan(lim)) or np.any(lim < 0):
+        raise ValueError(f"joint_limit must be non-negative, got {lim.tolist()}")
+    dtype = dtype or model.inertia.dtype
+
+    def arr(x, shape):
+        return jnp.asarray(np.asarray(x, float).reshape(shape), dtype)
+
+    return Hydro(
+        added_mass=arr(A, (nb, 6, 6)), volume=arr(vol, (nb,)), cob=arr(cob, (nb, 3)),
+        drag_linear=arr(Dl, (nb, 6, 6)), drag_quadratic=arr(Dq, (nb, 6, 6)), drag_center=arr(dc, (nb, 3)),
+        box=arr(box, (nb, 3)), box_rot=arr(box_rot, (nb, 3, 3)), box_com=arr(box_com, (nb, 3)),
+        density=arr(density, ()), viscosity=arr(viscosity, ()), thruster_matrix=arr(B, B.shape),
+        thruster_lower=arr(lo, lo.shape), thruster_upper=arr(hi, hi.shape), joint_limit=arr(lim, (model.n,)),
+        inertia_box=bool(inertia_box_model))
+
+
+# -- strip / closed-form added mass and drag of simple shapes -------------------------------------
+def _shift(M6, center):
+    """A 6x6 inertia-like matrix given about ``center`` expressed about the frame origin."""
+    T = np.asarray(lie.adjoint_inv(np.eye(3), np.asarray(center, float)), float)
+    return T.T @ M6 @ T
+
+
+def cylinder(radius, length, axis: int = 2, center=(0.0, 0.0, 0.0), density: float = 1025.0,
+             cd: float = 1.0) -> BodyHydro:
+    """A submerged slender cylinder (an arm link) along body axis ``axis`` centred at ``center``.
+
+    Strip theory (Fossen 2021, sec. 8.4.2; Newman 1977): per unit length the transverse added mass
+    is ``rho pi r^2`` (2-D circle), none along the axis, so ``A_t = rho pi r^2 L`` in the two
+    transverse directions and ``rho pi r^2 L^3 / 12`` about the two transverse axes; volume
+    ``pi r^2 L`` with the centre of buoyancy at ``center``; quadratic cross-flow drag
+    ``1/2 rho cd (2 r) L`` transversally and ``1/2 rho cd (2 r) L^4 / 32`` (integral of
+    ``|x| x^2``) about the transverse axes, acting at ``center``.
+    """
+    r, L = float(radius), float(length)
+    if r <= 0 or L <= 0:
+        raise ValueError(f"cylinder: radius and length must be positive, got {r}, {L}")
+    t = [j for j in range(3) if j != axis]
+    a = density * np.pi * r * r * L
+    A = np.zeros(6)
+    A[t] = a
+    A[[3 + j for j in t]] = a * L * L / 12
+    dq = np.zeros(6)
+    dq[t] = 0.5 * density * cd * 2 * r * L
+    dq[[3 + j for j in t]] = 0.5 * density * cd * 2 * r * L ** 4 / 32
+    return BodyHydro(added_mass=_shift(np.diag(A), center), volume=np.pi * r * r * L, cob=tuple(center),
+                     drag_quadratic=dq, drag_center=tuple(center))
+
+
+# -- kinematics of the bodies ----------------------------------------------------------------------
+def _bodies(model: Model, state: State):
+    """Rotation R_0i of every body in the inertial frame and its body twist V_i: (nb,3,3), (nb,6)."""
+    R_b, p_b = kinematics.link_poses(model, state.q)
+    P = kinematics.link_jacobians_from_poses(model, R_b, p_b)
+    return state.R @ R_b, (P @ state.v[..., None])[..., 0], P
+
+
+def _mv(A, x):
+    return (A @ x[..., None])[..., 0]
+
+
+def _coad_neg(V, h):
+    """``-ad_V^T h`` row-wise (the Kirchhoff term, ``C_A(V) V = -ad_V^T M_A V``)."""
+    v, w = V[..., :3], V[..., 3:]
+    return jnp.concatenate([jnp.cross(w, h[..., :3]), jnp.cross(v, h[..., :3]) + jnp.cross(w, h[..., 3:])], -1)
+
+
+def _at_point(V, d):
+    """The twist V (about the origin) at the point d: (v + w x d, w)."""
+    return jnp.concatenate([V[..., :3] + jnp.cross(V[..., 3:], d), V[..., 3:]], -1)
+
+
+def _wrench_to_origin(F, d):
+    """A wrench (f, t) acting at the point d, about the frame origin: (f, t + d x f)."""
+    return jnp.concatenate([F[..., :3], F[..., 3:] + jnp.cross(d, F[..., :3])], -1)
+
+
+def _current_twists(R0i, current):
+    """Twist of the fluid (uniform current, inertial-frame velocity) in every body frame."""
+    c = jnp.zeros(3, R0i.dtype) if current is None else jnp.asarray(current, R0i.dtype)
+    u = jnp.einsum("iba,b->ia", R0i, c)
+    return jnp.concatenate([u, jnp.zeros_like(u)], -1)
+
+
+# -- forces -------------------------------------------------------------------------------------
+def restoring_wrenches(model: Model, hydro: Hydro, state: State):
+    """Weight at the centre of gravity and buoyancy at the centre of buoyancy of every body,
+    from the rotation matrices alone (no Euler angles; eq. 2.18 plus buoyancy): (nb, 6)."""
+    R0i, _, _ = _bodies(model, state)
+    return _restoring(model, hydro, R0i)
+
+
+def _restoring(model, hydro, R0i):
+    I = model.inertia
+    mass = I[:, 0, 0]
+    mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)  # m c from the m c^ block
+    g_b = jnp.einsum("iba,b->ia", R0i, model.gravity)  # gravity in every body frame
+    fw = mass[:, None] * g_b
+    fb = -(hydro.density * hydro.volume)[:, None] * g_b
+    return jnp.concatenate([fw + fb, jnp.cross(mc, g_b) + jnp.cross(hydro.cob, fb)], -1)
+
+
+def _damping(hydro, Vr):
+    Vd = _at_point(Vr, hydro.drag_center)
+    F = -(_mv(hydro.drag_linear, Vd) + _mv(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
+    return _wrench_to_origin(F, hydro.drag_center)
+
+
+def _inertia_box(hydro, R0i, Vr):
+    """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
+    Q, c, box = hydro.box_rot, hydro.box_com, hydro.box
+    rho, mu = hydro.density, hydro.viscosity
+    lin = jnp.einsum("iba,ib->ia", Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
+    ang = jnp.einsum("iba,ib->ia", Q, Vr[:, 3:])
+    diam = jnp.mean(box, -1, keepdims=True)
+    b0, b1, b2 = box[:, 0], box[:, 1], box[:, 2]
+    area = jnp.stack([b1 * b2, b0 * b2, b0 * b1], -1)
+    arm = jnp.stack([b0 * (b1 ** 4 + b2 ** 4), b1 * (b0 ** 4 + b2 ** 4), b2 * (b0 ** 4 + b1 ** 4)], -1)
+    f = -3.0 * jnp.pi * diam * mu * lin - 0.5 * rho * area * jnp.abs(lin) * lin
+    t = -jnp.pi * diam ** 3 * mu * ang - rho * arm * jnp.abs(ang) * ang / 64.0
+    f_b = _mv(Q, f)
+    return _wrench_to_origin(jnp.concatenate([f_b, _mv(Q, t)], -1), c)
+
+
+def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, current_rate=None):
+    """All hydrodynamic and gravitational wrenches on every body, (nb, 6), for the augmented
+    model of :func:`augmented_model` (body frames, about the origins):
+
+    restoring + damping(V_r) + inertia box(V_r) + the current terms of the added mass
+    ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (zero without current).
+    ``current`` is the inertial-frame fluid velocity (3,), ``current_rate`` its time derivative.
+    """
+    R0i, V, _ = _bodies(model, state)
+    return _wrenches(model, hydro, R0i, V, current, current_rate)
+
+
+def _wrenches(model, hydro, R0i, V, current, current_rate):
+    U = _current_twists(R0i, current)
+    Vr = V - U
+    w = _restoring(model, hydro, R0i) + _damping(hydro, Vr)
+    if hydro.inertia_box:
+        w = w + _inertia_box(hydro, R0i, Vr)
+    if current is not None:
+        A = hydro.added_mass
+        # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
+        Udot_lin = -jnp.cross(V[:, 3:], U[:, :3])
+        if current_rate is not None:
+            Udot_lin = Udot_lin + jnp.einsum("iba,b->ia", R0i, jnp.asarray(current_rate, R0i.dtype))
+        Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
+        w = w + _mv(A, Udot) - _coad_neg(Vr, _mv(A, Vr)) + _coad_neg(V, _mv(A, V))
+    return w
+
+
+def generalized_forces(model: Model, state: State, wrenches):
+    """``sum_i P_i^T w_i``: per-body wrenches (nb, 6) as generalised forces (m+n,)."""
+    _, _, P = _bodies(model, state)
+    return jnp.einsum("iaj,ia->j", P, wrenches)
+
+
+# -- the augmented model and the dynamics ---------------------------------------------------------
+def augmented_model(model: Model, hydro: Hydro) -> Model:
+    """The model with ``I_i + A_i`` as body inertias and no gravity (section 2.4.3)."""
+    return dataclasses.replace(model, inertia=model.inertia + hydro.added_mass,
+                               gravity=jnp.zeros_like(model.gravity))
+
+
+def mass_matrix(model: Model, hydro: Hydro, q):
+    """``M = M_RB + M_A = sum_i P_i^T (I_i + A_i) P_i`` (eq. 2.13, section 2.4.3)."""
+    return dynamics.mass_matrix(augmented_model(model, hydro), q)
+
+
+def coriolis_matrix(model: Model, hydro: Hydro, q, v, form: str = "lagrange"):
+    """``C = C_RB + C_A`` (eq. 2.57) without current, in either of :func:`jaxvm.coriolis_matrix`'s
+    forms (for ``form="skew"``, ``Mdot - 2 C`` stays skew-symmetric with the added mass in M)."""
+    return dynamics.coriolis_matrix(augmented_model(model, hydro), q, v, form)
+
+
+def kinetic_energy(model: Model, hydro: Hydro, state: State):
+    """``1/2 v^T (M_RB + M_A) v``: the energy of the bodies and of the fluid they set moving."""
+    return 0.5 * state.v @ mass_matrix(model, hydro, state.q) @ state.v
+
+
+def potential_energy(model: Model, hydro: Hydro, state: State):
+    """Potential of weight and buoyancy: ``-g . sum_i (m_i x_cg,i - rho V_i x_cb,i)``."""
+    R, p = kinematics.world_link_poses(model, state)
+    I = model.inertia
+    mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)
+    first = I[:, 0, 0][:, None] * p + _mv(R, mc)
+    disp = hydro.density * hydro.volume
+    first = first - disp[:, None] * p - _mv(R, disp[:, None] * hydro.cob)
+    return -jnp.sum(first @ model.gravity)
+
+
+def thruster_wrench(B, u, lower=None, upper=None):
+    """Vehicle wrench ``B sat(u)`` (eq. 2.44) with each thruster clipped to [lower, upper]."""
+    u = jnp.asarray(u)
+    if lower is not None or upper is not None:
+        u = jnp.clip(u, lower, upper)
+    return _mv(jnp.asarray(B, u.dtype), u)
+
+
+def actuation(model: Model, hydro: Hydro, u, tau_q=None):
+    """Generalised forces ``[H^T B sat(u) ; sat(tau_q)]`` (eq. 2.55) from thruster commands u (k,)
+    and joint torques tau_q (n,), both saturated at the limits of :func:`build`."""
+    H = jnp.asarray(model.H, hydro.thruster_matrix.dtype)
+    tau_b = H.T @ thruster_wrench(hydro.thruster_matrix, u, hydro.thruster_lower, hydro.thruster_upper)
+    if tau_q is None:
+        tau_q = jnp.zeros(model.n, tau_b.dtype)
+    tau_q = jnp.clip(jnp.asarray(tau_q, tau_b.dtype), -hydro.joint_limit, hydro.joint_limit)
+    return jnp.concatenate([tau_b, tau_q], -1)
+
+
+def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None, current_rate=None,
+                     f_ext=None):
+    """Accelerations vdot of eq. (2.58) with added mass, damping, restoring forces, current.
+
+    ``tau`` (m+n,) are generalised forces (see :func:`actuation` for thrusters and joint limits),
+    ``current`` the inertial-frame current (3,) or ``None``, ``current_rate`` its derivative
+    (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches.
+    """
+    R0i, V, _ = _bodies(model, state)
+    w = _wrenches(model, hydro, R0i, V, current, current_rate)
+    if f_ext is not None:
+        w = w + f_ext
+    return dynamics.forward_dynamics(augmented_model(model, hydro), state, tau, w)
+
+
+def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=None, current_rate=None):
+    """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`)."""
+    R0i, V, _ = _bodies(model, state)
+    w = _wrenches(model, hydro, R0i, V, current, current_rate)
+    return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, w, with_gravity=False)
+
+
+def _bound(hydro, current, current_rate):
+    def dyn(model, state, tau, f_ext):
+        return forward_dynamics(model, hydro, state, tau, current, current_rate, f_ext)
+    return dyn
+
+
+def step(model: Model, hydro: Hydro, state: State, tau, dt, integrator: str = "rkmk4", current=None,
+         current_rate=None, f_ext=None) -> State:
+    """One step of :func:`jaxvm.step` on the hydrodynamic dynamics (tau and current held
+    constant over the step)."""
+    return integrate.step(model, state, tau, dt, integrator, f_ext, _bound(hydro, current, current_rate))
+
+
+def rollout(model: Model, hydro: Hydro, state: State, taus, dt, integrator: str = "rkmk4", current=None,
+            current_rate=None, f_ext=None):
+    """:func:`jaxvm.rollout` on the hydrodynamic dynamics.
+
+    ``current`` (and ``current_rate``) is either one inertial-frame velocity (3,) or one per step
+    (T, 3) for a time-varying current (held constant within each step). Returns the final state
+    and the trajectory of the states after each step.
+    """
+    T = taus.shape[0]
+
+    def per_step(x):
+        if x is None:
+            return None
+        x = jnp.asarray(x, state.v.dtype)
+        return jnp.broadcast_to(x, (T, 3))
+
+    xs = (taus, per_step(current), per_step(current_rate))
+
+    def body(s, x):
+        tau, c, cr = x
+        s2 = step(model, hydro, s, tau, dt, integrator, c, cr, f_ext)
+        return s2, s2
+
+    return jax.lax.scan(body, state, xs)
