@@ -1,0 +1,195 @@
+"""PPO (training/ppo.py) on a 1-D point-mass reach task, against the LQR optimum of the same task.
+
+The task is linear-quadratic, so the discrete-time LQR (scipy's Riccati solver) gives an
+independent near-optimal reference return: PPO has to close most of the gap between its initial
+policy and that reference in a few iterations. Also: checkpoint round trip (identical actions),
+resume (bit-identical continuation), GAE against a direct sum, running statistics against numpy.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from envs.core import EnvState, FunctionalEnv, sanitize_action, tree_all_finite
+from training import ppo
+
+DT, GAIN, Q_E, Q_V, R_U = 0.1, 2.0, 1.0, 0.1, 0.01
+
+
+class PointMass(FunctionalEnv):
+    """Reach a random target on a line: x'' = GAIN u, reward -(e^2 + 0.1 v^2 + 0.01 u^2), 50 steps."""
+
+    observation_size = 2
+    action_size = 1
+    max_episode_steps = 50
+    dt = DT
+
+    def default_params(self):
+        return {"gain": jnp.asarray(GAIN, jnp.float32)}
+
+    def reset(self, key, params=None):
+        params = self.default_params() if params is None else params
+        k1, k2, k3 = jax.random.split(key, 3)
+        x, target = jax.random.uniform(k1, (2,), jnp.float32, -1.0, 1.0)
+        sim = {"x": x, "v": jnp.zeros((), jnp.float32), "target": target}
+        return EnvState(sim, self._obs(sim), jnp.zeros((), jnp.float32), jnp.asarray(False), jnp.asarray(False),
+                        jnp.zeros((), jnp.int32), k3, params, {"bad_action": jnp.asarray(False)})
+
+    def _obs(self, sim):
+        return jnp.stack([sim["x"] - sim["target"], sim["v"]]).astype(jnp.float32)
+
+    def step(self, state, action):
+        u, bad = sanitize_action(action, 1)
+        sim = dict(state.sim)
+        sim["v"] = sim["v"] + DT * state.params["gain"] * u[0]
+        sim["x"] = sim["x"] + DT * sim["v"]
+        e = sim["x"] - sim["target"]
+        reward = -(Q_E * e**2 + Q_V * sim["v"] ** 2 + R_U * u[0] ** 2)
+        steps = state.steps + 1
+        return EnvState(sim, self._obs(sim), reward.astype(jnp.float32), ~tree_all_finite(sim),
+                        steps >= self.max_episode_steps, steps, state.key, state.params, {"bad_action": bad})
+
+
+ENV = PointMass()
+CONFIG = ppo.PPOConfig(env="PointMass", total_steps=20 * 32 * 32, num_envs=32, num_steps=32, num_minibatches=4,
+                       update_epochs=4, learning_rate=3e-3, hidden=(32, 32), gamma=0.97, seed=0,
+                       iterations_per_call=10)
+
+
+@functools.lru_cache
+def chunk(n, config=CONFIG):
+    return jax.jit(ppo.make_chunk(config, ENV, n))
+
+
+@functools.lru_cache
+def initial():
+    return ppo.init_runner(CONFIG, ENV)
+
+
+@functools.lru_cache
+def trained():
+    """20 iterations (2 jitted calls of 10), shared by the tests below."""
+    return ppo.train(CONFIG, ENV, progress=False, runner=initial(), chunk_fn=chunk, log=lambda *_: None)
+
+
+def lqr_policy():
+    """Infinite-horizon discounted LQR gain for the same dynamics and cost, saturated to |u| <= 1."""
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([[DT * DT * GAIN], [DT * GAIN]])
+    # reward is charged on the next state: cost (A z + B u)^T Q (A z + B u) + R u^2
+    Q = np.diag([Q_E, Q_V])
+    g = CONFIG.gamma
+    P = scipy.linalg.solve_discrete_are(np.sqrt(g) * A, np.sqrt(g) * B, Q, np.array([[R_U]]))
+    # cost-to-go with the next-state cost: V(z) = z^T P z - z^T Q z, so Ptilde = P - Q on the next state
+    S = Q + g * (P - Q)
+    K = np.linalg.solve(R_U + B.T @ S @ B, B.T @ S @ A)
+    K = jnp.asarray(K, jnp.float32)
+    return lambda obs: jnp.clip(-(K @ obs), -1.0, 1.0)
+
+
+EVAL_KEY = jax.random.PRNGKey(123)
+evaluate_ppo = ppo.make_evaluator(CONFIG, ENV, num_episodes=64)
+
+
+def eval_return(policy):
+    return float(jax.jit(lambda k: ppo.evaluate(ENV, policy, k, num_episodes=64))(EVAL_KEY))
+
+
+def test_ppo_improves_towards_lqr():
+    runner0 = initial()
+    before = float(evaluate_ppo(runner0.params, runner0.obs_stats, EVAL_KEY))
+    runner, history = trained()
+    after = float(evaluate_ppo(runner.params, runner.obs_stats, EVAL_KEY))
+    best = eval_return(lqr_policy())
+    closed = (after - before) / (best - before)
+    print(f"eval return: init {before:.3f}, PPO(20 it) {after:.3f}, LQR {best:.3f}; "
+          f"gap closed {closed:.2%}")
+    assert int(runner.iteration) == 20 and len(history) == 20
+    assert best >= after - 0.05 * abs(best)  # LQR is (near) optimal: PPO must not beat it by much
+    assert closed > 0.8
+    ended = [h["episode_return"] for h in history if h["episodes"] > 0]  # all envs end every 50 steps
+    assert len(ended) >= 10 and ended[-1] > ended[0]
+    assert all(np.isfinite(h["value_loss"]) and np.isfinite(h["approx_kl"]) for h in history)
+
+
+def test_gae_matches_direct_sum():
+    """GAE(lambda) of ppo.gae against the explicit double sum, with a termination and a truncation."""
+    rng = np.random.default_rng(0)
+    T, E = 7, 3
+    r, v, fv = rng.normal(size=(3, T, E)).astype(np.float32)
+    last = rng.normal(size=E).astype(np.float32)
+    term = np.zeros((T, E), bool)
+    trunc = np.zeros((T, E), bool)
+    term[2, 0] = True
+    trunc[4, 1] = True
+    done = term | trunc
+    tr = ppo.Transition(None, None, None, jnp.asarray(v), jnp.asarray(r), jnp.asarray(done), jnp.asarray(term),
+                        jnp.asarray(fv), None, None)
+    g, lam = 0.9, 0.8
+    adv, ret = ppo.gae(tr, jnp.asarray(last), g, lam)
+    ref = np.zeros((T, E))
+    for e in range(E):
+        for t in range(T):
+            total, coef = 0.0, 1.0
+            for k in range(t, T):
+                nxt = (0.0 if term[k, e] else fv[k, e]) if done[k, e] else (v[k + 1, e] if k + 1 < T else last[e])
+                total += coef * (r[k, e] + g * nxt - v[k, e])
+                if done[k, e]:
+                    break
+                coef *= g * lam
+            ref[t, e] = total
+    np.testing.assert_allclose(np.asarray(adv), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ret), ref + v, rtol=1e-5, atol=1e-5)
+
+
+def test_running_stats_match_numpy():
+    rng = np.random.default_rng(1)
+    batches = [rng.normal(3.0, 2.0, size=(n, 4)).astype(np.float32) for n in (5, 17, 64)]
+    stats = ppo.init_stats(4)
+    for b in batches:
+        stats = ppo.update_stats(stats, jnp.asarray(b))
+    full = np.concatenate(batches)
+    np.testing.assert_allclose(np.asarray(stats.mean), full.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(stats.var), full.var(0), rtol=1e-4)
+    assert float(stats.count) == len(full)
+
+
+def test_checkpoint_round_trip_and_resume(tmp_path):
+    """load_policy gives identical actions; 10 + resume 10 iterations equal 20 straight, bit for bit."""
+    runner20, _ = trained()
+    with pytest.raises(ValueError, match="num_minibatches"):
+        ppo.PPOConfig(num_steps=30, num_minibatches=4)
+    runner10, _ = chunk(10)(initial())
+    ppo.save_checkpoint(tmp_path / "checkpoints", runner10, CONFIG, ENV)
+    assert ppo.latest_step(tmp_path / "checkpoints") == 10
+    messages = []
+    resumed, hist = ppo.train(CONFIG, ENV, out=tmp_path, resume=True, progress=False, runner=initial(),
+                              chunk_fn=chunk, log=messages.append)
+    assert "resumed" in messages[0] and int(resumed.iteration) == 20 and len(hist) == 10
+    for a, b in zip(jax.tree_util.tree_leaves(resumed.params), jax.tree_util.tree_leaves(runner20.params),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.asarray(resumed.env_state.obs), np.asarray(runner20.env_state.obs))
+    # the final checkpoint of the resumed run (iteration 20) -> load_policy -> identical actions
+    policy = ppo.load_policy(tmp_path)
+    direct = ppo.make_policy(CONFIG, 1, runner20.params, runner20.obs_stats)
+    obs = jax.random.normal(jax.random.PRNGKey(5), (256, 2)) * 2.0
+    np.testing.assert_array_equal(np.asarray(policy(obs)), np.asarray(direct(obs)))
+    assert policy(obs[0]).shape == (1,)
+    assert np.all(np.abs(np.asarray(policy(obs))) <= 1.0)
+    with open(tmp_path / "log.csv") as f:
+        assert len(f.readlines()) == 11  # header + 10 resumed iterations
+
+
+def test_nan_observations_do_not_crash():
+    """A non-finite observation (an env that blew up) yields a finite action and value."""
+    runner, _ = trained()
+    policy = ppo.make_policy(CONFIG, 1, runner.params, runner.obs_stats)
+    a = policy(jnp.array([jnp.nan, jnp.inf], jnp.float32))
+    assert np.all(np.isfinite(np.asarray(a)))
