@@ -10,7 +10,7 @@ motion two ways and evaluates it exactly:
   through the ship's motion RAOs (amplitude and phase per frequency and heading, interpolated
   bilinearly on real and imaginary parts) and superposed (Fossen 2021, ch. 10):
   ``eta_k(t) = sum_i a_i |H_k(w_i, beta_i)| cos(w_i t + arg H_k(w_i, beta_i) + eps_i)``,
-  ``a_i = sqrt(2 S(w_i) D(beta_i) dw dbeta)``.
+  ``a_i = sqrt(2 S(w_i) D(beta_i) dw dbeta)`` (the bin's variance integrated, see :func:`wave_components`).
 
 Both return a :class:`ShipMotion` pytree (``eta_k(t) = offset_k + sum_i A_ki sin(w_ki t + phi_ki)``)
 and :func:`base_motion` turns it into the pose, the BODY twist ``V = (v, w)`` (linear first) and
@@ -143,7 +143,8 @@ def wave_components(Hs, Tp, key, heading=0.0, spectrum_kind="jonswap", gamma=3.3
     """Split a sea state into ``n_components`` frequencies (x ``n_directions`` with spreading).
 
     Frequencies: one per equal bin of ``w_range`` (rad/s), drawn uniformly inside its bin (so the
-    record does not repeat every ``2 pi / dw``); amplitudes ``sqrt(2 S(w_i) dw D_j)``; phases uniform
+    record does not repeat every ``2 pi / dw``); amplitudes ``sqrt(2 D_j int_bin S dw)`` (the bin's
+    variance, Simpson's rule), so ``sum a^2 / 2`` is the band's m0; phases uniform
     on [0, 2 pi); all from ``key``. ``spreading``: ``None`` (long-crested, all at ``heading``) or
     the cos-2s exponent ``s``; directions then cover ``heading + [-pi, pi)`` with weights
     ``D(beta_j) dbeta`` normalised to sum 1 (variance preserved).
@@ -158,8 +159,11 @@ def wave_components(Hs, Tp, key, heading=0.0, spectrum_kind="jonswap", gamma=3.3
         raise ValueError(f"n_components and n_directions must be >= 1, got {n_components}, {n_directions}")
     k_w, k_phase = jax.random.split(key)
     dw = (w_hi - w_lo) / n_components
-    w = w_lo + dw * (jnp.arange(n_components) + jax.random.uniform(k_w, (n_components,)))
-    var_w = spectrum(w, Hs, Tp, spectrum_kind, gamma) * dw  # (nw,)
+    lo = w_lo + dw * jnp.arange(n_components)
+    w = lo + dw * jax.random.uniform(k_w, (n_components,))
+    # each component carries its bin's variance int S dw (Simpson on the bin)
+    S = lambda x: spectrum(x, Hs, Tp, spectrum_kind, gamma)
+    var_w = (S(lo) + 4.0 * S(lo + 0.5 * dw) + S(lo + dw)) * dw / 6.0  # (nw,)
     heading = jnp.asarray(heading, dtype=w.dtype)
     if spreading is None:
         beta, weight = heading[None], jnp.ones(1, w.dtype)
@@ -304,8 +308,8 @@ def save_rao(path, rao: RAOTable, **extra):
             for k in range(6):
                 for a in range(f.size):
                     for b in range(h.size):
-                        writer.writerow([DOF_NAMES[k], repr(f[a]), repr(h[b]), repr(amp[k, a, b]),
-                                         repr(ph[k, a, b])])
+                        writer.writerow([DOF_NAMES[k]] + [repr(float(x)) for x in (f[a], h[b], amp[k, a, b],
+                                                                                   ph[k, a, b])])
     else:
         raise ValueError(f"RAO file must end in .npz or .csv, got {path!r}")
 
@@ -442,7 +446,8 @@ def sea_state_motion(rao: RAOTable, Hs, Tp, heading, key, spectrum="jonswap", ga
     if w_range is None:
         if not _is_concrete(rao.frequency):
             raise ValueError("sea_state_motion: pass w_range when the RAO table is traced")
-        w_range = (float(rao.frequency[0]), float(rao.frequency[-1]))
+        f = np.asarray(rao.frequency)
+        w_range = (float(f[0]), float(f[-1]))
     waves = wave_components(Hs, Tp, key, heading, spectrum, gamma, n_components, spreading, n_directions, w_range)
     return motion_from_waves(rao, waves)
 
