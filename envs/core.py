@@ -55,15 +55,18 @@ class FunctionalEnv:
         return self.default_params() if params is None else params
 
     def reset(self, key, params=None) -> EnvState:
+        """A new episode; ``params=None`` draws them with ``sample_params`` from part of ``key``."""
         raise NotImplementedError
 
     def step(self, state: EnvState, action) -> EnvState:
         raise NotImplementedError
 
 
-def sanitize_action(action, size: int):
-    """Clip to [-1, 1] and replace non-finite entries by 0; returns (action, bad_action flag)."""
-    action = jnp.asarray(action, jnp.float32).reshape(size)
+def sanitize_action(action, size: int, dtype=jnp.float32):
+    """Clip to [-1, 1] and replace non-finite entries by 0; returns (action, bad_action flag).
+
+    The flag is set for any non-finite entry or any entry outside [-1, 1]."""
+    action = jnp.asarray(action, dtype).reshape(size)
     finite = jnp.isfinite(action)
     bad = ~jnp.all(finite) | jnp.any(jnp.abs(jnp.where(finite, action, 0.0)) > 1.0)
     return jnp.clip(jnp.where(finite, action, 0.0), -1.0, 1.0), bad

@@ -1,0 +1,226 @@
+"""SpaceArm: a free-floating spacecraft-manipulator reaches and holds an inertial target point
+while disturbing its base attitude as little as possible (thesis section 2.5, chapter 6).
+
+Dynamics: the full SE(3) model of ``jaxvm.presets.sc_3dof()`` (default) or ``satellite_iiwa7()``
+with zero base wrench (free-floating: the spatial momentum, zero at reset, is conserved, eq. 2.79),
+integrated with RKMK4 in ``substeps`` substeps per control step. ``dem=True`` integrates the
+Dynamically Equivalent Manipulator instead (``jaxvm.dem``: an SO(3)-based fixed manipulator at the
+system centre of mass, eqs. 2.82, 6.36-6.42), which gives the same joint and attitude motion for
+zero linear momentum; the observation is then computed from the equivalent full state
+(``jaxvm.dem.from_dem_state``), so both variants have the same observation and reward.
+
+Action: joint torques ``tau_q = params["torque_limit"] * a``, ``a`` in [-1, 1]^n (non-finite
+entries are replaced by 0 and out-of-range ones clipped, both flagged in ``info["bad_action"]``).
+
+Observation (float32 by default: the env's ``dtype``; size ``21 + 3 n`` for n revolute joints):
+``[rot6d(R) (6), V_b (6), sin q (n), cos q (n), qdot (n), R^T (target - p) (3),
+R^T (p_ee - target) (3), log(R0^T R) (3)]`` with (R, p) the base pose, V_b its body twist
+(v, w), p_ee the end-effector position and R0 the base attitude at reset.
+
+Reward per step (the sum of these terms, each reported in ``info["reward_<name>"]``):
+``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m);
+``hold = w_hold * [d < hold_radius]``;
+``attitude = -w_attitude * |log(R0^T R)|^2`` (rad^2);
+``effort = -w_effort * mean(a^2)``.
+Termination: a non-finite state (``info["nonfinite"]``), or task failure (``info["failure"]``):
+base attitude change above ``max_attitude_error`` rad or a joint rate above ``max_joint_speed``
+rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
+``attitude_error`` (rad).
+
+Parameters (``default_params()``, a dict; ``sample_params(key, params)`` draws each one around the
+given nominal values with the half-widths in ``env.randomization``, same keys, and a Gymnasium
+``reset(options=...)`` may set any of them):
+``q0`` (n,) initial joint angles (rad, +-0.3 by default); ``qdot0`` (n,) initial joint rates
+(rad/s, +-0.05); ``base_rotvec`` (3,) initial base attitude as a rotation vector (rad, +-0.2);
+``target`` (3,) target point in the inertial frame (m): drawn as the end-effector position at
+joint angles ``q0_nominal + U(+-target_q)`` (``target_q`` = 0.8 rad) with the base at its initial
+attitude and the system centre of mass at the origin, where it stays (zero momentum);
+``torque_limit`` (n,) N m (relative +-0.2); and, for the full dynamics only (the DEM is built from
+the nominal masses), ``base_inertia_scale`` () scaling the spacecraft body's mass and inertia
+(relative +-0.2).
+
+Rendering (for the Gymnasium face): ``env.mjcf_model()`` is the MJCF of ``env.model`` (a free
+joint at the root) and ``env.render_qpos(state)`` the matching ``MjData.qpos`` of one (unbatched)
+state; ``env.physics_state(state)`` is the full jaxvm.State (jit/vmap-able) and
+``env.markers(state)`` the target position.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxvm
+from envs import tasks_common as tc
+from envs.core import EnvState, FunctionalEnv, sanitize_action
+from jaxvm import dem as dem_lib
+from jaxvm import lie, mjcf, presets, space
+
+ARMS = {"sc_3dof": presets.sc_3dof, "iiwa7": presets.satellite_iiwa7}
+_NOMINAL_Q0 = {"sc_3dof": (0.0, 0.6, 1.2), "iiwa7": (0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0)}
+# Joint torque limits (N m) giving about 2-5 rad/s^2 per joint alone at the nominal q0 (the
+# diagonal of the reduced mass matrix M_r, eq. 2.85; the iiwa's wrist links are very light).
+_TORQUE_LIMIT = {"sc_3dof": (5.0, 5.0, 5.0), "iiwa7": (5.0, 5.0, 1.0, 1.0, 0.05, 0.05, 0.005)}
+
+
+class SpaceArmEnv(FunctionalEnv):
+    """Free-floating reach-and-hold (see the module docstring for observation, reward, params)."""
+
+    def __init__(self, arm: str = "sc_3dof", model: jaxvm.Model | None = None, dem: bool = False,
+                 end_effector: str = "end_effector", dt: float = 0.05, substeps: int = 5,
+                 max_episode_steps: int = 200, integrator: str = "rkmk4", dtype=jnp.float32,
+                 q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 1.0,
+                 w_hold: float = 1.0, w_attitude: float = 10.0, w_effort: float = 0.01,
+                 max_attitude_error: float = 0.5, max_joint_speed: float = 10.0, randomization=None):
+        if model is None:
+            if arm not in ARMS:
+                raise ValueError(f"arm must be one of {sorted(ARMS)}, got {arm!r}")
+            model = ARMS[arm](dtype)
+            q0 = _NOMINAL_Q0[arm] if q0 is None else q0
+            torque_limit = _TORQUE_LIMIT[arm] if torque_limit is None else torque_limit
+        model = model.astype(dtype)
+        if model.base != "SE3":
+            raise ValueError(f"SpaceArm needs a free-floating SE3 base, got base {model.base!r}")
+        if np.any(np.asarray(model.gravity) != 0):
+            raise ValueError(f"SpaceArm needs zero gravity, got gravity {np.asarray(model.gravity).tolist()}")
+        if end_effector not in model.site_names and end_effector not in model.body_names:
+            raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
+        if not model.is_revolute.all():
+            raise ValueError("SpaceArm needs revolute joints (the observation uses sin/cos of q)")
+        if substeps < 1 or dt <= 0 or max_episode_steps < 1:
+            raise ValueError(f"need dt > 0, substeps >= 1, max_episode_steps >= 1; got {dt}, {substeps}, "
+                             f"{max_episode_steps}")
+        self.model, self.dem, self.end_effector, self.dtype = model, bool(dem), end_effector, dtype
+        self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
+        self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
+        n = model.n
+        self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
+        if self.q0.shape != (n,):
+            raise ValueError(f"q0 must have {n} entries, got shape {self.q0.shape}")
+        self.torque_limit = np.broadcast_to(np.asarray(5.0 if torque_limit is None else torque_limit, float), (n,))
+        if np.any(self.torque_limit <= 0) or not np.all(np.isfinite(self.torque_limit)):
+            raise ValueError(f"torque_limit must be positive and finite, got {self.torque_limit.tolist()}")
+        self.hold_radius, self.w_distance, self.w_hold = hold_radius, w_distance, w_hold
+        self.w_attitude, self.w_effort = w_attitude, w_effort
+        self.max_attitude_error, self.max_joint_speed = max_attitude_error, max_joint_speed
+        self.randomization = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target_q=0.8, torque_limit=0.2)
+        if not self.dem:
+            self.randomization["base_inertia_scale"] = 0.2
+        if randomization is not None:
+            unknown = set(randomization) - set(self.randomization)
+            if unknown:
+                raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(self.randomization)}")
+            self.randomization.update(randomization)
+        self.action_size = n
+        self.observation_size = 21 + 3 * n
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _model(self, params):
+        if "base_inertia_scale" not in params:
+            return self.model
+        return dataclasses.replace(self.model, inertia=self.model.inertia.at[0].multiply(params["base_inertia_scale"]))
+
+    def _target_at(self, params, q):
+        """End-effector position at joint angles q, base at its initial attitude, CoM at 0."""
+        model = self._model(params)
+        R0 = lie.so3_exp(params["base_rotvec"])
+        s = jaxvm.State(R=R0, p=jnp.zeros(3, self.dtype), q=q, v=jnp.zeros(model.nv, self.dtype))
+        com, _ = space.system_com(model, s)
+        return jaxvm.end_effector_pose(model, s, self.end_effector)[1] - com
+
+    def default_params(self):
+        n, d = self.model.n, self.dtype
+        params = dict(q0=jnp.asarray(self.q0, d), qdot0=jnp.zeros(n, d), base_rotvec=jnp.zeros(3, d),
+                      torque_limit=jnp.asarray(self.torque_limit, d))
+        if not self.dem:
+            params["base_inertia_scale"] = jnp.ones((), d)
+        offset = 0.5 * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+        params["target"] = self._target_at(params, jnp.asarray(self.q0 + offset, d))
+        return params
+
+    def sample_params(self, key, params=None):
+        params = self.default_params() if params is None else dict(params)
+        r, d, n = self.randomization, self.dtype, self.model.n
+        k = jax.random.split(key, 6)
+        out = dict(q0=params["q0"] + tc.uniform(k[0], r["q0"], (n,), d),
+                   qdot0=params["qdot0"] + tc.uniform(k[1], r["qdot0"], (n,), d),
+                   base_rotvec=params["base_rotvec"] + tc.uniform(k[2], r["base_rotvec"], (3,), d),
+                   torque_limit=tc.scale_draw(k[3], params["torque_limit"], r["torque_limit"], d))
+        if "base_inertia_scale" in params:
+            out["base_inertia_scale"] = tc.scale_draw(k[4], params["base_inertia_scale"], r["base_inertia_scale"], d)
+        out["target"] = self._target_at(out, params["q0"] + tc.uniform(k[5], r["target_q"], (n,), d))
+        return out
+
+    # -- physics ---------------------------------------------------------------------------------
+    def physics_state(self, state: EnvState) -> jaxvm.State:
+        """The full free-floating jaxvm.State of an (unbatched) env state (also in DEM mode)."""
+        s = state.sim["physics"]
+        return dem_lib.from_dem_state(self.model, s) if self.dem else s
+
+    def _full_state(self, sim):
+        return dem_lib.from_dem_state(self.model, sim["physics"]) if self.dem else sim["physics"]
+
+    def _physics_step(self, params, s, tau_q):
+        h = self.dt / self.substeps
+        if self.dem:
+            model, tau = self.dem_model, jnp.concatenate([jnp.zeros(3, self.dtype), tau_q])
+        else:
+            model, tau = self._model(params), jnp.concatenate([jnp.zeros(6, self.dtype), tau_q])
+        return tc.substeps(lambda x: jaxvm.step(model, x, tau, h, self.integrator), s, self.substeps)
+
+    def _evaluate(self, sim, params, action):
+        full = self._full_state(sim)
+        model = self._model(params)
+        R, p = full.R, full.p
+        p_ee = jaxvm.end_effector_pose(model, full, self.end_effector)[1]
+        err = p_ee - params["target"]
+        dist = jnp.sqrt(jnp.sum(err**2))
+        att = tc.attitude_error(sim["R0"], R)
+        att2 = jnp.sum(att**2)
+        q, qdot = full.q, full.v[6:]
+        obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
+                               R.T @ (params["target"] - p), R.T @ err, att])
+        terms = dict(distance=-self.w_distance * dist,
+                     hold=self.w_hold * (dist < self.hold_radius).astype(self.dtype),
+                     attitude=-self.w_attitude * att2,
+                     effort=-self.w_effort * jnp.mean(action**2))
+        failure = (att2 > self.max_attitude_error**2) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
+        metrics = dict(distance=dist, attitude_error=jnp.sqrt(att2))
+        return obs, terms, metrics, failure
+
+    # -- the functional interface ----------------------------------------------------------------
+    def reset(self, key, params=None) -> EnvState:
+        key, k_params = jax.random.split(key)
+        params = self.sample_params(k_params) if params is None else params
+        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), params)
+        model = self._model(params)
+        R0 = lie.so3_exp(params["base_rotvec"])
+        s0 = jaxvm.State(R=R0, p=jnp.zeros(3, self.dtype), q=params["q0"], v=jnp.zeros(model.nv, self.dtype))
+        com, _ = space.system_com(model, s0)  # place the system centre of mass at the origin
+        full = space.free_floating_state(model, R0, -com, params["q0"], params["qdot0"])
+        sim = dict(physics=dem_lib.to_dem_state(model, full) if self.dem else full, R0=R0)
+        obs, terms, metrics, _ = self._evaluate(sim, params, jnp.zeros(self.action_size, self.dtype))
+        return tc.initial_state(sim, obs, terms, metrics, key, params)
+
+    def step(self, state: EnvState, action) -> EnvState:
+        a, bad = sanitize_action(action, self.action_size, self.dtype)
+        params = state.params
+        physics = self._physics_step(params, state.sim["physics"], params["torque_limit"] * a)
+        sim = dict(state.sim, physics=physics)
+        return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, a), bad, self.max_episode_steps)
+
+    # -- rendering -------------------------------------------------------------------------------
+    def mjcf_model(self) -> str:
+        """MJCF of the full model (free joint at the root), for MuJoCo's renderer."""
+        return jaxvm.to_mjcf(self.model)
+
+    def render_qpos(self, state: EnvState) -> np.ndarray:
+        """``MjData.qpos`` of :meth:`mjcf_model` for one unbatched state (host side)."""
+        return mjcf.to_mujoco_state(self.model, self.physics_state(state))[0]
+
+    def markers(self, state: EnvState) -> dict:
+        """Points to draw: the target (inertial frame)."""
+        return {"target": np.asarray(state.params["target"])}

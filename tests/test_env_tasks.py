@@ -1,0 +1,265 @@
+"""The functional tasks (envs.space_arm, envs.ship_arm, envs.auv_arm): interface contract (shapes,
+dtypes, determinism, jit(vmap) vs a loop, bad actions, non-finite states, domain randomisation),
+reward terms recomputed independently (MuJoCo C kinematics, scipy rotations), and physics checks
+(free-floating momentum through MuJoCo's subtree momenta, DEM vs full dynamics, jax.grad vs
+finite differences)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from envs.core import EnvState
+from envs.space_arm import SpaceArmEnv
+
+# Small, fast configurations for the interface tests (float32, the default dtype).
+ENVS = {
+    "space": lambda: SpaceArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
+}
+
+
+@functools.cache
+def make(name):
+    env = ENVS[name]()
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+@functools.cache
+def batched_step(name):
+    return jax.jit(jax.vmap(make(name)[0].step))
+
+
+def tree_index(tree, i):
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
+def rollout(env, state, actions):
+    """lax.scan of env.step over actions (T, A): final state and the stacked states."""
+    def body(s, a):
+        s = env.step(s, a)
+        return s, s
+    return jax.lax.scan(body, state, actions)
+
+
+def assert_trees_equal(a, b, rtol=0.0, atol=0.0):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(la, lb, strict=True):
+        if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+# -- the interface contract, for every task ------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_shapes_dtypes_and_info_keys(name):
+    env, reset, step = make(name)
+    s0 = reset(jax.random.PRNGKey(0))
+    s1 = step(s0, jnp.zeros(env.action_size))
+    for s in (s0, s1):
+        assert isinstance(s, EnvState)
+        assert s.obs.shape == (env.observation_size,) and s.obs.dtype == jnp.float32
+        assert s.reward.shape == () and s.reward.dtype == jnp.float32
+        assert s.terminated.dtype == jnp.bool_ and s.truncated.dtype == jnp.bool_
+        assert s.steps.dtype == jnp.int32
+        assert bool(jnp.all(jnp.isfinite(s.obs)))
+    assert float(s0.reward) == 0.0 and int(s0.steps) == 0 and int(s1.steps) == 1
+    assert sorted(s0.info) == sorted(s1.info)  # Gymnasium needs the same keys after reset and step
+    for k in s0.info:
+        assert s0.info[k].shape == s1.info[k].shape == () and s0.info[k].dtype == s1.info[k].dtype, k
+    assert {"nonfinite", "bad_action", "failure"} <= set(s0.info)
+    # the reward is the sum of its reported terms
+    terms = [v for k, v in s1.info.items() if k.startswith("reward_")]
+    np.testing.assert_allclose(float(s1.reward), float(sum(terms)), rtol=1e-6, atol=1e-6)
+    assert not bool(s1.info["bad_action"]) and not bool(s1.info["nonfinite"])
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_determinism_and_truncation(name):
+    env, reset, step = make(name)
+    a = jnp.linspace(-0.5, 0.5, env.action_size)
+    runs = []
+    for key in (0, 0, 1):
+        s = reset(jax.random.PRNGKey(key))
+        for _ in range(env.max_episode_steps):
+            assert not bool(s.truncated)
+            s = step(s, a)
+        runs.append(s)
+    assert_trees_equal(runs[0], runs[1])
+    assert not np.allclose(runs[0].obs, runs[2].obs)  # another key, another episode
+    assert bool(runs[0].truncated) or bool(runs[0].terminated)
+    assert int(runs[0].steps) == env.max_episode_steps
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_jit_vmap_matches_a_python_loop(name):
+    env, reset, step = make(name)
+    B = 3
+    states = [reset(k) for k in jax.random.split(jax.random.PRNGKey(2), B)]
+    actions = jax.random.uniform(jax.random.PRNGKey(3), (2, B, env.action_size), minval=-1, maxval=1)
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *states)
+    for t in range(2):
+        batch = batched_step(name)(batch, actions[t])
+        states = [step(s, actions[t, i]) for i, s in enumerate(states)]
+    for i in range(B):
+        assert_trees_equal(tree_index(batch, i), states[i], rtol=2e-5, atol=2e-6)
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_bad_actions_are_clipped_and_flagged(name):
+    env, reset, step = make(name)
+    s = reset(jax.random.PRNGKey(4))
+    bad = jnp.zeros(env.action_size).at[0].set(jnp.nan)
+    if env.action_size > 1:
+        bad = bad.at[1].set(jnp.inf)
+    clipped = step(s, jnp.full(env.action_size, 3.0))
+    for a in (bad, jnp.full(env.action_size, 3.0)):
+        out = step(s, a)
+        assert bool(out.info["bad_action"]) and not bool(out.info["nonfinite"])
+        assert bool(jnp.all(jnp.isfinite(out.obs))) and bool(jnp.isfinite(out.reward))
+    # out-of-range actions act as the clipped ones
+    assert_trees_equal(clipped.sim, step(s, jnp.ones(env.action_size)).sim)
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_nonfinite_state_terminates_with_the_flag(name):
+    env, reset, step = make(name)
+    s = reset(jax.random.PRNGKey(5))
+    nan_sim = jax.tree_util.tree_map(
+        lambda x: jnp.full_like(x, jnp.nan) if jnp.issubdtype(x.dtype, jnp.floating) else x, s.sim)
+    poisoned = dataclasses.replace(s, sim=nan_sim)
+    out = step(poisoned, jnp.zeros(env.action_size))
+    assert bool(out.terminated) and bool(out.info["nonfinite"]) and not bool(out.truncated)
+    assert bool(jnp.all(jnp.isfinite(out.obs))) and float(out.reward) == 0.0
+    assert all(bool(jnp.all(jnp.isfinite(v))) for v in out.info.values())
+    assert not bool(step(s, jnp.zeros(env.action_size)).info["nonfinite"])
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_domain_randomisation_changes_every_parameter(name):
+    env, reset, _ = make(name)
+    nominal = env.default_params()
+    p1 = env.sample_params(jax.random.PRNGKey(6))
+    p2 = env.sample_params(jax.random.PRNGKey(7), nominal)
+    assert sorted(p1) == sorted(nominal)
+    for k in nominal:
+        assert p1[k].shape == jnp.shape(nominal[k]), k
+        assert not np.allclose(p1[k], p2[k]), k
+        assert not np.allclose(p1[k], nominal[k]), k
+    # the episode uses the parameters it was given
+    s = reset(jax.random.PRNGKey(8), p1)
+    assert_trees_equal(s.params, jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), p1))
+
+
+# -- SpaceArm: reward terms and physics ---------------------------------------------------------
+def test_space_arm_reward_terms_against_mujoco_kinematics():
+    env, reset, step = make("space")
+    s = reset(jax.random.PRNGKey(9))
+    a = jnp.array([0.9, -0.7, 0.4])
+    for _ in range(3):
+        s = step(s, a)
+    mj = mujoco.MjModel.from_xml_string(env.mjcf_model())
+    d = mujoco.MjData(mj)
+    d.qpos[:] = env.render_qpos(s)
+    mujoco.mj_kinematics(mj, d)
+    target = np.asarray(s.params["target"], float)
+    dist = np.linalg.norm(d.site("end_effector").xpos - target)
+    R0 = Rotation.from_rotvec(np.asarray(s.params["base_rotvec"], float))
+    R = Rotation.from_quat(np.roll(d.qpos[3:7], -1))  # MuJoCo (w, x, y, z) -> scipy (x, y, z, w)
+    angle = (R0.inv() * R).magnitude()
+    expected = dict(distance=-env.w_distance * dist, hold=env.w_hold * float(dist < env.hold_radius),
+                    attitude=-env.w_attitude * angle**2, effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)))
+    for k, v in expected.items():
+        np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, atol=1e-6, err_msg=k)
+    np.testing.assert_allclose(float(s.info["distance"]), dist, rtol=1e-5)
+    np.testing.assert_allclose(float(s.info["attitude_error"]), angle, rtol=1e-3, atol=1e-6)
+    # observation blocks: target and end-effector error in the base frame
+    Rm = R.as_matrix()
+    np.testing.assert_allclose(s.obs[-9:-6], Rm.T @ (target - d.qpos[:3]), atol=1e-5)
+    np.testing.assert_allclose(s.obs[-6:-3], Rm.T @ (d.site("end_effector").xpos - target), atol=1e-5)
+
+
+@functools.cache
+def space64(dem):
+    env = SpaceArmEnv(dem=dem, dtype=jnp.float64, max_episode_steps=40)
+    actions = jax.random.uniform(jax.random.PRNGKey(10), (40, 3), jnp.float64, -1, 1)
+    params = env.default_params()
+    s0 = env.reset(jax.random.PRNGKey(11), params)
+    _, traj = jax.jit(lambda s, u: rollout(env, s, u))(s0, actions)
+    return env, traj
+
+
+def test_space_arm_free_floating_momentum_stays_zero():
+    """An episode of random torques (2 s, RKMK4, float64): MuJoCo's subtree momenta of the
+    exported model at the env's (qpos, qvel) stay zero, and the system CoM stays at the origin."""
+    from jaxvm import mjcf
+    env, traj = space64(False)
+    mj = mujoco.MjModel.from_xml_string(env.mjcf_model())
+    d = mujoco.MjData(mj)
+    total_mass = float(np.sum(mj.body_mass))
+    assert not bool(jnp.any(traj.terminated))
+    base = mj.body(1)
+    for i in (0, 13, 26, 39):
+        s = tree_index(traj, i)
+        d.qpos[:], d.qvel[:] = mjcf.to_mujoco_state(env.model, env.physics_state(s))
+        mujoco.mj_forward(mj, d)
+        mujoco.mj_subtreeVel(mj, d)
+        lin = total_mass * d.subtree_linvel[1]
+        ang = d.subtree_angmom[1]  # about the system CoM
+        # scales: the base's own momentum, which the arm's cancels
+        lin_scale = base.mass[0] * np.linalg.norm(d.qvel[:3])
+        ang_scale = base.inertia.max() * np.linalg.norm(d.qvel[3:6])
+        assert lin_scale > 1e-2 and ang_scale > 1e-2  # the arm does move the base
+        print(f"step {i}: |p| = {np.linalg.norm(lin):.2e} of {lin_scale:.2e}, |L| = {np.linalg.norm(ang):.2e} of "
+              f"{ang_scale:.2e} (RKMK4 h = 0.01 truncation), |com| = {np.linalg.norm(d.subtree_com[1]):.1e}")
+        assert np.linalg.norm(lin) < 1e-7 * lin_scale + 1e-12
+        assert np.linalg.norm(ang) < 1e-7 * ang_scale + 1e-12
+        np.testing.assert_allclose(d.subtree_com[1], 0.0, atol=1e-9)
+
+
+def test_space_arm_dem_runs_the_same_episode():
+    """dem=True (SO(3) DEM dynamics) and the full free-floating model under the same torques."""
+    full_env, full = space64(False)
+    _, dem = space64(True)
+    np.testing.assert_allclose(dem.obs, full.obs, atol=1e-8)
+    np.testing.assert_allclose(dem.reward, full.reward, atol=1e-8)
+    assert float(jnp.abs(full.obs[-1] - full.obs[0]).max()) > 1e-2
+
+
+def test_space_arm_gradient_matches_finite_differences():
+    env = SpaceArmEnv(dtype=jnp.float64, integrator="euler", substeps=2)
+    s0 = env.reset(jax.random.PRNGKey(12), env.default_params())
+
+    @jax.jit
+    def ret(actions):
+        _, traj = rollout(env, s0, actions)
+        return jnp.sum(traj.reward)
+
+    u = 0.3 * jax.random.uniform(jax.random.PRNGKey(13), (3, 3), jnp.float64, -1, 1)
+    g = jax.jit(jax.grad(ret))(u)
+    eps = 1e-6
+    fd = np.array([(ret(u.at[i, j].add(eps)) - ret(u.at[i, j].add(-eps))) / (2 * eps)
+                   for i in range(3) for j in range(3)]).reshape(3, 3)
+    assert np.abs(g).max() > 1e-4
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_space_arm_rejects_bad_configuration():
+    import jaxvm
+    from jaxvm import presets
+    with pytest.raises(ValueError, match="arm must be one of"):
+        SpaceArmEnv(arm="hubble")
+    with pytest.raises(ValueError, match="zero gravity"):
+        SpaceArmEnv(model=jaxvm.build_model("SE3", [jaxvm.Link("l", None, "revolute", (0, 0, 1), 1.0, np.eye(3))],
+                                            sites=[jaxvm.Site("end_effector", "l")]))
+    with pytest.raises(ValueError, match="torque_limit"):
+        SpaceArmEnv(model=presets.sc_3dof(), torque_limit=(1.0, -1.0, 1.0))
+    with pytest.raises(ValueError, match="randomization"):
+        SpaceArmEnv(randomization={"gravity": 1.0})
