@@ -14,7 +14,6 @@ Keyword arguments other than the faces' own go to the task's constructor (e.g. `
 
 from __future__ import annotations
 
-import functools
 import importlib
 import importlib.util
 
@@ -40,20 +39,34 @@ def task_class(name: str):
     return getattr(importlib.import_module(module), cls)
 
 
-@functools.lru_cache(maxsize=64)
-def _cached_task(name, items):
-    return task_class(name)(**dict(items))
+_TASK_CACHE: dict = {}
+
+
+def _freeze(value):
+    """A hashable stand-in for a kwarg value (dicts, lists and arrays by content)."""
+    if isinstance(value, dict):
+        return ("dict",) + tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return (type(value).__name__,) + tuple(_freeze(v) for v in value)
+    if hasattr(value, "shape") and hasattr(value, "dtype"):
+        import numpy as np
+
+        a = np.asarray(value)
+        return ("array", a.dtype.str, a.shape, a.tobytes())
+    hash(value)  # TypeError for anything else unhashable (e.g. a Model): not cached
+    return value
 
 
 def make_functional(name: str, **kwargs):
-    """The FunctionalEnv of task ``name`` built with ``kwargs``; the same object for the same
-    (hashable) kwargs, so every face built on it shares one set of compiled functions."""
+    """The FunctionalEnv of task ``name`` built with ``kwargs``; the same object for equal kwargs,
+    so every face built on it shares one set of compiled functions."""
     try:
-        return _cached_task(name, tuple(sorted(kwargs.items())))
-    except TypeError as e:  # unhashable kwargs (a Model, an array): build a new one
-        if "unhashable" not in str(e):
-            raise
+        key = (name, _freeze(kwargs))
+    except TypeError:
         return task_class(name)(**kwargs)
+    if key not in _TASK_CACHE:
+        _TASK_CACHE[key] = task_class(name)(**kwargs)
+    return _TASK_CACHE[key]
 
 
 def register_all() -> list[str]:
