@@ -1,0 +1,56 @@
+"""Ship-manipulator presets (thesis section 3.5.4, Fig. 3.1): an arm on a deck whose motion is
+prescribed (:mod:`jaxvm.forced`)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvm.model import BaseBody, Link, Model, Site, build_model
+
+# The 4-DoF example of section 3.5.4 starts at q0 and ends at q1 (joint 1 in metres).
+SHIP4DOF_Q0 = (-2.5, 0.0, 0.0, 0.0)
+SHIP4DOF_Q1 = (2.5, np.pi / 2, np.pi / 2, np.pi / 2)
+
+
+def _box(mass, x, y, z):
+    """Inertia of a solid box about its centre of mass."""
+    return mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+
+
+def ship_4dof(dtype=jnp.float32) -> Model:
+    """The 4-DoF ship manipulator of section 3.5.4: a carriage on a deck rail (prismatic), then a
+    slewing turret and a two-link boom (three revolute joints).
+
+    Frames (deck frame Psi_b): x forward (the roll axis of eq. 3.28), y athwartships, z up.
+    The seed does not state its masses; ours are those of a small deck handling manipulator
+    (360 kg in all), chosen so that its torques are of the magnitude the seed's costs imply
+    (about 1.4 kN along the rail at the example's 23 degrees of roll):
+
+    ==========  =========  ==========================================  ============================
+    joint       type       body (mass, size)                           placement
+    ==========  =========  ==========================================  ============================
+    1 rail      prismatic  carriage, 200 kg, 1.0 x 1.0 x 0.4 m box      along y, 0.2 m above deck
+    2 slew      revolute   turret, 80 kg, 0.6 x 0.6 x 0.5 m box        about z, on the carriage
+    3 shoulder  revolute   upper boom, 50 kg, 0.15 x 0.15 x 1.2 m      about x, 0.5 m above slew
+    4 elbow     revolute   forearm + tool, 30 kg, 0.12 x 0.12 x 1.0 m  about x, at the boom's tip
+    ==========  =========  ==========================================  ============================
+
+    At q = 0 the boom points straight up; at the goal ``SHIP4DOF_Q1`` joints 3 and 4 hold the
+    boom out horizontally with the forearm hanging down. The base body is a nominal ship
+    (its inertia never enters the forced-base dynamics, eq. 3.16); the base group is SE3 so that
+    any 6-DoF ship motion can be prescribed.
+    """
+    links = [
+        Link("carriage", None, "prismatic", axis=(0, 1, 0), pos=(0, 0, 0.2), mass=200.0,
+             com=(0, 0, 0.2), inertia=_box(200.0, 1.0, 1.0, 0.4)),
+        Link("turret", "carriage", "revolute", axis=(0, 0, 1), pos=(0, 0, 0.4), mass=80.0,
+             com=(0, 0, 0.25), inertia=_box(80.0, 0.6, 0.6, 0.5)),
+        Link("boom", "turret", "revolute", axis=(1, 0, 0), pos=(0, 0, 0.5), mass=50.0,
+             com=(0, 0, 0.6), inertia=_box(50.0, 0.15, 0.15, 1.2)),
+        Link("forearm", "boom", "revolute", axis=(1, 0, 0), pos=(0, 0, 1.2), mass=30.0,
+             com=(0, 0, 0.5), inertia=_box(30.0, 0.12, 0.12, 1.0)),
+    ]
+    ship = BaseBody("ship", 96.0e3, _box(96.0e3, 20.4, 6.0, 3.0))  # the seed's "Erik Bye": 20.4 m, 96 t
+    return build_model("SE3", links, base_body=ship, sites=[Site("end_effector", "forearm", pos=(0, 0, 1.0))],
+                       dtype=dtype)
