@@ -55,9 +55,9 @@ import numpy as np
 
 import jaxvm
 from envs import tasks_common as tc
-from envs.core import EnvState, FunctionalEnv, sanitize_action
+from envs.core import EnvState, sanitize_action
 from jaxvm import dem as dem_lib
-from jaxvm import lie, mjcf, presets, space
+from jaxvm import lie, presets, space
 
 ARMS = {"sc_3dof": presets.sc_3dof, "iiwa7": presets.satellite_iiwa7}
 _NOMINAL_Q0 = {"sc_3dof": (0.0, 0.6, 1.2), "iiwa7": (0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0)}
@@ -66,7 +66,7 @@ _NOMINAL_Q0 = {"sc_3dof": (0.0, 0.6, 1.2), "iiwa7": (0.0, 0.5, 0.0, -1.0, 0.0, 0
 _TORQUE_LIMIT = {"sc_3dof": (5.0, 5.0, 5.0), "iiwa7": (5.0, 5.0, 1.0, 1.0, 0.05, 0.05, 0.005)}
 
 
-class SpaceArmEnv(FunctionalEnv):
+class SpaceArmEnv(tc.ArmTask):
     """Free-floating reach-and-hold (see the module docstring for observation, reward, params)."""
 
     def __init__(self, arm: str = "sc_3dof", model: jaxvm.Model | None = None, dem: bool = False,
@@ -90,9 +90,7 @@ class SpaceArmEnv(FunctionalEnv):
             raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
         if not model.is_revolute.all():
             raise ValueError("SpaceArm needs revolute joints (the observation uses sin/cos of q)")
-        if substeps < 1 or dt <= 0 or max_episode_steps < 1:
-            raise ValueError(f"need dt > 0, substeps >= 1, max_episode_steps >= 1; got {dt}, {substeps}, "
-                             f"{max_episode_steps}")
+        tc.check_timing(dt, substeps, max_episode_steps)
         self.model, self.dem, self.end_effector, self.dtype = model, bool(dem), end_effector, dtype
         self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
         self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
@@ -100,20 +98,14 @@ class SpaceArmEnv(FunctionalEnv):
         self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
         if self.q0.shape != (n,):
             raise ValueError(f"q0 must have {n} entries, got shape {self.q0.shape}")
-        self.torque_limit = np.broadcast_to(np.asarray(5.0 if torque_limit is None else torque_limit, float), (n,))
-        if np.any(self.torque_limit <= 0) or not np.all(np.isfinite(self.torque_limit)):
-            raise ValueError(f"torque_limit must be positive and finite, got {self.torque_limit.tolist()}")
+        self.torque_limit = tc.positive_vector(5.0 if torque_limit is None else torque_limit, n, "torque_limit")
         self.hold_radius, self.w_distance, self.w_hold = hold_radius, w_distance, w_hold
         self.w_attitude, self.w_effort = w_attitude, w_effort
         self.max_attitude_error, self.max_joint_speed = max_attitude_error, max_joint_speed
-        self.randomization = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target_q=0.8, torque_limit=0.2)
+        defaults = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target_q=0.8, torque_limit=0.2)
         if not self.dem:
-            self.randomization["base_inertia_scale"] = 0.2
-        if randomization is not None:
-            unknown = set(randomization) - set(self.randomization)
-            if unknown:
-                raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(self.randomization)}")
-            self.randomization.update(randomization)
+            defaults["base_inertia_scale"] = 0.2
+        self._set_randomization(defaults, randomization)
         self.action_size = n
         self.observation_size = 21 + 3 * n
 
@@ -157,10 +149,10 @@ class SpaceArmEnv(FunctionalEnv):
     # -- physics ---------------------------------------------------------------------------------
     def physics_state(self, state: EnvState) -> jaxvm.State:
         """The full free-floating jaxvm.State of an (unbatched) env state (also in DEM mode)."""
-        s = state.sim["physics"]
-        return dem_lib.from_dem_state(self.model, s) if self.dem else s
+        return self._full_state(state.sim)
 
     def _full_state(self, sim):
+        """Full-model state of a sim (in DEM mode mapped back from the DEM's, eq. 2.82)."""
         return dem_lib.from_dem_state(self.model, sim["physics"]) if self.dem else sim["physics"]
 
     def _physics_step(self, params, s, tau_q):
@@ -177,16 +169,13 @@ class SpaceArmEnv(FunctionalEnv):
         R, p = full.R, full.p
         p_ee = jaxvm.end_effector_pose(model, full, self.end_effector)[1]
         err = p_ee - params["target"]
-        dist = jnp.sqrt(jnp.sum(err**2))
+        dist = tc.safe_norm(err)
         att = tc.attitude_error(sim["R0"], R)
         att2 = jnp.sum(att**2)
         q, qdot = full.q, full.v[6:]
         obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
                                R.T @ (params["target"] - p), R.T @ err, att])
-        terms = dict(distance=-self.w_distance * dist,
-                     hold=self.w_hold * (dist < self.hold_radius).astype(self.dtype),
-                     attitude=-self.w_attitude * att2,
-                     effort=-self.w_effort * jnp.mean(action**2))
+        terms = dict(self.reach_terms(dist, action), attitude=-self.w_attitude * att2)
         failure = (att2 > self.max_attitude_error**2) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
         metrics = dict(distance=dist, attitude_error=jnp.sqrt(att2))
         return obs, terms, metrics, failure
@@ -211,16 +200,3 @@ class SpaceArmEnv(FunctionalEnv):
         physics = self._physics_step(params, state.sim["physics"], params["torque_limit"] * a)
         sim = dict(state.sim, physics=physics)
         return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, a), bad, self.max_episode_steps)
-
-    # -- rendering -------------------------------------------------------------------------------
-    def mjcf_model(self) -> str:
-        """MJCF of the full model (free joint at the root), for MuJoCo's renderer."""
-        return jaxvm.to_mjcf(self.model)
-
-    def render_qpos(self, state: EnvState) -> np.ndarray:
-        """``MjData.qpos`` of :meth:`mjcf_model` for one unbatched state (host side)."""
-        return mjcf.to_mujoco_state(self.model, self.physics_state(state))[0]
-
-    def markers(self, state: EnvState) -> dict:
-        """Points to draw: the target (inertial frame)."""
-        return {"target": np.asarray(state.params["target"])}

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from envs.core import EnvState, tree_all_finite
-from jaxvm import lie
+import jaxvm
+from envs.core import EnvState, FunctionalEnv, tree_all_finite
+from jaxvm import lie, mjcf
 
 
 def rotation_6d(R):
@@ -29,6 +31,11 @@ def joint_features(model, q):
 
 def joint_feature_size(model) -> int:
     return int(model.n + model.is_revolute.sum())
+
+
+def safe_norm(x):
+    """Euclidean norm with a finite gradient at 0."""
+    return jnp.sqrt(jnp.sum(x**2) + jnp.finfo(x.dtype).tiny)
 
 
 def attitude_error(R0, R):
@@ -107,3 +114,57 @@ def finish_step(state: EnvState, new_sim, evaluate, bad_action, max_episode_step
 def substeps(fn, x, n: int):
     """Apply ``x <- fn(x)`` n times inside one jitted step (``lax.fori_loop``)."""
     return jax.lax.fori_loop(0, n, lambda _, y: fn(y), x)
+
+
+def positive_vector(value, n, what):
+    """``value`` broadcast to (n,) floats, or ValueError naming ``what`` unless positive and finite."""
+    arr = np.broadcast_to(np.asarray(value, float), (n,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{what} must be positive and finite, got {arr.tolist()}")
+    return arr
+
+
+def check_timing(dt, substeps, max_episode_steps):
+    if not (dt > 0 and substeps >= 1 and max_episode_steps >= 1):
+        raise ValueError(f"need dt > 0, substeps >= 1, max_episode_steps >= 1; got {dt}, {substeps}, "
+                         f"{max_episode_steps}")
+
+
+class ArmTask(FunctionalEnv):
+    """Shared parts of the arm tasks: randomisation table, MuJoCo rendering hooks, reach terms.
+
+    Subclasses set ``self.model`` (a jaxvm Model with an SE3 base), ``self.randomization`` and
+    implement ``physics_state`` if ``state.sim["physics"]`` is not already the model's State.
+    """
+
+    model: jaxvm.Model
+
+    def _set_randomization(self, defaults: dict, overrides):
+        self.randomization = dict(defaults)
+        if overrides is not None:
+            unknown = set(overrides) - set(defaults)
+            if unknown:
+                raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(defaults)}")
+            self.randomization.update(overrides)
+
+    def physics_state(self, state: EnvState) -> jaxvm.State:
+        """The jaxvm.State of ``self.model`` in an (unbatched or batched) env state."""
+        return state.sim["physics"]
+
+    def mjcf_model(self) -> str:
+        """MJCF of ``self.model`` (free joint at the root), for MuJoCo's renderer."""
+        return jaxvm.to_mjcf(self.model)
+
+    def render_qpos(self, state: EnvState) -> np.ndarray:
+        """``MjData.qpos`` of :meth:`mjcf_model` for one unbatched state (host side)."""
+        return mjcf.to_mujoco_state(self.model, self.physics_state(state))[0]
+
+    def markers(self, state: EnvState) -> dict:
+        """Points to draw, inertial frame: the target."""
+        return {"target": np.asarray(state.params["target"])}
+
+    def reach_terms(self, dist, action):
+        """The reach-and-hold and effort reward terms shared by the tasks."""
+        return dict(distance=-self.w_distance * dist,
+                    hold=self.w_hold * (dist < self.hold_radius).astype(dist.dtype),
+                    effort=-self.w_effort * jnp.mean(action**2))

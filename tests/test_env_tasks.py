@@ -16,24 +16,34 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from envs.auv_arm import AUVArmEnv
 from envs.core import EnvState
 from envs.space_arm import SpaceArmEnv
 
 # Small, fast configurations for the interface tests (float32, the default dtype).
 ENVS = {
     "space": lambda: SpaceArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
+    "auv": lambda: AUVArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
 }
 
 
 @functools.cache
 def make(name):
+    """The env, jitted reset and a jitted step that takes float32 actions (one compile each)."""
     env = ENVS[name]()
-    return env, jax.jit(env.reset), jax.jit(env.step)
+    step = jax.jit(env.step)
+    return env, jax.jit(env.reset), lambda s, a: step(s, jnp.asarray(a, jnp.float32))
+
+
+@functools.cache
+def jitted_sample_params(name):
+    return jax.jit(make(name)[0].sample_params)
 
 
 @functools.cache
 def batched_step(name):
-    return jax.jit(jax.vmap(make(name)[0].step))
+    step = jax.jit(jax.vmap(make(name)[0].step))
+    return lambda s, a: step(s, jnp.asarray(a, jnp.float32))
 
 
 def tree_index(tree, i):
@@ -146,8 +156,8 @@ def test_nonfinite_state_terminates_with_the_flag(name):
 def test_domain_randomisation_changes_every_parameter(name):
     env, reset, _ = make(name)
     nominal = env.default_params()
-    p1 = env.sample_params(jax.random.PRNGKey(6))
-    p2 = env.sample_params(jax.random.PRNGKey(7), nominal)
+    p1 = jitted_sample_params(name)(jax.random.PRNGKey(6), nominal)
+    p2 = jitted_sample_params(name)(jax.random.PRNGKey(7), nominal)
     assert sorted(p1) == sorted(nominal)
     for k in nominal:
         assert p1[k].shape == jnp.shape(nominal[k]), k
@@ -159,20 +169,30 @@ def test_domain_randomisation_changes_every_parameter(name):
 
 
 # -- SpaceArm: reward terms and physics ---------------------------------------------------------
-def test_space_arm_reward_terms_against_mujoco_kinematics():
-    env, reset, step = make("space")
-    s = reset(jax.random.PRNGKey(9))
-    a = jnp.array([0.9, -0.7, 0.4])
-    for _ in range(3):
-        s = step(s, a)
+def mujoco_kinematics(env, state):
+    """MuJoCo's forward kinematics of the exported model at the env's qpos: (data, base rotation)."""
     mj = mujoco.MjModel.from_xml_string(env.mjcf_model())
     d = mujoco.MjData(mj)
-    d.qpos[:] = env.render_qpos(s)
+    d.qpos[:] = env.render_qpos(state)
     mujoco.mj_kinematics(mj, d)
+    return d, Rotation.from_quat(np.roll(d.qpos[3:7], -1))  # MuJoCo (w, x, y, z) -> scipy (x, y, z, w)
+
+
+def run_actions(name, key, actions):
+    env, reset, step = make(name)
+    s = reset(jax.random.PRNGKey(key))
+    for a in actions:
+        s = step(s, a)
+    return env, s
+
+
+def test_space_arm_reward_terms_against_mujoco_kinematics():
+    a = jnp.array([0.9, -0.7, 0.4])
+    env, s = run_actions("space", 9, [a] * 3)
+    d, R = mujoco_kinematics(env, s)
     target = np.asarray(s.params["target"], float)
     dist = np.linalg.norm(d.site("end_effector").xpos - target)
     R0 = Rotation.from_rotvec(np.asarray(s.params["base_rotvec"], float))
-    R = Rotation.from_quat(np.roll(d.qpos[3:7], -1))  # MuJoCo (w, x, y, z) -> scipy (x, y, z, w)
     angle = (R0.inv() * R).magnitude()
     expected = dict(distance=-env.w_distance * dist, hold=env.w_hold * float(dist < env.hold_radius),
                     attitude=-env.w_attitude * angle**2, effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)))
@@ -263,3 +283,69 @@ def test_space_arm_rejects_bad_configuration():
         SpaceArmEnv(model=presets.sc_3dof(), torque_limit=(1.0, -1.0, 1.0))
     with pytest.raises(ValueError, match="randomization"):
         SpaceArmEnv(randomization={"gravity": 1.0})
+
+
+# -- AUVArm: reward terms and physics ------------------------------------------------------------
+def test_auv_arm_reward_terms_against_mujoco_kinematics():
+    a = jnp.linspace(-0.8, 0.8, 12)
+    env, s = run_actions("auv", 14, [a] * 3)
+    d, R = mujoco_kinematics(env, s)
+    target, p = np.asarray(s.params["target"], float), d.qpos[:3]
+    dist = np.linalg.norm(d.site("end_effector").xpos - target)
+    angle = R.magnitude()  # the station attitude is the identity
+    expected = dict(distance=-env.w_distance * dist, hold=env.w_hold * float(dist < env.hold_radius),
+                    station=-env.w_station * np.linalg.norm(p), attitude=-env.w_attitude * angle**2,
+                    effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)))
+    for k, v in expected.items():
+        np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, atol=1e-6, err_msg=k)
+    Rm = R.as_matrix()
+    c = np.asarray(s.params["current"] + s.params["current_bias"], float)
+    np.testing.assert_allclose(s.obs[-12:], np.concatenate([Rm.T @ (target - p), Rm.T @ (d.site("end_effector").xpos
+                               - target), -Rm.T @ p, Rm.T @ c]), atol=1e-5)
+
+
+def test_auv_arm_thruster_mapping_against_the_thruster_geometry():
+    """Thrust per command from the preset's limits, base wrench = sum over thrusters of
+    (f e_j, r_j x f e_j) from the published geometry (von Benzon et al. 2022, eq. 14)."""
+    env, _, _ = make("auv")
+    a = jnp.array([1.0, -1.0, 0.5, -0.5, 0.25, 0.0, -0.25, 1.0, 0.5, -0.5, 1.0, -1.0])
+    tau = np.asarray(env.generalized_forces(env.default_params(), a))
+    s2 = 1 / np.sqrt(2)
+    flip = np.diag([1.0, -1.0, -1.0])  # the paper's NED axes -> the preset's FLU
+    rz = [Rotation.from_euler("z", t).as_matrix() for t in (0.0, 5.05, 1.91, np.pi)]
+    pos = [flip @ R @ [0.156, 0.111, 0.085] for R in rz]
+    dirs = [flip @ Rotation.from_euler("z", b).as_matrix() @ [s2, -s2, 0.0]
+            for b in (0, np.pi / 2, 3 * np.pi / 2, np.pi)]
+    rz = [Rotation.from_euler("z", t).as_matrix() for t in (0.0, 4.15, 1.01, np.pi)]
+    pos += [flip @ R @ [0.120, 0.218, 0.0] for R in rz]
+    dirs += [flip @ [0.0, 0.0, -1.0]] * 4
+    g = 9.80665
+    f = [float(x) * (5.25 * g if x >= 0 else 4.1 * g) for x in np.asarray(a[:8])]
+    wrench = sum(np.concatenate([fj * e, np.cross(r, fj * e)]) for fj, e, r in zip(f, dirs, pos, strict=True))
+    np.testing.assert_allclose(tau[:6], wrench, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(tau[6:], np.asarray(a[8:]) * env.torque_limit, rtol=1e-6)
+
+
+def test_auv_arm_current_is_galilean():
+    """The hydrodynamic forces depend on the velocity relative to the water only (eq. 2.43), and
+    weight and buoyancy do not depend on position: an episode in a current c equals one in still
+    water started with the velocity shifted by -c, translated by c t (float64, RKMK4)."""
+    env = AUVArmEnv(dtype=jnp.float64, max_episode_steps=30, substeps=4)
+    params = env.default_params()
+    c = jnp.array([0.3, -0.2, 0.05])
+    still = dict(params, current=jnp.zeros(3))
+    actions = 0.5 * jax.random.uniform(jax.random.PRNGKey(15), (30, env.action_size), jnp.float64, -1, 1)
+    run = jax.jit(lambda s: rollout(env, s, actions)[1])
+    s_c = env.reset(jax.random.PRNGKey(0), dict(params, current=c))
+    s0 = env.reset(jax.random.PRNGKey(0), still)
+    phys = s0.sim["physics"]
+    s0 = dataclasses.replace(s0, sim=dict(physics=dataclasses.replace(phys, v=phys.v.at[:3].add(-phys.R.T @ c))))
+    traj_c, traj_0 = run(s_c), run(s0)
+    t = env.dt * jnp.arange(1, 31)[:, None]
+    pc, p0 = traj_c.sim["physics"].p, traj_0.sim["physics"].p
+    assert float(jnp.abs(pc - pc[0]).max()) > 0.05  # it does move
+    # exact for the flow; RKMK4's SE(3) exponential at h = 0.0125 s breaks it at ~1e-7 (a current
+    # applied in the wrong frame or as an absolute velocity would be off by ~c t ~ 0.1 m)
+    np.testing.assert_allclose(pc, p0 + c * t, atol=1e-6)
+    np.testing.assert_allclose(traj_c.sim["physics"].R, traj_0.sim["physics"].R, atol=1e-6)
+    np.testing.assert_allclose(traj_c.sim["physics"].q, traj_0.sim["physics"].q, atol=1e-6)

@@ -1,0 +1,196 @@
+"""AUVArm: an underwater vehicle-manipulator system keeps station under a randomised ocean current
+while its end effector reaches and holds a target (thesis section 2.4, eqs. 2.39-2.58).
+
+Dynamics: ``jaxvm.presets.marine.bluerov2_alpha5()`` (default: BlueROV2 Heavy with 8 thrusters
+and a 4-DoF Alpha-5-like arm) or ``rexrov_arm6()``, with the full marine model of
+``jaxvm.hydro`` (added mass on every body, C_A, linear and quadratic damping on the velocity
+relative to the current, eq. 2.43, weight and buoyancy), integrated with RKMK4 in ``substeps``
+substeps per control step; the current is constant over an episode.
+
+Action (``8 + n`` for the BlueROV2): ``[thruster commands (k), joint torques (n)]`` in [-1, 1];
+a thruster command ``a`` gives the thrust ``a * upper`` for ``a >= 0`` and ``a * |lower|`` for
+``a < 0`` (the preset's asymmetric limits: T200 51.5 N forward, 40.2 N reverse), a joint command
+the torque ``a * params["torque_limit"]``. Non-finite entries become 0, out-of-range ones are
+clipped, both flagged in ``info["bad_action"]``.
+
+Observation (the env's dtype, float32 by default; size ``24 + 3 n``, 36 for the BlueROV2-Alpha):
+``[rot6d(R) (6), V_b (6), sin q (n), cos q (n), qdot (n), R^T (target - p) (3),
+R^T (p_ee - target) (3), R^T (p_station - p) (3), R^T (current + current_bias) (3)]``: base
+attitude (first two columns of R), base body twist (v, w) over ground, joints, target and
+end-effector error in the body frame, the station offset and the (biased) current estimate in the
+body frame. The station is the origin with the level attitude R = I.
+
+Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
+``station = -w_station * |p - p_station|`` (m); ``attitude = -w_attitude * |log(R)|^2`` (rad^2);
+``distance = -w_distance * d`` with ``d = |p_ee - target|``; ``hold = w_hold * [d < hold_radius]``;
+``effort = -w_effort * mean(a^2)`` over all commands. Termination: a non-finite state
+(``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
+``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above
+``max_joint_speed`` rad/s. Truncation at ``max_episode_steps``. ``info`` also reports
+``distance``, ``station_error`` (m) and ``attitude_error`` (rad).
+
+Parameters (``default_params()``; ``sample_params(key, params)`` draws around the given values
+with the half-widths of ``env.randomization``; a Gymnasium ``reset(options=...)`` may set any):
+``current`` (3,) inertial current (m/s; nominal (0.2, 0, 0), +-(0.3, 0.3, 0.05));
+``current_bias`` (3,) error of the observed current estimate (m/s, +-0.05); ``q0`` (n,) initial
+joint angles (rad, +-0.2); ``base_offset`` (3,) initial position (m, +-0.1) and ``base_rotvec``
+(3,) initial attitude (rad, +-0.1) relative to the station; ``target`` (3,) inertial target (m):
+the end effector's position at joint angles ``q0_nominal + U(+-target_q)`` (0.5 rad) with the
+vehicle on station; ``torque_limit`` (n,) N m (relative +-0.2; nominal ``joint_accel`` times the
+joint's diagonal of M = M_RB + M_A at q0, capped by the preset's limit); ``added_mass_scale`` ()
+and ``drag_scale`` () scaling every body's added mass and damping (relative +-0.2).
+
+Rendering: ``env.mjcf_model()``, ``env.render_qpos(state)``, ``env.markers(state)`` (target) as in
+:mod:`envs.space_arm`; the MJCF carries no fluid forces (it is for drawing).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxvm
+from envs import tasks_common as tc
+from envs.core import EnvState, sanitize_action
+from jaxvm import hydro as hydro_lib
+from jaxvm import lie
+from jaxvm.presets import marine
+
+SYSTEMS = {"bluerov2_alpha5": marine.bluerov2_alpha5, "rexrov_arm6": marine.rexrov_arm6}
+_NOMINAL_Q0 = {"bluerov2_alpha5": (0.0, 0.3, 0.6, 0.0), "rexrov_arm6": (0.0, 0.3, 0.6, 0.3, 0.0, 0.0)}
+
+
+class AUVArmEnv(tc.ArmTask):
+    """Station keeping under a current while reaching (see the module docstring)."""
+
+    def __init__(self, system: str = "bluerov2_alpha5", model: jaxvm.Model | None = None,
+                 hydro: hydro_lib.Hydro | None = None, end_effector: str = "end_effector", dt: float = 0.05,
+                 substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4",
+                 dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_radius: float = 0.03,
+                 w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
+                 w_effort: float = 0.01, max_station_error: float = 1.0, max_attitude_error: float = 1.0,
+                 max_joint_speed: float = 10.0, randomization=None):
+        if (model is None) != (hydro is None):
+            raise ValueError("pass both model and hydro (a custom system), or neither (a preset)")
+        if model is None:
+            if system not in SYSTEMS:
+                raise ValueError(f"system must be one of {sorted(SYSTEMS)}, got {system!r}")
+            model, hydro = SYSTEMS[system](dtype)
+            q0 = _NOMINAL_Q0[system] if q0 is None else q0
+        model = model.astype(dtype)
+        hydro = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), hydro)
+        if model.base != "SE3":
+            raise ValueError(f"AUVArm needs an SE3 vehicle base, got base {model.base!r}")
+        if hydro.thruster_matrix.shape[1] == 0:
+            raise ValueError("AUVArm needs a vehicle with thrusters (hydro.thruster_matrix is 6 x 0)")
+        if end_effector not in model.site_names and end_effector not in model.body_names:
+            raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
+        if not model.is_revolute.all():
+            raise ValueError("AUVArm needs revolute joints (the observation uses sin/cos of q)")
+        tc.check_timing(dt, substeps, max_episode_steps)
+        self.model, self.hydro, self.end_effector, self.dtype = model, hydro, end_effector, dtype
+        self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
+        n, k = model.n, hydro.thruster_matrix.shape[1]
+        self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
+        if self.q0.shape != (n,):
+            raise ValueError(f"q0 must have {n} entries, got shape {self.q0.shape}")
+        Mq = np.diag(np.asarray(hydro_lib.mass_matrix(model, hydro, jnp.asarray(self.q0, dtype)), float))[6:]
+        self.torque_limit = tc.positive_vector(np.minimum(joint_accel * Mq, np.asarray(hydro.joint_limit)), n,
+                                               "torque_limit (joint_accel * M_qq diagonal)")
+        self.hold_radius, self.w_station, self.w_attitude = hold_radius, w_station, w_attitude
+        self.w_distance, self.w_hold, self.w_effort = w_distance, w_hold, w_effort
+        self.max_station_error, self.max_attitude_error = max_station_error, max_attitude_error
+        self.max_joint_speed = max_joint_speed
+        self._set_randomization(dict(current=(0.3, 0.3, 0.05), current_bias=0.05, q0=0.2, base_offset=0.1,
+                                     base_rotvec=0.1, target_q=0.5, torque_limit=0.2, added_mass_scale=0.2,
+                                     drag_scale=0.2), randomization)
+        self.n_thrusters = k
+        self.action_size = k + n
+        self.observation_size = 24 + 3 * n
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _hydro(self, params):
+        h = self.hydro
+        return dataclasses.replace(h, added_mass=h.added_mass * params["added_mass_scale"],
+                                   drag_linear=h.drag_linear * params["drag_scale"],
+                                   drag_quadratic=h.drag_quadratic * params["drag_scale"])
+
+    def _target_at(self, q):
+        s = jaxvm.State.make(self.model, q=q)
+        return jaxvm.end_effector_pose(self.model, s, self.end_effector)[1]
+
+    def default_params(self):
+        n, d = self.model.n, self.dtype
+        offset = 0.3 * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+        return dict(current=jnp.asarray([0.2, 0.0, 0.0], d), current_bias=jnp.zeros(3, d),
+                    q0=jnp.asarray(self.q0, d), base_offset=jnp.zeros(3, d), base_rotvec=jnp.zeros(3, d),
+                    target=self._target_at(jnp.asarray(self.q0 + offset, d)),
+                    torque_limit=jnp.asarray(self.torque_limit, d), added_mass_scale=jnp.ones((), d),
+                    drag_scale=jnp.ones((), d))
+
+    def sample_params(self, key, params=None):
+        params = self.default_params() if params is None else dict(params)
+        r, d, n = self.randomization, self.dtype, self.model.n
+        k = jax.random.split(key, 9)
+        return dict(
+            current=params["current"] + tc.uniform(k[0], r["current"], (3,), d),
+            current_bias=params["current_bias"] + tc.uniform(k[1], r["current_bias"], (3,), d),
+            q0=params["q0"] + tc.uniform(k[2], r["q0"], (n,), d),
+            base_offset=params["base_offset"] + tc.uniform(k[3], r["base_offset"], (3,), d),
+            base_rotvec=params["base_rotvec"] + tc.uniform(k[4], r["base_rotvec"], (3,), d),
+            target=self._target_at(params["q0"] + tc.uniform(k[5], r["target_q"], (n,), d)),
+            torque_limit=tc.scale_draw(k[6], params["torque_limit"], r["torque_limit"], d),
+            added_mass_scale=tc.scale_draw(k[7], params["added_mass_scale"], r["added_mass_scale"], d),
+            drag_scale=tc.scale_draw(k[8], params["drag_scale"], r["drag_scale"], d))
+
+    # -- physics ---------------------------------------------------------------------------------
+    def generalized_forces(self, params, a):
+        """``[H^T B u ; tau_q]`` (eq. 2.55) of a sanitised action a in [-1, 1]^(k+n)."""
+        h, k = self.hydro, self.n_thrusters
+        u = jnp.where(a[:k] >= 0, a[:k] * h.thruster_upper, -a[:k] * h.thruster_lower)
+        return hydro_lib.actuation(self.model, h, u, params["torque_limit"] * a[k:])
+
+    def _physics_step(self, params, s, tau):
+        hyd, h = self._hydro(params), self.dt / self.substeps
+        return tc.substeps(lambda x: hydro_lib.step(self.model, hyd, x, tau, h, self.integrator,
+                                                    current=params["current"]), s, self.substeps)
+
+    def _evaluate(self, sim, params, action):
+        s = sim["physics"]
+        R, p = s.R, s.p
+        p_ee = jaxvm.end_effector_pose(self.model, s, self.end_effector)[1]
+        err = p_ee - params["target"]
+        dist = tc.safe_norm(err)
+        station = tc.safe_norm(p)
+        att = lie.so3_log(R)
+        att2 = jnp.sum(att**2)
+        qdot = s.v[6:]
+        obs = jnp.concatenate([tc.rotation_6d(R), s.v[:6], tc.joint_features(self.model, s.q), qdot,
+                               R.T @ (params["target"] - p), R.T @ err, -R.T @ p,
+                               R.T @ (params["current"] + params["current_bias"])])
+        terms = dict(self.reach_terms(dist, action), station=-self.w_station * station,
+                     attitude=-self.w_attitude * att2)
+        failure = ((station > self.max_station_error) | (att2 > self.max_attitude_error**2)
+                   | jnp.any(jnp.abs(qdot) > self.max_joint_speed))
+        return obs, terms, dict(distance=dist, station_error=station, attitude_error=jnp.sqrt(att2)), failure
+
+    # -- the functional interface ----------------------------------------------------------------
+    def reset(self, key, params=None) -> EnvState:
+        key, k_params = jax.random.split(key)
+        params = self.sample_params(k_params) if params is None else params
+        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), params)
+        s = jaxvm.State(R=lie.so3_exp(params["base_rotvec"]), p=params["base_offset"], q=params["q0"],
+                        v=jnp.zeros(self.model.nv, self.dtype))
+        sim = dict(physics=s)
+        obs, terms, metrics, _ = self._evaluate(sim, params, jnp.zeros(self.action_size, self.dtype))
+        return tc.initial_state(sim, obs, terms, metrics, key, params)
+
+    def step(self, state: EnvState, action) -> EnvState:
+        a, bad = sanitize_action(action, self.action_size, self.dtype)
+        params = state.params
+        physics = self._physics_step(params, state.sim["physics"], self.generalized_forces(params, a))
+        return tc.finish_step(state, dict(physics=physics), lambda s: self._evaluate(s, params, a), bad,
+                              self.max_episode_steps)
