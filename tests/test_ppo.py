@@ -175,7 +175,7 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
     for a, b in zip(jax.tree_util.tree_leaves(resumed.params), jax.tree_util.tree_leaves(runner20.params),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(np.asarray(resumed.env_state.obs), np.asarray(runner20.env_state.obs))
+    np.testing.assert_array_equal(np.asarray(resumed.env_state.env.obs), np.asarray(runner20.env_state.env.obs))
     # the final checkpoint of the resumed run (iteration 20) -> load_policy -> identical actions
     policy = ppo.load_policy(tmp_path)
     direct = ppo.make_policy(CONFIG, 1, runner20.params, runner20.obs_stats)

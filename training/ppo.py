@@ -31,7 +31,6 @@ import argparse
 import csv
 import dataclasses
 import functools
-import importlib
 import json
 import math
 import os
@@ -45,12 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-# Names accepted by --env: module and class in envs/ (the three vehicle-manipulator tasks).
-ENVS = {
-    "SpaceArm": ("envs.space_arm", "SpaceArm"),
-    "ShipArm": ("envs.ship_arm", "ShipArm"),
-    "AUVArm": ("envs.auv_arm", "AUVArm"),
-}
+from envs.wrappers import AutoReset, AutoresetMode
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,11 +98,10 @@ class PPOConfig:
 
 
 def make_env(name: str):
-    """Instantiate a registered env by name (``SpaceArm``, ``ShipArm``, ``AUVArm``)."""
-    if name not in ENVS:
-        raise ValueError(f"unknown env {name!r}; choose one of {sorted(ENVS)}")
-    module, cls = ENVS[name]
-    return getattr(importlib.import_module(module), cls)()
+    """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)."""
+    import envs
+
+    return envs.make_functional(name)
 
 
 # ----------------------------------------------------------------------------- networks
@@ -191,14 +184,12 @@ class RunnerState(NamedTuple):
     opt_state: Any
     obs_stats: RunningStats
     iteration: jax.Array  # () int32, completed iterations
-    env_state: Any  # batched envs.core.EnvState
-    rng: jax.Array  # (num_envs, 2) uint32, one key per env
-    ep_return: jax.Array  # (num_envs,) return of the running episode
-    ep_length: jax.Array  # (num_envs,) int32
+    env_state: Any  # envs.wrappers.VecState: the batched envs with their autoreset bookkeeping
+    rng: jax.Array  # (num_envs, 2) uint32, one policy-sampling key per env
 
 
 # Which RunnerState fields are split over the env axis (training.distributed shards these).
-PER_ENV_FIELDS = ("env_state", "rng", "ep_return", "ep_length")
+PER_ENV_FIELDS = ("env_state", "rng")
 
 
 class Transition(NamedTuple):
@@ -227,7 +218,12 @@ def optimizer(config: PPOConfig):
 
 def _reset_one(env, key):
     k_reset, k_params = jax.random.split(key)
-    return env.reset(k_reset, env.sample_params(k_params))
+    return env.reset(k_reset, env.sample_params(k_params, env.default_params()))
+
+
+def autoreset(env) -> AutoReset:
+    """SAME_STEP autoreset: an ended episode's final obs stays available for bootstrapping."""
+    return AutoReset(env, AutoresetMode.SAME_STEP)
 
 
 def init_runner(config: PPOConfig, env) -> RunnerState:
@@ -239,7 +235,7 @@ def _init_runner(config: PPOConfig, env) -> RunnerState:
     key = jax.random.PRNGKey(config.seed)
     k_net, k_env, k_rng = jax.random.split(key, 3)
     params = network(config, env.action_size).init(k_net, jnp.zeros((env.observation_size,), jnp.float32))
-    env_state = jax.vmap(functools.partial(_reset_one, env))(jax.random.split(k_env, config.num_envs))
+    env_state, _ = autoreset(env).init(k_env, config.num_envs)
     return RunnerState(
         params=params,
         opt_state=optimizer(config).init(params),
@@ -247,59 +243,39 @@ def _init_runner(config: PPOConfig, env) -> RunnerState:
         iteration=jnp.zeros((), jnp.int32),
         env_state=env_state,
         rng=jax.random.split(k_rng, config.num_envs),
-        ep_return=jnp.zeros(config.num_envs, jnp.float32),
-        ep_length=jnp.zeros(config.num_envs, jnp.int32),
     )
 
 
 # ----------------------------------------------------------------------------- rollout
 
 
-def autoreset_step(env, state, action, key):
-    """One env step; an ended episode is replaced by a fresh one (new params) drawn with ``key``.
-
-    Returns (next carried state, reward, terminated, truncated, final obs of the transition).
-    """
-    nxt = env.step(state, action)
-    done = nxt.terminated | nxt.truncated
-    fresh = _reset_one(env, key)
-    carried = jax.tree_util.tree_map(lambda f, s: jnp.where(done, f, s), fresh, nxt)
-    return carried, nxt.reward, nxt.terminated, nxt.truncated, nxt.obs
-
-
 def make_rollout(config: PPOConfig, env):
     """``runner -> (runner, Transition with leaves (num_steps, num_envs, ...))``; pure, per-env random."""
     net = network(config, env.action_size)
-    step_env = jax.vmap(functools.partial(autoreset_step, env))
+    wrapper = autoreset(env)
 
     def rollout(runner: RunnerState):
         keys = jax.vmap(lambda k: jax.random.split(k, config.num_steps + 1))(runner.rng)  # (E, T+1, 2)
         step_keys = jnp.swapaxes(keys[:, 1:], 0, 1)
 
-        def one_step(carry, key_t):
-            env_state, ep_ret, ep_len = carry
-            k_act, k_reset = jnp.moveaxis(jax.vmap(jax.random.split)(key_t), 1, 0)
-            obs = jnp.asarray(env_state.obs, jnp.float32)
+        def one_step(vs, key_t):
+            obs = jnp.asarray(vs.env.obs, jnp.float32)
             mean, log_std, value = net.apply(runner.params, normalize(runner.obs_stats, obs, config.normalize_obs))
-            noise = jax.vmap(lambda k: jax.random.normal(k, (env.action_size,), jnp.float32))(k_act)
+            noise = jax.vmap(lambda k: jax.random.normal(k, (env.action_size,), jnp.float32))(key_t)
             action = mean + jnp.exp(log_std) * noise
-            env_state, reward, terminated, truncated, final_obs = step_env(
-                env_state, jnp.clip(action, -1.0, 1.0), k_reset)
-            reward = jnp.nan_to_num(jnp.asarray(reward, jnp.float32), nan=0.0, posinf=0.0, neginf=0.0)
-            terminated = jnp.asarray(terminated, bool)
-            done = terminated | jnp.asarray(truncated, bool)
-            _, _, final_value = net.apply(runner.params, normalize(runner.obs_stats, final_obs, config.normalize_obs))
-            ep_ret = ep_ret + reward
-            ep_len = ep_len + 1
+            vs, out = wrapper.step(vs, jnp.clip(action, -1.0, 1.0))
+            reward = jnp.nan_to_num(jnp.asarray(out.reward, jnp.float32), nan=0.0, posinf=0.0, neginf=0.0)
+            terminated = jnp.asarray(out.terminated, bool)
+            done = terminated | jnp.asarray(out.truncated, bool)
+            final_obs = normalize(runner.obs_stats, out.info["final_obs"], config.normalize_obs)
+            _, _, final_value = net.apply(runner.params, final_obs)
+            episode = out.info["episode"]
             tr = Transition(obs, action, gaussian_log_prob(mean, log_std, action), value, reward, done, terminated,
-                            final_value, jnp.where(done, ep_ret, 0.0), jnp.where(done, ep_len, 0))
-            carry = (env_state, jnp.where(done, 0.0, ep_ret), jnp.where(done, 0, ep_len))
-            return carry, tr
+                            final_value, jnp.nan_to_num(jnp.asarray(episode["r"], jnp.float32)), episode["l"])
+            return vs, tr
 
-        (env_state, ep_ret, ep_len), traj = jax.lax.scan(
-            one_step, (runner.env_state, runner.ep_return, runner.ep_length), step_keys)
-        runner = runner._replace(env_state=env_state, rng=keys[:, 0], ep_return=ep_ret, ep_length=ep_len)
-        return runner, traj
+        env_state, traj = jax.lax.scan(one_step, runner.env_state, step_keys)
+        return runner._replace(env_state=env_state, rng=keys[:, 0]), traj
 
     return rollout
 
@@ -356,7 +332,7 @@ def make_iteration(config: PPOConfig, env, axis_name: str | None = None):
         runner, traj = rollout(runner)
         rng, k_upd = jnp.moveaxis(jax.vmap(jax.random.split)(runner.rng), 1, 0)
         runner = runner._replace(rng=rng)
-        _, _, last_value = net.apply(runner.params, normalize(runner.obs_stats, runner.env_state.obs,
+        _, _, last_value = net.apply(runner.params, normalize(runner.obs_stats, runner.env_state.env.obs,
                                                               config.normalize_obs))
         adv, ret = gae(traj, last_value, config.gamma, config.gae_lambda)
         scale = config.reward_scale
@@ -473,11 +449,20 @@ def _config_json(config: PPOConfig, env) -> dict:
                 action_size=int(env.action_size))
 
 
+def to_host(tree):
+    """Host (numpy) copy of a pytree whose arrays may be sharded over several hosts."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return multihost_utils.process_allgather(tree, tiled=True)
+    return jax.device_get(tree)
+
+
 def save_checkpoint(directory, runner: RunnerState, config: PPOConfig, env):
     """Save the full runner state (for resume), the policy (for ``load_policy``) and the config."""
     import orbax.checkpoint as ocp
 
-    runner = jax.device_get(runner)
+    runner = to_host(runner)
     policy = {"params": runner.params, "obs_stats": runner.obs_stats._asdict()}
     with _manager(directory) as mgr:
         mgr.save(int(runner.iteration), args=ocp.args.Composite(
@@ -503,7 +488,8 @@ def restore_runner(directory, target: RunnerState, step=None) -> RunnerState:
             raise ValueError(f"no checkpoint in {directory}")
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, target)
         out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))
-    return out.state
+    # uncommitted arrays, like a fresh init's: committed ones would make the jitted chunk recompile
+    return jax.tree_util.tree_map(jnp.asarray, jax.device_get(out.state))
 
 
 def load_policy(path, step=None, deterministic: bool = True):
@@ -666,16 +652,27 @@ def plot_history(history, path, title=""):
     plt.close(fig)
 
 
-def record_video(env, policy, path, key, steps=None):
-    """Render one episode through ``envs.render`` (when that module is available); returns the path or None."""
+def record_video(task: str, policy, path, seed: int = 0):
+    """Render one evaluation episode of ``policy`` in ``jaxvm/<task>-v0`` to ``path`` (.gif/.mp4) with
+    ``envs.render`` (MuJoCo's headless renderer); returns (return, frames), or None (with the reason
+    printed) when no OpenGL backend is available."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers jaxvm/*
+    from envs.render import record_episode
+
     try:
-        render = importlib.import_module("envs.render")
-    except ImportError:
+        env = gym.make(f"jaxvm/{task}-v0", render_mode="rgb_array")
+    except Exception as e:  # noqa: BLE001 - rendering is optional
+        print(f"no video: {e}")
         return None
-    fn = getattr(render, "render_policy", None)
-    if fn is None:
+    try:
+        return record_episode(env, lambda obs: np.asarray(policy(jnp.asarray(obs))), path, seed=seed)
+    except RuntimeError as e:
+        print(f"no video: {e}")
         return None
-    return fn(env, policy, path, key=key, steps=steps)
+    finally:
+        env.close()
 
 
 def add_config_args(parser: argparse.ArgumentParser):
@@ -717,7 +714,9 @@ def finish(config, env, runner, history, args):
                    env_steps_per_s=[h["env_steps_per_s"] for h in history][-1] if history else None,
                    device=str(jax.devices()[0].device_kind), devices=jax.device_count())
     if args.video:
-        summary["video"] = record_video(env, policy, os.path.join(out, "eval.mp4"), jax.random.PRNGKey(config.seed))
+        video = record_video(config.env, policy, os.path.join(out, "eval.gif"), seed=config.seed)
+        summary["video"] = None if video is None else dict(path=os.path.join(out, "eval.gif"), episode_return=video[0],
+                                                           frames=video[1])
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     print(f"evaluation return (deterministic, {args.eval_episodes} episodes): {eval_return:.4g}")
