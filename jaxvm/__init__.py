@@ -5,7 +5,7 @@ the base pose lives on SE(3) or a subgroup, its velocity is a body-frame twist, 
 tree of 1-DoF joints. Everything is a pure function of pytrees: it jits, vmaps and differentiates.
 """
 
-from jaxvm import hydro, lie, prediction, properties, waves
+from jaxvm import control, hydro, lie, prediction, properties, waves
 from jaxvm.dynamics import (
     bias_forces,
     coriolis_matrix,
