@@ -193,3 +193,26 @@ def test_nan_observations_do_not_crash():
     policy = ppo.make_policy(CONFIG, 1, runner.params, runner.obs_stats)
     a = policy(jnp.array([jnp.nan, jnp.inf], jnp.float32))
     assert np.all(np.isfinite(np.asarray(a)))
+
+
+def test_sb3_script_runs_updates(tmp_path):
+    """training.sb3: PPO and SAC on the SB3 adapter make their updates; load_policy matches predict."""
+    import csv
+
+    from training import sb3
+
+    model, summary = sb3.train(ENV, "PPO", total_steps=128, num_envs=4, out=str(tmp_path), progress=False,
+                               log=lambda *_: None, n_steps=16, batch_size=32, n_epochs=2)
+    assert summary["env_steps"] == 128 and model._n_updates == 4  # 2 rollouts x 2 epochs
+    with open(tmp_path / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    # SB3 dumps its log before each update, so the CSV shows the first update's metrics
+    assert [int(float(r["train/n_updates"])) for r in rows if r.get("train/n_updates")] == [2]
+    assert all(np.isfinite(float(r["train/value_loss"])) for r in rows if r.get("train/value_loss"))
+    policy = sb3.load_policy(str(tmp_path))
+    obs = np.random.default_rng(0).normal(size=(8, 2)).astype(np.float32)
+    expected = model.predict(model.get_env().normalize_obs(obs), deterministic=True)[0]
+    np.testing.assert_array_equal(policy(obs), expected)
+    sac, summary = sb3.train(ENV, "SAC", total_steps=48, num_envs=2, out=None, progress=False,
+                             log=lambda *_: None, learning_starts=16, batch_size=16)
+    assert summary["env_steps"] == 48 and sac._n_updates > 0
