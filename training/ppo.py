@@ -52,6 +52,7 @@ class PPOConfig:
     """Hyper-parameters. One iteration collects ``num_envs * num_steps`` env steps."""
 
     env: str = "SpaceArm"
+    env_kwargs: str = "{}"  # JSON dict of task constructor arguments, e.g. '{"prediction": "oracle"}'
     total_steps: int = 2_000_000
     num_envs: int = 256
     num_steps: int = 64  # rollout length per env and iteration
@@ -97,11 +98,15 @@ class PPOConfig:
         return max(1, self.total_steps // self.batch_size)
 
 
-def make_env(name: str):
-    """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)."""
+def make_env(name: str, env_kwargs: str | dict = "{}"):
+    """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)
+    built with ``env_kwargs`` (a dict or its JSON)."""
     import envs
 
-    return envs.make_functional(name)
+    kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"env_kwargs must be a JSON object, got {env_kwargs!r}")
+    return envs.make_functional(name, **kwargs)
 
 
 # ----------------------------------------------------------------------------- networks
@@ -564,7 +569,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoin
     0 = only at the end). ``chunk_fn(n)`` / ``place(runner)`` let ``training.distributed`` substitute
     a sharded chunk and placement; by default a jitted single-device chunk.
     """
-    env = make_env(config.env) if env is None else env
+    env = make_env(config.env, config.env_kwargs) if env is None else env
     if runner is None:
         runner = init_runner(config, env)
     ckpt_dir = None if out is None else os.path.join(os.fspath(out), "checkpoints")
@@ -652,7 +657,7 @@ def plot_history(history, path, title=""):
     plt.close(fig)
 
 
-def record_video(task: str, policy, path, seed: int = 0):
+def record_video(task: str, policy, path, seed: int = 0, env_kwargs: str | dict = "{}"):
     """Render one evaluation episode of ``policy`` in ``jaxvm/<task>-v0`` to ``path`` (.gif/.mp4) with
     ``envs.render`` (MuJoCo's headless renderer); returns (return, frames), or None (with the reason
     printed) when no OpenGL backend is available."""
@@ -662,7 +667,8 @@ def record_video(task: str, policy, path, seed: int = 0):
     from envs.render import record_episode
 
     try:
-        env = gym.make(f"jaxvm/{task}-v0", render_mode="rgb_array")
+        kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
+        env = gym.make(f"jaxvm/{task}-v0", render_mode="rgb_array", **kwargs)
     except Exception as e:  # noqa: BLE001 - rendering is optional
         print(f"no video: {e}")
         return None
@@ -714,7 +720,7 @@ def finish(config, env, runner, history, args):
                    env_steps_per_s=[h["env_steps_per_s"] for h in history][-1] if history else None,
                    device=str(jax.devices()[0].device_kind), devices=jax.device_count())
     if args.video:
-        video = record_video(config.env, policy, os.path.join(out, "eval.gif"), seed=config.seed)
+        video = record_video(config.env, policy, os.path.join(out, "eval.gif"), config.seed, config.env_kwargs)
         summary["video"] = None if video is None else dict(path=os.path.join(out, "eval.gif"), episode_return=video[0],
                                                            frames=video[1])
     with open(os.path.join(out, "summary.json"), "w") as f:
@@ -729,7 +735,7 @@ def main(argv=None):
                                                      formatter_class=argparse.RawDescriptionHelpFormatter))
     args = parser.parse_args(argv)
     config = config_from_args(args)
-    env = make_env(config.env)
+    env = make_env(config.env, config.env_kwargs)
     print(f"PPO on {config.env}: {config.num_iterations} iterations x {config.batch_size} env steps "
           f"({config.num_envs} envs x {config.num_steps} steps) on {jax.devices()[0].device_kind}")
     runner, history = train(config, env, out=args.out, resume=args.resume, checkpoint_every=args.checkpoint_every,
