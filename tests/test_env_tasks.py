@@ -18,12 +18,16 @@ from scipy.spatial.transform import Rotation
 
 from envs.auv_arm import AUVArmEnv
 from envs.core import EnvState
+from envs.ship_arm import ShipArmEnv
 from envs.space_arm import SpaceArmEnv
+from jaxvm import waves
 
 # Small, fast configurations for the interface tests (float32, the default dtype).
 ENVS = {
     "space": lambda: SpaceArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
     "auv": lambda: AUVArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
+    "ship": lambda: ShipArmEnv(prediction="ar", substeps=1, episode_time=0.4, window=0.2, n_components=8,
+                               horizon=3, ar_order=4, ar_history=24),
 }
 
 
@@ -165,7 +169,8 @@ def test_domain_randomisation_changes_every_parameter(name):
         assert not np.allclose(p1[k], nominal[k]), k
     # the episode uses the parameters it was given
     s = reset(jax.random.PRNGKey(8), p1)
-    assert_trees_equal(s.params, jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), p1))
+    assert_trees_equal(s.params, jax.tree_util.tree_map(
+        lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, p1))
 
 
 # -- SpaceArm: reward terms and physics ---------------------------------------------------------
@@ -349,3 +354,98 @@ def test_auv_arm_current_is_galilean():
     np.testing.assert_allclose(pc, p0 + c * t, atol=1e-6)
     np.testing.assert_allclose(traj_c.sim["physics"].R, traj_0.sim["physics"].R, atol=1e-6)
     np.testing.assert_allclose(traj_c.sim["physics"].q, traj_0.sim["physics"].q, atol=1e-6)
+
+
+# -- ShipArm: reward terms, ship motion, prediction and physics ------------------------------------
+def eta_numpy(motion, t):
+    """eta(t) and its two derivatives from the ShipMotion's sums of sines, in numpy."""
+    A, w, ph = (np.asarray(x, float) for x in (motion.amplitude, motion.frequency, motion.phase))
+    arg = w * t + ph
+    return (np.asarray(motion.offset, float) + np.sum(A * np.sin(arg), -1), np.sum(A * w * np.cos(arg), -1),
+            -np.sum(A * w**2 * np.sin(arg), -1))
+
+
+def test_ship_arm_reward_terms_and_ship_observation():
+    a = jnp.array([0.6, -0.4, 0.9, -1.0])
+    env, s = run_actions("ship", 16, [a] * 4)  # the last 2 of the 4 steps are in the window
+    tau = np.asarray(a) * np.asarray(s.params["torque_limit"], float)
+    q, qdot = np.asarray(s.sim["q"], float), np.asarray(s.sim["qdot"], float)
+    e = np.linalg.norm(np.asarray(s.params["q_goal"], float) - q)
+    expected = dict(effort=-env.w_effort * env.dt * np.sum(1e-6 * tau**2), goal=-env.w_goal * env.dt * e,
+                    rest=-env.w_rest * env.dt * np.linalg.norm(qdot), shaping=-env.w_shaping * env.dt * e)
+    for k, v in expected.items():
+        np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, err_msg=k)
+    # the ship block of the observation: pose from eta with scipy's zyx Euler angles
+    t = float(s.sim["t"])
+    np.testing.assert_allclose(t, 0.4, rtol=1e-6)
+    eta, eta_d, _ = eta_numpy(s.sim["motion"], t)
+    R = Rotation.from_euler("ZYX", eta[[5, 4, 3]]).as_matrix()
+    nj = 7 + 4 + 4 + 1
+    np.testing.assert_allclose(s.obs[nj:nj + 6], np.concatenate([R[:, 0], R[:, 1]]), atol=1e-5)
+    np.testing.assert_allclose(s.obs[nj + 6:nj + 9], eta[:3], atol=1e-5)
+    np.testing.assert_allclose(s.obs[nj + 9:nj + 12], R.T @ eta_d[:3], atol=1e-5)
+    assert np.abs(eta[3:]).max() > 1e-3  # the ship does roll/pitch/yaw
+
+
+def test_ship_arm_predictions():
+    """Oracle: the true future eta. AR: exact on the seed's pure roll (a sinusoid obeys the
+    AR(2) recursion y(k+1) = 2 cos(w h) y(k) - y(k-1)), so it matches the oracle."""
+    kw = dict(motion="roll", horizon=5, horizon_dt=0.5, ar_order=4, ar_history=40, dtype=jnp.float64)
+    oracle, ar = ShipArmEnv(prediction="oracle", **kw), ShipArmEnv(prediction="ar", **kw)
+    params = oracle.sample_params(jax.random.PRNGKey(17))
+    so, sa = jax.jit(oracle.reset)(jax.random.PRNGKey(0), params), jax.jit(ar.reset)(jax.random.PRNGKey(0), params)
+    truth = np.stack([eta_numpy(so.sim["motion"], 0.5 * k)[0] for k in range(1, 6)])
+    assert np.abs(truth[:, 3]).max() > 0.1
+    np.testing.assert_allclose(so.obs[-30:].reshape(5, 6), truth, atol=1e-12)
+    np.testing.assert_allclose(sa.obs[-30:].reshape(5, 6), truth, atol=1e-7)
+
+
+def test_ship_arm_dynamics_against_mujoco():
+    """The forced-base arm (eq. 3.16) against MuJoCo C: the ship as a chain of slides x, y, z and
+    hinges z, y, x driven along eta(t), the arm's rows of MuJoCo's M and bias give
+    qdd = M_qq^-1 (tau - bias_q - M_qe eta_dd); RK4 on that, as the env does, in float64."""
+    env = ShipArmEnv(dtype=jnp.float64, substeps=2, n_components=8)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(18), env.default_params())
+    xml = env.mjcf_model().replace('<freejoint name="base"/>', "".join(
+        f'<joint name="ship_{n}" type="{k}" axis="{ax}"/>' for n, k, ax in
+        (("x", "slide", "1 0 0"), ("y", "slide", "0 1 0"), ("z", "slide", "0 0 1"),
+         ("yaw", "hinge", "0 0 1"), ("pitch", "hinge", "0 1 0"), ("roll", "hinge", "1 0 0"))))
+    mj = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(mj)
+    motion = s.sim["motion"]
+    M = np.zeros((mj.nv, mj.nv))
+
+    def qdd(t, q, qd, tau):
+        eta, eta_d, eta_dd = eta_numpy(motion, t)
+        d.qpos[:] = np.concatenate([eta[:3], eta[[5, 4, 3]], q])
+        d.qvel[:] = np.concatenate([eta_d[:3], eta_d[[5, 4, 3]], qd])
+        mujoco.mj_forward(mj, d)
+        mujoco.mj_fullM(mj, d, M)
+        base_acc = np.concatenate([eta_dd[:3], eta_dd[[5, 4, 3]]])
+        return np.linalg.solve(M[6:, 6:], tau - d.qfrc_bias[6:] - M[6:, :6] @ base_acc)
+
+    # the joint chain reproduces the ship's pose R = Rz(yaw) Ry(pitch) Rx(roll), p = (surge, sway, heave)
+    qdd(0.3, np.asarray(s.sim["q"]), np.zeros(4), np.zeros(4))
+    R_env, p_env, _, _ = jax.jit(lambda m: waves.base_motion(m, 0.3))(motion)
+    np.testing.assert_allclose(d.xmat[1].reshape(3, 3), R_env, atol=1e-12)
+    np.testing.assert_allclose(d.xpos[1], p_env, atol=1e-12)
+
+    step = jax.jit(env.step)
+    actions = np.array([[0.2, -0.3, 0.9, 0.4], [-0.5, 0.1, 0.7, -0.2], [0.3, 0.6, 0.8, 0.1]])
+    t, q, qd = 0.0, np.asarray(s.sim["q"], float), np.zeros(4)
+    h = env.dt / env.substeps
+    for a in actions:
+        s = step(s, jnp.asarray(a))
+        tau = a * np.asarray(s.params["torque_limit"])
+        f = lambda t, q, qd, tau=tau: (qd, qdd(t, q, qd, tau))  # noqa: E731
+        for _ in range(env.substeps):
+            k1 = f(t, q, qd)
+            k2 = f(t + h / 2, q + h / 2 * k1[0], qd + h / 2 * k1[1])
+            k3 = f(t + h / 2, q + h / 2 * k2[0], qd + h / 2 * k2[1])
+            k4 = f(t + h, q + h * k3[0], qd + h * k3[1])
+            q, qd = (q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+                     qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+            t += h
+    assert np.abs(qd).max() > 0.1
+    np.testing.assert_allclose(s.sim["q"], q, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(s.sim["qdot"], qd, rtol=1e-9, atol=1e-10)
