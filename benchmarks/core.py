@@ -5,6 +5,8 @@ below), in float32 by default:
 
 * forward dynamics: evaluations/s of ``jit(vmap(jaxvm.forward_dynamics))``;
 * jaxvm RK4: env-steps/s of ``jit(vmap(scan K x jaxvm.step(..., integrator="rk4")))``;
+* jaxvm fused RK4: env-steps/s of ``jaxvm.fused.rollout`` (the same RKMK4 steps, K of them in one
+  Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
   ``jaxvm.to_mjcf`` (no geoms, contacts disabled, ``opt.integrator = RK4``, ``impl="jax"``),
   with the same generalised forces applied through ``qfrc_applied``.
@@ -148,6 +150,13 @@ def rk4_fn(steps, dt):
     return jax.vmap(rollout, in_axes=(None, 0, 0))
 
 
+def fused_fn(model, steps, dt, block):
+    def rollout(state, tau):
+        return jaxvm.fused.rollout(model, state, tau, dt, steps, block=block, backend="pallas")
+
+    return rollout
+
+
 def mjx_setup(model, dt):
     import mujoco
     from mujoco import mjx
@@ -227,6 +236,7 @@ def plot(result, path):
     series("fd_evals_per_s", "jaxvm forward dynamics (evals/s)", "o-")
     series("baseline_fd_evals_per_s", "jaxvm FD before optimisation (evals/s)", "o:")
     series("rk4_steps_per_s", "jaxvm RK4 (env-steps/s)", "s-")
+    series("fused_steps_per_s", "jaxvm fused RK4, Pallas (env-steps/s)", "D-")
     series("mjx_steps_per_s", "MJX RK4 (env-steps/s)", "^-")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
@@ -255,6 +265,9 @@ def main(argv=None):
     ap.add_argument("--min-rep-s", type=float, default=0.05)
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--fused", default="auto", choices=["auto", "on", "off"],
+                    help="time jaxvm.fused.rollout (auto: on a GPU)")
+    ap.add_argument("--fused-block", type=int, default=128)
     ap.add_argument("--baseline", action="store_true", help="also time benchmarks/baseline_v0.py")
     ap.add_argument("--baseline-max-log2", type=int, default=None)
     ap.add_argument("--mjx-max-log2", type=int, default=None)
@@ -341,6 +354,8 @@ def main(argv=None):
         c = lowered.compile()
         return c, time.perf_counter() - t
 
+    use_fused = args.fused == "on" or (args.fused == "auto" and gpu)
+    result["fused_block"] = args.fused_block if use_fused else None
     order = sorted(batches, reverse=True)
     workers = args.compile_workers if args.compile_workers is not None else (12 if gpu else 0)
 
@@ -360,13 +375,23 @@ def main(argv=None):
         t0 = time.perf_counter()
         s, t = abstract_inputs(B)
         jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt), (model, s, t))}
+        if use_fused:
+            jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
         if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):
             jobs["fd0"] = (fd_base, (model, s, t))
         if not args.no_mjx and (args.mjx_max_log2 is None or B <= 2**args.mjx_max_log2):
             d = jax.eval_shape(lambda s, t: mjx_data(mj, mx, model, s, t), s, t)
             jobs["mjx"] = (mjx_fn(steps_for(B)), (mx, d))
         for name, (f, a) in jobs.items():
-            futures[(name, B)] = pool.submit(do_compile, (name, B), jax.jit(f).lower(*a))
+            try:
+                lowered = jax.jit(f).lower(*a)
+            except Exception as e:  # noqa: BLE001
+                if name in ("fd", "rk4"):
+                    raise
+                result.setdefault("errors", {})[f"{name}_{B}"] = repr(e)[:2000]
+                print("lowering failed:", name, B, repr(e)[:2000], flush=True)
+                continue
+            futures[(name, B)] = pool.submit(do_compile, (name, B), lowered)
         lower_s += time.perf_counter() - t0
     result["lower_s_total"] = lower_s
     result["compile_note"] = (f"compiled up to {workers} at a time in threads while later batch sizes were "
@@ -377,9 +402,15 @@ def main(argv=None):
 
     def ready(B):
         for key in [k for k in futures if k[1] == B]:
-            compiled[key], compile_s[key] = futures.pop(key).result()
+            try:
+                compiled[key], compile_s[key] = futures.pop(key).result()
+            except Exception as e:  # noqa: BLE001  (a variant that fails to compile is reported, not fatal)
+                if key[0] in ("fd", "rk4"):
+                    raise
+                result.setdefault("errors", {})[f"{key[0]}_{key[1]}"] = repr(e)[:2000]
+                print("compile failed:", key, repr(e)[:2000], flush=True)
 
-    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'MJX st/s':>11} {'ratio':>7}"
+    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'fused st/s':>11} {'MJX st/s':>11} {'ratio':>7}"
            f" {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
     print(hdr, flush=True)
     for B in order:
@@ -406,6 +437,15 @@ def main(argv=None):
         row.update(rk4_s_per_call=t, rk4_steps_per_s=B * K / t, rk4_reps_s=raw)
         out_j = c(model, *sets[0])
         row["rk4_finite"] = bool(jnp.all(jnp.isfinite(out_j.v)))
+        if ("fused", B) in compiled:
+            c = compiled.pop(("fused", B))
+            row["fused_compile_s"] = compile_s[("fused", B)]
+            t, raw, _ = time_compiled(c, [sets[0]], args.reps, args.min_rep_s)
+            row.update(fused_s_per_call=t, fused_steps_per_s=B * K / t, fused_reps_s=raw)
+            out_f = c(*sets[0])
+            row["fused_vs_rk4_max_abs_diff"] = dict(
+                R=float(jnp.abs(out_f.R - out_j.R).max()), q=float(jnp.abs(out_f.q - out_j.q).max()),
+                v=float(jnp.abs(out_f.v - out_j.v).max()), max_abs_v=float(jnp.abs(out_j.v).max()))
         if ("mjx", B) in compiled:
             c = compiled.pop(("mjx", B))
             row["mjx_compile_s"] = compile_s[("mjx", B)]
@@ -418,12 +458,15 @@ def main(argv=None):
                 result["agreement_with_mjx"] = agreement(out_j, out_m, K)
                 print("jaxvm vs MJX after the timed rollout:", result["agreement_with_mjx"], flush=True)
             row["ratio_rk4_vs_mjx"] = row["rk4_steps_per_s"] / row["mjx_steps_per_s"]
+            if "fused_steps_per_s" in row:
+                row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
             del d, out_m
         del sets, c, out_j
         result["rows"].append(row)
         save()
         plot(result, png_path)
         print(f"{B:>8} {K:>4} {row['fd_evals_per_s']:>11.3e} {row['rk4_steps_per_s']:>11.3e} "
+              f"{row.get('fused_steps_per_s', float('nan')):>11.3e} "
               f"{row.get('mjx_steps_per_s', float('nan')):>11.3e} {row.get('ratio_rk4_vs_mjx', float('nan')):>7.2f}"
               f" {row.get('baseline_fd_evals_per_s', float('nan')):>10.3e} | {row['fd_compile_s']:.1f} "
               f"{row['rk4_compile_s']:.1f} {row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
@@ -436,6 +479,10 @@ def main(argv=None):
     if any("mjx_steps_per_s" in r for r in rows):
         best["mjx_steps_per_s"] = max(r.get("mjx_steps_per_s", 0) for r in rows)
         best["ratio_best_rk4_vs_best_mjx"] = best["rk4_steps_per_s"] / best["mjx_steps_per_s"]
+    if any("fused_steps_per_s" in r for r in rows):
+        best["fused_steps_per_s"] = max(r.get("fused_steps_per_s", 0) for r in rows)
+        if "mjx_steps_per_s" in best:
+            best["ratio_best_fused_vs_best_mjx"] = best["fused_steps_per_s"] / best["mjx_steps_per_s"]
     if any("baseline_fd_evals_per_s" in r for r in rows):
         best["baseline_fd_evals_per_s"] = max(r.get("baseline_fd_evals_per_s", 0) for r in rows)
     result["best"] = best

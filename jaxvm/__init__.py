@@ -5,7 +5,7 @@ the base pose lives on SE(3) or a subgroup, its velocity is a body-frame twist, 
 tree of 1-DoF joints. Everything is a pure function of pytrees: it jits, vmaps and differentiates.
 """
 
-from jaxvm import control, hydro, lie, prediction, properties, waves
+from jaxvm import control, fused, hydro, lie, prediction, properties, waves
 from jaxvm.dynamics import (
     bias_forces,
     coriolis_matrix,
@@ -47,8 +47,8 @@ from jaxvm.model import (
 
 __all__ = [
     "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State",
-    "base_twist", "bias_forces", "body_jacobian", "build_model", "coriolis_matrix",
-    "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf",
+    "base_twist", "bias_forces", "body_jacobian", "build_model", "control", "coriolis_matrix",
+    "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf", "fused",
     "geometric_jacobians", "gravity", "hydro", "inverse_dynamics", "kinetic_energy", "lie",
     "link_jacobians", "link_poses", "link_twists", "mass_matrix", "mass_matrix_derivatives",
     "potential_energy", "prediction", "properties", "rollout", "selection_matrix", "spatial_inertia",

@@ -21,6 +21,7 @@ body's own frame about its frame origin; ``tau`` is collocated with v (eq. 2.14)
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxvm import kinematics, lie
@@ -298,24 +299,25 @@ def _leaf_constants(model: Model):
     return jnp.concatenate([U, invD[..., None], Ia.reshape(Ia.shape[:-2] + (36,))], -1)
 
 
-def _aba(model: Model, state: State, tau, f_ext):
+def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
     """Articulated-body algorithm (Featherstone) on unrolled scalars, floating base included.
 
     Solves the same equations as ``M vdot = tau - C v - n + sum P_i^T f_ext_i`` (the RNEA of
     :func:`inverse_dynamics` run backwards), in O(n): no M and no (m+n)-sized factorisation.
     Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
     ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, solved by an unrolled Cholesky.
+    R (3x3), q, v, tau are arrays or tuples of scalars (:mod:`jaxvm.linalg`); returns nv scalars.
     """
     m, n = model.m, model.n
     cols = BASE_GROUPS[model.base]
-    frames = kinematics.joint_frames(model, state.q)
+    frames = kinematics.joint_frames(model, q)
     inertias = _inertia_scalars(model)
     X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
-    vs = la.unpack_vector(state.v, model.nv)
+    vs = la.unpack_vector(v, model.nv)
     ts = la.unpack_vector(tau, model.nv)
     qd = vs[m:]
     # pass 1: velocities, velocity-product accelerations, bias forces
-    V = [kinematics.base_twist_scalars(model, state.v)]
+    V = [kinematics.base_twist_scalars(model, vs)]
     c = [None]
     for k, par in enumerate(model.parent):
         Xqd = la.vscale(qd[k], X[k])
@@ -331,7 +333,9 @@ def _aba(model: Model, state: State, tau, f_ext):
         pA.append(list(pi))
     # pass 2: articulated inertias, leaves to base
     U, invD, u = [None] * n, [None] * n, [None] * n
-    leaf = _leaf_constants(model)
+    with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)
+        leaf = _leaf_constants(model)
+        leaf = [la.unpack_vector(leaf[..., k, :]) for k in range(n)]
     has_child = {par for par in model.parent}
     for k in reversed(range(n)):
         i, par = k + 1, model.parent[k] + 1
@@ -345,10 +349,10 @@ def _aba(model: Model, state: State, tau, f_ext):
                 for s in range(r):
                     Ia[s][r] = Ia[r][s]
         else:  # a leaf: U, D and I^a depend on the model only
-            lk = leaf[..., k, :]
-            Uk = tuple(lk[..., r] for r in range(6))
-            invD[k] = lk[..., 6]
-            Ia = [[lk[..., 7 + 6 * r + s] for s in range(6)] for r in range(6)]
+            lk = leaf[k]
+            Uk = tuple(lk[r] for r in range(6))
+            invD[k] = lk[6]
+            Ia = [[lk[7 + 6 * r + s] for s in range(6)] for r in range(6)]
         u[k] = la.sub(ts[m + k], la.dot(X[k], pA[i]))
         U[k] = Uk
         pa = la.vadd(la.vadd(pA[i], la.matvec(Ia, c[i])), la.vscale(la.mul(u[k], invD[k]), Uk))
@@ -359,7 +363,7 @@ def _aba(model: Model, state: State, tau, f_ext):
         pA[par] = list(la.vadd(pA[par], kinematics.coad_inv_apply(frames[k], pa)))
     # base: gravity offset and the m x m articulated base block
     g = la.unpack_vector(model.gravity)
-    a_g = la.vneg(la.matTvec(la.unpack_matrix(state.R), g)) + (0.0, 0.0, 0.0)
+    a_g = la.vneg(la.matTvec(la.unpack_matrix(R), g)) + (0.0, 0.0, 0.0)
     if m:
         rhs0 = la.vadd(la.matvec(IA[0], a_g), pA[0])
         Mb = [[IA[0][ca][cb] for cb in cols] for ca in cols]
@@ -394,7 +398,7 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None):
         M = _mass_matrix_dense(model, state.q)
         rhs = tau - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
         return la.spd_solve(M, rhs)
-    return la.pack_vector(_aba(model, state, tau, f_ext), _out_like(model, state, tau))
+    return la.pack_vector(aba_scalars(model, state.R, state.q, state.v, tau, f_ext), _out_like(model, state, tau))
 
 
 def kinetic_energy(model: Model, state: State):

@@ -11,6 +11,7 @@ base (g_bb = identity, P_0 = [H, 0]).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxvm import lie
@@ -28,25 +29,28 @@ def joint_frames(model: Model, q):
     images of r depend on the model only, so under ``vmap`` over states they are computed once.
     """
     qs = la.unpack_vector(q, model.n)
-    consts = joint_frame_constants(model)
+    with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)
+        consts = joint_frame_constants(model)
+        rows = [la.unpack_vector(consts[..., k, :]) for k in range(model.n)]
     frames = []
     for k, jt in enumerate(model.joint_types):
-        ck = consts[..., k, :]
-        GR = tuple(tuple(ck[..., 3 * i + j] for j in range(3)) for i in range(3))
-        Gp = tuple(ck[..., 9 + i] for i in range(3))
+        ck = rows[k]
+        GR = tuple(tuple(ck[3 * i + j] for j in range(3)) for i in range(3))
+        Gp = tuple(ck[9 + i] for i in range(3))
         if jt == "revolute":
-            G1 = tuple(tuple(ck[..., 12 + 3 * i + j] for j in range(3)) for i in range(3))
-            G2 = tuple(tuple(ck[..., 21 + 3 * i + j] for j in range(3)) for i in range(3))
-            c1 = tuple(ck[..., 30 + i] for i in range(3))
-            c2 = tuple(ck[..., 33 + i] for i in range(3))
+            G1 = tuple(tuple(ck[12 + 3 * i + j] for j in range(3)) for i in range(3))
+            G2 = tuple(tuple(ck[21 + 3 * i + j] for j in range(3)) for i in range(3))
+            c1 = tuple(ck[30 + i] for i in range(3))
+            c2 = tuple(ck[33 + i] for i in range(3))
             s, c = jnp.sin(qs[k]), jnp.cos(qs[k])
             omc = 1 - c
-            R = tuple(tuple(GR[i][j] + s * G1[i][j] + omc * G2[i][j] for j in range(3)) for i in range(3))
-            p = tuple(Gp[i] - s * c1[i] - omc * c2[i] for i in range(3))
+            R = tuple(tuple(la.add(la.add(GR[i][j], la.mul(s, G1[i][j])), la.mul(omc, G2[i][j])) for j in range(3))
+                      for i in range(3))
+            p = tuple(la.sub(la.sub(Gp[i], la.mul(s, c1[i])), la.mul(omc, c2[i])) for i in range(3))
         else:
-            Ga = tuple(ck[..., 36 + i] for i in range(3))
+            Ga = tuple(ck[36 + i] for i in range(3))
             R = GR
-            p = tuple(Gp[i] + qs[k] * Ga[i] for i in range(3))
+            p = tuple(la.add(Gp[i], la.mul(qs[k], Ga[i])) for i in range(3))
         frames.append((R, p))
     return frames
 
@@ -172,9 +176,10 @@ def inertia_to_parent(frame, Ic):
 def base_twist_scalars(model: Model, v):
     """``H V~`` as 6 scalars with structural zeros for the directions the base group lacks."""
     cols = BASE_GROUPS[model.base]
+    vs = la.unpack_vector(v, model.nv)
     out = [0.0] * 6
     for j, c in enumerate(cols):
-        out[c] = v[..., j]
+        out[c] = vs[j]
     return tuple(out)
 
 

@@ -82,16 +82,16 @@ def inverse(R, p):
     return Rt, -(Rt @ p[..., None])[..., 0]
 
 
-def _safe_theta2(w, threshold):
-    theta2 = jnp.sum(w * w, -1)
-    small = theta2 < threshold
-    theta2_safe = jnp.where(small, jnp.ones_like(theta2), theta2)
-    return theta2, small, theta2_safe
-
-
 def _so3_coefficients(w):
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor branches."""
-    theta2, small, t2s = _safe_theta2(w, 1e-2)
+    return so3_coefficients(jnp.sum(w * w, -1))
+
+
+def so3_coefficients(theta2):
+    """The coefficients of :func:`_so3_coefficients` from t^2 = |w|^2 (elementwise operations only,
+    as a fused kernel needs); Taylor branches for t^2 < 1e-2."""
+    small = theta2 < 1e-2
+    t2s = jnp.where(small, 1.0, theta2)
     t = jnp.sqrt(t2s)
     s = jnp.sin(t)
     half = jnp.sin(0.5 * t) / (0.5 * t)

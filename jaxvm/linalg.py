@@ -16,12 +16,15 @@ beyond that.
 
 from __future__ import annotations
 
+import contextlib
+import math
 import numbers
 import os
 
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import numpy as np
 
 UNROLL_MAX = 24
 """Largest matrix size that :func:`spd_solve` factorises unrolled (O(n^3) traced operations)."""
@@ -136,15 +139,46 @@ def transpose(A):
     return tuple(tuple(col) for col in zip(*A, strict=True))
 
 
+_BAKE = [False]
+
+
+@contextlib.contextmanager
+def baked_constants():
+    """Inside this context, :func:`unpack_vector` and :func:`unpack_matrix` turn concrete (non-traced)
+    1-D and 2-D arrays into Python floats: the model's numbers become constants of the traced
+    program (its structural zeros are dropped), as a fused GPU kernel (jaxvm.fused) needs."""
+    _BAKE.append(True)
+    try:
+        yield
+    finally:
+        _BAKE.pop()
+
+
+def _bakeable(x, ndim):
+    return _BAKE[-1] and not isinstance(x, jax.core.Tracer) and np.ndim(x) == ndim
+
+
 def unpack_vector(x, n: int | None = None):
-    """Array (..., n) -> tuple of n arrays (...)."""
+    """Array (..., n) -> tuple of n arrays (...); a tuple or list of scalars passes through."""
+    if isinstance(x, (tuple, list)):
+        return tuple(x)
+    if _bakeable(x, 1):
+        return tuple(float(e) for e in np.asarray(x))
     n = x.shape[-1] if n is None else n
     return tuple(x[..., i] for i in range(n))
 
 
 def unpack_matrix(A):
-    """Array (..., r, c) -> tuple of r rows of c arrays (...)."""
+    """Array (..., r, c) -> tuple of r rows of c arrays (...); nested tuples pass through."""
+    if isinstance(A, (tuple, list)):
+        return tuple(tuple(row) for row in A)
+    if _bakeable(A, 2):
+        return tuple(tuple(float(e) for e in row) for row in np.asarray(A))
     return tuple(tuple(A[..., i, j] for j in range(A.shape[-1])) for i in range(A.shape[-2]))
+
+
+def sqrt(x):
+    return math.sqrt(x) if is_const(x) else jnp.sqrt(x)
 
 
 def _materialise(x, like):
@@ -176,7 +210,7 @@ def cholesky_unrolled(M):
         s = M[j][j]
         for k in range(j):
             s = sub(s, mul(L[j][k], L[j][k]))
-        d = jnp.sqrt(s)
+        d = sqrt(s)
         L[j][j] = d
         inv[j] = 1.0 / d
         for i in range(j + 1, n):
