@@ -228,7 +228,7 @@ def _horizon_errors(signal, dt, n_steps, method, order, n_freqs, window, starts,
             mean, var = sine_predict(sine_fit(hist, dt, n_freqs, refine), n_steps), jnp.full(truth.shape, jnp.nan)
         return truth - mean, var
 
-    err, var = jax.lax.map(one, jnp.asarray(starts))
+    err, var = jax.vmap(one)(jnp.asarray(starts))
     return jnp.sqrt(jnp.mean(err**2, 0)), jnp.sqrt(jnp.mean(var, 0))
 
 

@@ -153,7 +153,7 @@ def wave_components(Hs, Tp, key, heading=0.0, spectrum_kind="jonswap", gamma=3.3
     _check_positive("Tp", Tp)
     _check_positive("gamma", gamma)
     w_lo, w_hi = w_range
-    if not 0 < w_lo < w_hi:
+    if _is_concrete(w_range) and not 0 < float(w_lo) < float(w_hi):
         raise ValueError(f"w_range must satisfy 0 < w_lo < w_hi, got {w_range}")
     if n_components < 1 or n_directions < 1:
         raise ValueError(f"n_components and n_directions must be >= 1, got {n_components}, {n_directions}")
@@ -444,10 +444,7 @@ def sea_state_motion(rao: RAOTable, Hs, Tp, heading, key, spectrum="jonswap", ga
     ``spectrum``, ``n_components``, ``n_directions`` static, vmap over (Hs, Tp, heading, key).
     """
     if w_range is None:
-        if not _is_concrete(rao.frequency):
-            raise ValueError("sea_state_motion: pass w_range when the RAO table is traced")
-        f = np.asarray(rao.frequency)
-        w_range = (float(f[0]), float(f[-1]))
+        w_range = (rao.frequency[0], rao.frequency[-1])
     waves = wave_components(Hs, Tp, key, heading, spectrum, gamma, n_components, spreading, n_directions, w_range)
     return motion_from_waves(rao, waves)
 
