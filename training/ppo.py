@@ -95,7 +95,9 @@ class PPOConfig:
 
     @property
     def num_iterations(self) -> int:
-        return max(1, self.total_steps // self.batch_size)
+        """``total_steps / batch_size``, rounded up to whole jitted calls (no recompile for a remainder)."""
+        n, k = max(1, self.total_steps // self.batch_size), self.iterations_per_call
+        return -(-n // k) * k
 
 
 def make_env(name: str, env_kwargs: str | dict = "{}"):
@@ -614,6 +616,8 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoin
                 if writer is not None:
                     writer.writerow(row)
             done += n
+            if csv_file is not None:
+                csv_file.flush()
             last = history[-1]
             bar.update(n * config.batch_size, f"return {last['episode_return']:.3g} sps {last['env_steps_per_s']:.3g}")
             if ckpt_dir is not None and checkpoint_every and (start + done) % checkpoint_every == 0:
@@ -632,6 +636,14 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoin
             f"{t_first:.1f} s); {todo * config.batch_size / wall:.3g} env-steps/s overall"
             + (f", {steady_steps / steady:.3g} env-steps/s after compile" if steady_steps else ""))
     return runner, history
+
+
+def steady_rate(history, iterations_per_call: int):
+    """Env-steps/s after the first jitted call (which includes the compilation); None if only one call."""
+    if len(history) <= iterations_per_call:
+        return None
+    first, last = history[iterations_per_call - 1], history[-1]
+    return (last["env_steps"] - first["env_steps"]) / max(last["wall_s"] - first["wall_s"], 1e-9)
 
 
 def plot_history(history, path, title=""):
@@ -717,7 +729,7 @@ def finish(config, env, runner, history, args):
                    env_steps=int(runner.iteration) * config.batch_size, eval_return=eval_return,
                    final_train_return=history[-1]["episode_return"] if history else None,
                    wall_s=history[-1]["wall_s"] if history else None,
-                   env_steps_per_s=[h["env_steps_per_s"] for h in history][-1] if history else None,
+                   env_steps_per_s=steady_rate(history, config.iterations_per_call),
                    device=str(jax.devices()[0].device_kind), devices=jax.device_count())
     if args.video:
         video = record_video(config.env, policy, os.path.join(out, "eval.gif"), config.seed, config.env_kwargs)
@@ -734,13 +746,16 @@ def main(argv=None):
     parser = add_config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                                      formatter_class=argparse.RawDescriptionHelpFormatter))
     args = parser.parse_args(argv)
+    t_start = time.perf_counter()
     config = config_from_args(args)
     env = make_env(config.env, config.env_kwargs)
     print(f"PPO on {config.env}: {config.num_iterations} iterations x {config.batch_size} env steps "
           f"({config.num_envs} envs x {config.num_steps} steps) on {jax.devices()[0].device_kind}")
     runner, history = train(config, env, out=args.out, resume=args.resume, checkpoint_every=args.checkpoint_every,
                             progress=not args.no_progress)
-    return finish(config, env, runner, history, args)
+    summary = finish(config, env, runner, history, args)
+    print(f"total wall-clock (setup, compile, training, evaluation): {time.perf_counter() - t_start:.1f} s")
+    return summary
 
 
 if __name__ == "__main__":
