@@ -52,26 +52,40 @@ class ARModel:
         return self.a.shape[-1]
 
 
-def _ar_fit_1d(y, order):
+def _normal_equations(Phi, Y):
+    """eq. (4.9) as written, ``(Phi^T Phi)^-1 Phi^T Y`` by Cholesky, with a ridge of a few ulps."""
+    G = Phi.T @ Phi
+    G = G + 10 * jnp.finfo(G.dtype).eps * jnp.trace(G) / G.shape[0] * jnp.eye(G.shape[0], dtype=G.dtype)
+    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(G), Phi.T @ Y)
+
+
+SOLVERS = ("lstsq", "normal")
+
+
+def _ar_fit_1d(y, order, solver):
     T = y.shape[0]
     idx = jnp.arange(order, T)[:, None] - jnp.arange(1, order + 1)[None, :]
     Phi, Y = -y[idx], y[order:]  # eq. (4.8), rows phi(t-1)^T
-    theta = jnp.linalg.lstsq(Phi, Y)[0]  # eq. (4.9)
+    theta = jnp.linalg.lstsq(Phi, Y)[0] if solver == "lstsq" else _normal_equations(Phi, Y)  # eq. (4.9)
     resid = Y - Phi @ theta
     return theta, jnp.sum(resid**2) / (T - 2 * order)
 
 
-def ar_fit(history, order: int) -> ARModel:
-    """Least-squares AR(``order``) fit of a ``(T,)`` or ``(T, d)`` history (eqs. 4.7-4.9)."""
+def ar_fit(history, order: int, solver: str = "lstsq") -> ARModel:
+    """Least-squares AR(``order``) fit of a ``(T,)`` or ``(T, d)`` history (eqs. 4.7-4.9).
+
+    ``solver="lstsq"`` (SVD: robust, also for rank-deficient noise-free signals) or ``"normal"``
+    (Cholesky on the normal equations: several times faster, for noisy/measured signals).
+    """
     history = jnp.asarray(history)
     if not isinstance(order, int | np.integer) or order < 1:
         raise ValueError(f"ar_fit: order must be a positive int, got {order!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"ar_fit: solver must be one of {SOLVERS}, got {solver!r}")
     if history.shape[0] < 3 * order:
         raise ValueError(f"ar_fit: need at least 3 * order = {3 * order} samples, got {history.shape[0]}")
-    if history.ndim == 2:
-        a, s2 = jax.vmap(_ar_fit_1d, (1, None))(history, order)
-    else:
-        a, s2 = _ar_fit_1d(history, order)
+    fit = functools.partial(_ar_fit_1d, order=order, solver=solver)
+    a, s2 = jax.vmap(fit, in_axes=1)(history) if history.ndim == 2 else fit(history)
     return ARModel(a, s2)
 
 

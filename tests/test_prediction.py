@@ -35,6 +35,8 @@ def test_ar_recovers_ar2_coefficients():
     print("AR(2) fit:", np.asarray(model.a), float(model.sigma2))
     np.testing.assert_allclose(model.a, A_TRUE, atol=0.02)  # standard error ~ 0.005
     assert float(model.sigma2) == pytest.approx(1.0, rel=0.03)
+    normal = jax.jit(P.ar_fit, static_argnames=("order", "solver"))(ar2_record(), order=2, solver="normal")
+    np.testing.assert_allclose(normal.a, model.a, rtol=1e-10)  # eq. (4.9) by Cholesky == SVD
 
 
 def test_ar_variance_closed_forms():
@@ -170,6 +172,8 @@ def test_prediction_input_errors():
     y = np.sin(np.arange(50.0))
     with pytest.raises(ValueError, match="order must be a positive int"):
         P.ar_fit(y, 0)
+    with pytest.raises(ValueError, match="solver must be one of"):
+        P.ar_fit(y, 2, solver="qr")
     with pytest.raises(ValueError, match="at least"):
         P.ar_fit(y[:5], 4)
     with pytest.raises(ValueError, match="n_freqs"):
