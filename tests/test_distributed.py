@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = r"""
-import json
+import json, tempfile
 import jax, jax.numpy as jnp, numpy as np
 from tests.test_ppo import PointMass
 from training import distributed, ppo
@@ -23,14 +23,19 @@ from training import distributed, ppo
 assert jax.device_count() == 4, jax.devices()
 env = PointMass()
 config = ppo.PPOConfig(env="PointMass", total_steps=4 * 16 * 16, num_envs=16, num_steps=16, num_minibatches=2,
-                       update_epochs=2, learning_rate=3e-3, hidden=(16, 16), seed=3)
+                       update_epochs=2, learning_rate=3e-3, hidden=(16, 16), seed=3, iterations_per_call=4)
 runner0 = ppo.init_runner(config, env)
 out = {}
 results = {}
+out_dir = tempfile.mkdtemp()
 for n in (1, 4):
     mesh = distributed.make_mesh(n)
-    chunk = distributed.make_sharded_chunk(config, env, mesh, 4, runner0)
-    runner, metrics = chunk(distributed.place(runner0, mesh))
+    if n == 1:
+        chunk = distributed.make_sharded_chunk(config, env, mesh, 4, runner0)
+        runner, metrics = chunk(distributed.place(runner0, mesh))
+    else:  # the full training loop: placement, sharded chunk, CSV, checkpoint of the sharded state
+        runner, history = distributed.train(config, env, mesh, out=out_dir, progress=False, log=lambda *_: None)
+        metrics = {k: np.array([h[k] for h in history]) for k in history[0] if k in results[1][1]}
     leaf = jax.tree_util.tree_leaves(runner.params)[0]
     out[f"param_shardings_{n}"] = str(leaf.sharding.spec)
     out[f"env_obs_spec_{n}"] = str(runner.env_state.env.obs.sharding.spec)
@@ -60,6 +65,11 @@ _, traj = jax.jit(ppo.make_rollout(config, env))(runner0)
 out["rollout_spec"] = str(traj4.obs.sharding.spec)
 out["rollout_diff"] = max_diff(traj, traj4)
 out["rollout_reward_scale"] = float(np.max(np.abs(np.asarray(traj.reward))))
+# the checkpoint written by the 4-device run gives the 1-device run's actions
+policy = ppo.load_policy(out_dir)
+direct = ppo.make_policy(config, 1, r1.params, r1.obs_stats)
+obs = jax.random.normal(jax.random.PRNGKey(0), (64, 2))
+out["checkpoint_action_diff"] = float(np.max(np.abs(np.asarray(policy(obs)) - np.asarray(direct(obs)))))
 print("RESULT " + json.dumps(out))
 """
 
@@ -85,5 +95,6 @@ def test_four_devices_match_one():
     assert r["obs_stats_diff"] < 1e-5
     assert r["env_obs_diff"] < 1e-5
     assert all(v < 1e-5 for v in r["metrics_rel_diff"].values()), r["metrics_rel_diff"]
+    assert r["checkpoint_action_diff"] < 1e-5
     assert r["rollout_spec"] == "P(None, 'data')"
     assert r["rollout_diff"] < 1e-6 * max(1.0, r["rollout_reward_scale"])
