@@ -1,0 +1,157 @@
+"""Marine benchmark: RK4 env-steps/s of the UVMS presets with and without hydrodynamics, vs MJX.
+
+Systems: ``presets.marine.bluerov2_alpha5`` (BlueROV2 Heavy + 4-DoF arm, nv = 10) and
+``presets.marine.rexrov_arm6`` (RexROV + 6-DoF arm, nv = 12), float32. Series, each
+``jit(vmap(scan K x step))`` over a batch of random states with fixed random generalised forces:
+
+* ``rigid``: ``jaxvm.rollout`` of the rigid-body model (no water);
+* ``hydro``: ``jaxvm.hydro.rollout`` with everything on: added mass on every body, linear and
+  quadratic damping on the relative velocity, buoyancy, a uniform current (0.3, 0.1, 0) m/s;
+* ``hydro_box``: the same plus MuJoCo's inertia-box fluid model;
+* ``mjx_box``: ``mjx.step`` (RK4) of the same system (``jaxvm.to_mjcf``, contacts off) with its
+  inertia-box fluid model on (density, viscosity, wind = the current): MJX's only fluid model
+  (no added mass, no buoyancy, no per-link drag coefficients), so this is not the same physics,
+  only its nearest MJX counterpart.
+
+``overhead`` = rigid steps/s / hydro steps/s - 1 (target: below 0.3). Method as in
+``benchmarks/core.py`` (compile outside the timing, warm-up, median of ``--reps``).
+
+    python -m benchmarks.hydro --quick --out /tmp/hydro            # CPU smoke (seconds)
+    python -m benchmarks.hydro --max-log2 16 --out $OUT             # GPU
+
+Writes ``hydro_<tag>.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxvm
+from benchmarks.core import compile_fn, mjx_data, mjx_fn, time_compiled
+from jaxvm import hydro
+from jaxvm.presets import marine
+
+CURRENT = (0.3, 0.1, 0.0)
+SYSTEMS = {"bluerov2_alpha5": marine.bluerov2_alpha5, "rexrov_arm6": marine.rexrov_arm6}
+
+
+def make_inputs(model, batch, seed, dtype):
+    rng = np.random.default_rng(seed)
+    quat = rng.normal(size=(batch, 4))
+    R = jax.vmap(jaxvm.lie.quat_to_rot)(jnp.asarray(quat / np.linalg.norm(quat, axis=1, keepdims=True)))
+    state = jaxvm.State(R=R.astype(dtype), p=jnp.asarray(rng.normal(size=(batch, 3)), dtype),
+                        q=jnp.asarray(rng.normal(size=(batch, model.n)) * 0.5, dtype),
+                        v=jnp.asarray(rng.normal(size=(batch, model.nv)) * 0.3, dtype))
+    scale = np.sqrt(np.diag(np.asarray(jaxvm.mass_matrix(model, jnp.zeros(model.n)), float)))
+    tau = jnp.asarray(rng.normal(size=(batch, model.nv)) * scale * 0.1, dtype)
+    return state, tau
+
+
+def rollout_fn(steps, dt, h=None):
+    current = jnp.asarray(CURRENT)
+
+    def one(model, state, tau):
+        def body(s, _):
+            if h is None:
+                return jaxvm.step(model, s, tau, dt, "rk4"), None
+            return hydro.step(model, h, s, tau, dt, "rk4", current=current.astype(s.v.dtype)), None
+
+        return jax.lax.scan(body, state, None, length=steps)[0]
+
+    return jax.vmap(one, in_axes=(None, 0, 0))
+
+
+def mjx_box_setup(model, h, dt):
+    import mujoco
+    from mujoco import mjx
+
+    mj = mujoco.MjModel.from_xml_string(jaxvm.to_mjcf(model, geoms=False))
+    mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    mj.opt.timestep = dt
+    mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    mj.opt.density, mj.opt.viscosity = float(h.density), float(h.viscosity)
+    mj.opt.wind[:] = CURRENT
+    return mj, mjx.put_model(mj, impl="jax")
+
+
+def run_system(name, batches, steps, dt, reps, min_rep_s, dtype, with_mjx):
+    model, h = SYSTEMS[name](dtype)
+    h_box = dataclasses.replace(h, viscosity=jnp.asarray(1e-3, dtype), inertia_box=True)  # water, 1 mPa s
+    rows = []
+    for batch in batches:
+        sets = [make_inputs(model, batch, seed, dtype) for seed in range(3)]
+        row = dict(batch=batch, steps_per_call=steps)
+        for key, hh in (("rigid", None), ("hydro", h), ("hydro_box", h_box)):
+            fn, c = compile_fn(rollout_fn(steps, dt, hh), model, *sets[0])
+            sec, raw, _ = time_compiled(fn, [(model, *s) for s in sets], reps, min_rep_s)
+            row[f"{key}_steps_per_s"] = batch * steps / sec
+            row[f"{key}_compile_s"] = c
+            row[f"{key}_raw_s"] = raw
+        if with_mjx:
+            mj, mx = mjx_box_setup(model, h_box, dt)
+            dsets = [mjx_data(mj, mx, model, *s) for s in sets]
+            fn, c = compile_fn(mjx_fn(steps), mx, dsets[0])
+            sec, raw, _ = time_compiled(fn, [(mx, d) for d in dsets], reps, min_rep_s)
+            row["mjx_box_steps_per_s"] = batch * steps / sec
+            row["mjx_box_compile_s"] = c
+            row["mjx_box_raw_s"] = raw
+        row["overhead"] = row["rigid_steps_per_s"] / row["hydro_steps_per_s"] - 1
+        row["overhead_box"] = row["rigid_steps_per_s"] / row["hydro_box_steps_per_s"] - 1
+        print(f"{name} batch {batch:>8}: rigid {row['rigid_steps_per_s']:.3e}  hydro {row['hydro_steps_per_s']:.3e} "
+              f"(+{100 * row['overhead']:.0f}%)  hydro+box {row['hydro_box_steps_per_s']:.3e}"
+              + (f"  mjx+box {row['mjx_box_steps_per_s']:.3e}" if with_mjx else ""), flush=True)
+        rows.append(row)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="benchmarks/results")
+    ap.add_argument("--tag", default=None)
+    ap.add_argument("--quick", action="store_true", help="CPU smoke: the BlueROV2 + arm, batch 4, 5 steps, 1 rep")
+    ap.add_argument("--min-log2", type=int, default=0)
+    ap.add_argument("--max-log2", type=int, default=None, help="default 16 on GPU, 10 on CPU")
+    ap.add_argument("--log2-step", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--min-rep-s", type=float, default=0.05)
+    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--systems", default=",".join(SYSTEMS))
+    a = ap.parse_args(argv)
+    if a.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    dtype = jnp.float32 if a.dtype == "float32" else jnp.float64
+    gpu = jax.default_backend() != "cpu"
+    systems = a.systems.split(",")
+    if a.quick:
+        batches, steps, reps, min_rep, systems = [4], 5, 1, 0.0, ["bluerov2_alpha5"]
+    else:
+        top = a.max_log2 if a.max_log2 is not None else (16 if gpu else 10)
+        batches = [2 ** k for k in range(a.min_log2, top + 1, a.log2_step)]
+        steps, reps, min_rep = a.steps, a.reps, a.min_rep_s
+    device = jax.devices()[0]
+    result = dict(device=getattr(device, "device_kind", str(device)), backend=jax.default_backend(),
+                  platform=platform.platform(), jax=jax.__version__, dtype=a.dtype, dt=a.dt, current=CURRENT,
+                  jaxvm_implementation=jaxvm.linalg.IMPLEMENTATION, quick=a.quick, systems={})
+    for name in systems:
+        result["systems"][name] = run_system(name, batches, steps, a.dt, reps, min_rep, dtype, not a.no_mjx)
+    os.makedirs(a.out, exist_ok=True)
+    tag = a.tag or ("quick" if a.quick else result["device"].replace(" ", "_").lower())
+    path = os.path.join(a.out, f"hydro_{tag}.json")
+    with open(path, "w") as f:
+        json.dump(result, f, indent=1)
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
