@@ -341,11 +341,11 @@ def make_iteration(config: PPOConfig, env, axis_name: str | None = None):
         runner = runner._replace(rng=rng)
         _, _, last_value = net.apply(runner.params, normalize(runner.obs_stats, runner.env_state.env.obs,
                                                               config.normalize_obs))
-        adv, ret = gae(traj, last_value, config.gamma, config.gae_lambda)
-        scale = config.reward_scale
-        adv, ret = adv * scale, ret * scale
+        # the value network predicts returns of the scaled reward
+        adv, ret = gae(traj._replace(reward=traj.reward * config.reward_scale), last_value, config.gamma,
+                       config.gae_lambda)
         stats = update_stats(runner.obs_stats, traj.obs, axis_name) if config.normalize_obs else runner.obs_stats
-        batch = (traj.obs, traj.action, traj.log_prob, traj.value * scale, adv, ret)
+        batch = (traj.obs, traj.action, traj.log_prob, traj.value, adv, ret)
 
         def epoch(carry, keys):  # keys (E, 2): one permutation of the time steps per env
             params, opt_state = carry
