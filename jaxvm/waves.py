@@ -197,7 +197,8 @@ class RAOTable:
     Attributes:
       frequency: (nw,) wave frequencies, rad/s, strictly increasing.
       heading: (nh,) relative wave directions, rad, strictly increasing in [0, 2 pi); interpolation
-        is periodic in heading, so the table should cover the full circle (or have nh = 1).
+        is periodic in heading, so the table should cover the full circle (or have nh = 1); a
+        table for [0, pi] only extends by symmetry with :func:`mirror_headings`.
       re, im: (6, nw, nh) real and imaginary parts: m/m for translations, rad/m for rotations.
       axes: ``"z_up"`` (x forward, y port, z up, jaxvm's frame) or ``"z_down"`` (Fossen's x forward,
         y starboard, z down).
@@ -286,6 +287,27 @@ def rao_interp(rao: RAOTable, w, beta):
                 + (1 - tw) * tb * T[:, i, j1] + tw * tb * T[:, i + 1, j1])
 
     return bilinear(rao.re) + 1j * bilinear(rao.im)
+
+
+# Port-starboard symmetry of a ship: H_k(2 pi - beta) = s_k H_k(beta) (sway, roll, yaw flip sign).
+_MIRROR_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def mirror_headings(rao: RAOTable) -> RAOTable:
+    """Extend a table given for headings in [0, pi] to the full circle by port-starboard symmetry.
+
+    ``H_k(2 pi - beta) = s_k H_k(beta)`` with ``s = (+1, -1, +1, -1, +1, -1)`` for (surge, sway,
+    heave, roll, pitch, yaw): the usual form of RAO tables of laterally symmetric hulls.
+    """
+    h = np.asarray(rao.heading)
+    if h.size < 2 or h[-1] > np.pi + 1e-9:
+        raise ValueError(f"mirror_headings: headings must lie in [0, pi] (>= 2 of them), got {h.tolist()}")
+    keep = (h > 1e-9) & (h < np.pi - 1e-9)  # 0 and pi map onto themselves
+    new_h = np.r_[h, (TWO_PI - h[keep])[::-1]]
+    sign = _MIRROR_SIGN[:, None, None]
+    flip = lambda T: np.concatenate([np.asarray(T), sign * np.asarray(T)[:, :, keep][:, :, ::-1]], 2)
+    return RAOTable(jnp.asarray(rao.frequency), jnp.asarray(new_h), jnp.asarray(flip(rao.re)),
+                    jnp.asarray(flip(rao.im)), rao.axes)
 
 
 # -- files -------------------------------------------------------------------------------------

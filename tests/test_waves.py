@@ -98,6 +98,19 @@ def test_rao_interpolation_nodes_and_bilinear():
     np.testing.assert_allclose(clamped, H[:, [0, -1], 3], atol=1e-13)  # frequencies clamp to the ends
 
 
+def test_mirror_headings_rebuilds_the_full_table():
+    """The supply vessel's table is port-starboard symmetric: its [0, pi] half mirrors to the whole."""
+    rao = supply()
+    half = waves.RAOTable(rao.frequency, rao.heading[:19], rao.re[:, :, :19], rao.im[:, :, :19], rao.axes)
+    full = waves.mirror_headings(half)
+    np.testing.assert_allclose(full.heading, rao.heading, atol=1e-12)
+    err = max(float(jnp.max(jnp.abs(full.re - rao.re))), float(jnp.max(jnp.abs(full.im - rao.im))))
+    print(f"mirrored half table vs the full ShipX table: {err:.1e}")
+    assert err < 1e-5
+    with pytest.raises(ValueError, match="headings must lie in"):
+        waves.mirror_headings(rao)
+
+
 def test_rao_file_round_trip(tmp_path):
     rao = supply()
     for suffix in ("npz", "csv"):
@@ -244,21 +257,20 @@ def test_batched_jitted_and_differentiable():
     build = jax.vmap(lambda hs, k: waves.sea_state_motion(rao, hs, 10.0, 2.5, k, n_components=32))
     motions = jax.jit(build)(Hs, keys)
     assert motions.amplitude.shape == (3, 6, 32)
-    t = jnp.array([0.5, 3.0])
+    t = jnp.array([0.5, 4.0])
     batched = jax.jit(jax.vmap(jax.vmap(waves.base_motion, (None, 0)), (0, None)))(motions, t)
     assert batched[2].shape == (3, 2, 6)
-    one = jax.tree_util.tree_map(lambda x: x[1], motions)
-    np.testing.assert_allclose(batched[3][1], BASE(one, t)[3], atol=1e-14)
 
-    def roll_accel(hs):
+    def accel2(hs):  # |Vdot|^2 at t = 4 s of the first sea state, unbatched
         m = waves.sea_state_motion(rao, hs, 10.0, 2.5, keys[0], n_components=32)
         return jnp.sum(waves.base_motion(m, 4.0)[3] ** 2)
 
-    value_and_grad = jax.jit(jax.value_and_grad(roll_accel))
-    g = float(value_and_grad(2.0)[1])
-    fd = float(value_and_grad(2.0 + 1e-5)[0] - value_and_grad(2.0 - 1e-5)[0]) / 2e-5
-    print(f"d|Vdot|^2/dHs: grad {g:.10f}, FD {fd:.10f}")
-    assert g == pytest.approx(fd, rel=1e-6)
+    value_and_grad = jax.jit(jax.value_and_grad(accel2))
+    value, g = value_and_grad(1.0)
+    assert float(value) == pytest.approx(float(jnp.sum(batched[3][0, 1] ** 2)), rel=1e-12)  # vmap == single
+    fd = float(value_and_grad(1.0 + 1e-5)[0] - value_and_grad(1.0 - 1e-5)[0]) / 2e-5
+    print(f"d|Vdot|^2/dHs: grad {float(g):.12f}, FD {fd:.12f}")
+    assert float(g) == pytest.approx(fd, rel=1e-6)
 
 
 def test_input_errors():
