@@ -272,10 +272,6 @@ def error_std_vs_horizon(signal, dt, n_steps: int, method: str = "ar", order: in
 def plot_error_std(stats: dict, path=None, dof_names=("u", "v", "w", "p", "q", "r"), units=None):
     """One panel per DoF, one line per method (``{"AR(20)": HorizonStats, "sines": ...}``), the AR
     model's own std dashed. Saves to ``path`` if given; returns the matplotlib figure."""
-    import matplotlib
-
-    if path is not None:
-        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     first = next(iter(stats.values()))
