@@ -166,7 +166,7 @@ def test_elevation_variance_matches_m0():
     print(f"m0 {Hs**2 / 16:.6f}, in band {band:.6f}, components {discrete_m0:.6f}, 12 h record {var - mean**2:.6f}")
     assert discrete_m0 == pytest.approx(band, rel=1e-5)
     assert band == pytest.approx(Hs**2 / 16, rel=1e-3)
-    assert var - mean**2 == pytest.approx(discrete_m0, rel=0.01)
+    assert var - mean**2 == pytest.approx(discrete_m0, rel=2e-3)  # measured 2.2e-4
     assert abs(mean) < 1e-3 * Hs
     # spreading keeps the variance, centres the directions on the heading, changes only directions
     spread = COMPONENTS(Hs, Tp, jax.random.key(3), 0.3, n_components=400, spreading=4.0, n_directions=9,
@@ -191,7 +191,7 @@ def test_motion_response_spectrum_matches_table():
                                * S, w) for k in range(6)]
     got = np.asarray(jnp.sum(motion.amplitude**2, -1) / 2)
     print("response variances", got, "reference", np.array(ref))
-    np.testing.assert_allclose(got, ref, rtol=0.02)
+    np.testing.assert_allclose(got, ref, rtol=1e-3)  # measured <= 1.3e-4 (quadrature of the components)
     # eta is linear in Hs (same key -> same frequencies and phases)
     double = MOTION(supply(), 2 * Hs, Tp, h[j], jax.random.key(0), n_components=2000, w_range=(f[0], f[-1]))
     np.testing.assert_allclose(double.amplitude, 2 * motion.amplitude, rtol=1e-12)
