@@ -29,14 +29,15 @@ Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
 ``max_joint_speed`` rad/s. Truncation at ``max_episode_steps``. ``info`` also reports
 ``distance``, ``station_error`` (m) and ``attitude_error`` (rad).
 
-Parameters (``default_params()``; ``sample_params(key, params)`` draws around the given values
-with the half-widths of ``env.randomization``; a Gymnasium ``reset(options=...)`` may set any):
+Parameters (``default_params()``; ``sample_params(key, params)`` draws each uniformly around the
+given value with the half-width of ``env.randomization``, relative for the torque limit and the
+scales; a Gymnasium ``reset(options=...)`` may set the nominal value of any):
 ``current`` (3,) inertial current (m/s; nominal (0.2, 0, 0), +-(0.3, 0.3, 0.05));
 ``current_bias`` (3,) error of the observed current estimate (m/s, +-0.05); ``q0`` (n,) initial
 joint angles (rad, +-0.2); ``base_offset`` (3,) initial position (m, +-0.1) and ``base_rotvec``
-(3,) initial attitude (rad, +-0.1) relative to the station; ``target`` (3,) inertial target (m):
-the end effector's position at joint angles ``q0_nominal + U(+-target_q)`` (0.5 rad) with the
-vehicle on station; ``torque_limit`` (n,) N m (relative +-0.2; nominal ``joint_accel`` times the
+(3,) initial attitude (rad, +-0.1) relative to the station; ``target`` (3,) inertial target (m,
++-0.1 per axis; nominally the end effector's position at joint angles ``q0 + (0.3, -0.3, ...)``
+with the vehicle on station); ``torque_limit`` (n,) N m (relative +-0.2; nominal ``joint_accel`` times the
 joint's diagonal of M = M_RB + M_A at q0, capped by the preset's limit); ``added_mass_scale`` ()
 and ``drag_scale`` () scaling every body's added mass and damping (relative +-0.2).
 
@@ -105,8 +106,9 @@ class AUVArmEnv(tc.ArmTask):
         self.max_station_error, self.max_attitude_error = max_station_error, max_attitude_error
         self.max_joint_speed = max_joint_speed
         self._set_randomization(dict(current=(0.3, 0.3, 0.05), current_bias=0.05, q0=0.2, base_offset=0.1,
-                                     base_rotvec=0.1, target_q=0.5, torque_limit=0.2, added_mass_scale=0.2,
-                                     drag_scale=0.2), randomization)
+                                     base_rotvec=0.1, target=0.1, torque_limit=0.2, added_mass_scale=0.2,
+                                     drag_scale=0.2), randomization,
+                                relative=("torque_limit", "added_mass_scale", "drag_scale"))
         self.n_thrusters = k
         self.action_size = k + n
         self.observation_size = 24 + 3 * n
@@ -130,21 +132,6 @@ class AUVArmEnv(tc.ArmTask):
                     target=self._target_at(jnp.asarray(self.q0 + offset, d)),
                     torque_limit=jnp.asarray(self.torque_limit, d), added_mass_scale=jnp.ones((), d),
                     drag_scale=jnp.ones((), d))
-
-    def sample_params(self, key, params=None):
-        params = self.default_params() if params is None else dict(params)
-        r, d, n = self.randomization, self.dtype, self.model.n
-        k = jax.random.split(key, 9)
-        return dict(
-            current=params["current"] + tc.uniform(k[0], r["current"], (3,), d),
-            current_bias=params["current_bias"] + tc.uniform(k[1], r["current_bias"], (3,), d),
-            q0=params["q0"] + tc.uniform(k[2], r["q0"], (n,), d),
-            base_offset=params["base_offset"] + tc.uniform(k[3], r["base_offset"], (3,), d),
-            base_rotvec=params["base_rotvec"] + tc.uniform(k[4], r["base_rotvec"], (3,), d),
-            target=self._target_at(params["q0"] + tc.uniform(k[5], r["target_q"], (n,), d)),
-            torque_limit=tc.scale_draw(k[6], params["torque_limit"], r["torque_limit"], d),
-            added_mass_scale=tc.scale_draw(k[7], params["added_mass_scale"], r["added_mass_scale"], d),
-            drag_scale=tc.scale_draw(k[8], params["drag_scale"], r["drag_scale"], d))
 
     # -- physics ---------------------------------------------------------------------------------
     def generalized_forces(self, params, a):

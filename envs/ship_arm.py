@@ -35,8 +35,9 @@ task failure (``info["failure"]``): the carriage beyond ``rail_limit`` m or a jo
 ``max_joint_speed``. Truncation at ``max_episode_steps = round(episode_time / dt)``. ``info``
 also reports ``goal_error`` (e), ``effort_rate`` (tau^T D tau) and ``time``.
 
-Parameters (``default_params()``; ``sample_params(key, params)`` draws around the given values
-with the half-widths of ``env.randomization``; a Gymnasium ``reset(options=...)`` may set any):
+Parameters (``default_params()``; ``sample_params(key, params)`` draws each uniformly around the
+given value with the half-width of ``env.randomization`` (relative where marked), and a fresh
+``wave_seed``; a Gymnasium ``reset(options=...)`` may set the nominal value of any):
 ``q_start`` (4,) and ``q_goal`` (4,) (m, rad; nominal ``SHIP4DOF_Q0``/``Q1`` of section 3.5.4,
 +-0.3 each); ``torque_limit`` (4,) (N, N m; nominal (3000, 1000, 2000, 600), relative +-0.2);
 ``payload_scale`` () scaling the forearm's mass and inertia (relative +-0.3); for ``"sea_state"``:
@@ -116,7 +117,8 @@ class ShipArmEnv(tc.ArmTask):
             defaults.update(Hs=1.5, Tp=3.0, heading=np.pi)
         else:
             defaults.update(roll_amplitude=0.3, roll_frequency=0.3, roll_phase=np.pi)
-        self._set_randomization(defaults, randomization)
+        self._set_randomization(defaults, randomization,
+                                relative=("torque_limit", "payload_scale", "roll_amplitude", "roll_frequency"))
         self.action_size = n
         self.observation_size = tc.joint_feature_size(model) + 2 * n + 1 + 21 + 6 * self.horizon
 
@@ -134,22 +136,11 @@ class ShipArmEnv(tc.ArmTask):
         return params
 
     def sample_params(self, key, params=None):
-        params = self.default_params() if params is None else dict(params)
-        r, d, n = self.randomization, self.dtype, self.model.n
-        k = jax.random.split(key, 8)
-        out = dict(q_start=params["q_start"] + tc.uniform(k[0], r["q_start"], (n,), d),
-                   q_goal=params["q_goal"] + tc.uniform(k[1], r["q_goal"], (n,), d),
-                   torque_limit=tc.scale_draw(k[2], params["torque_limit"], r["torque_limit"], d),
-                   payload_scale=tc.scale_draw(k[3], params["payload_scale"], r["payload_scale"], d))
-        if self.motion == "sea_state":
-            out.update(Hs=params["Hs"] + tc.uniform(k[4], r["Hs"], (), d),
-                       Tp=params["Tp"] + tc.uniform(k[5], r["Tp"], (), d),
-                       heading=params["heading"] + tc.uniform(k[6], r["heading"], (), d),
-                       wave_seed=jax.random.randint(k[7], (), 0, 2**31 - 1, jnp.int32))
-        else:
-            out.update(roll_amplitude=tc.scale_draw(k[4], params["roll_amplitude"], r["roll_amplitude"], d),
-                       roll_frequency=tc.scale_draw(k[5], params["roll_frequency"], r["roll_frequency"], d),
-                       roll_phase=params["roll_phase"] + tc.uniform(k[6], r["roll_phase"], (), d))
+        """Uniform draws around ``params`` (``env.randomization``) and a fresh ``wave_seed``."""
+        k1, k2 = jax.random.split(key)
+        out = super().sample_params(k1, params)
+        if "wave_seed" in out:
+            out["wave_seed"] = jax.random.randint(k2, (), 0, 2**31 - 1, jnp.int32)
         return out
 
     def ship_motion(self, params) -> waves.ShipMotion:

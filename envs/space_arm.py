@@ -27,13 +27,14 @@ base attitude change above ``max_attitude_error`` rad or a joint rate above ``ma
 rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
 ``attitude_error`` (rad).
 
-Parameters (``default_params()``, a dict; ``sample_params(key, params)`` draws each one around the
-given nominal values with the half-widths in ``env.randomization``, same keys, and a Gymnasium
-``reset(options=...)`` may set any of them):
+Parameters (``default_params()``, a dict; ``sample_params(key, params)`` draws each one uniformly
+around the given nominal value with the half-width in ``env.randomization`` (same keys; relative
+for ``torque_limit`` and ``base_inertia_scale``), so a Gymnasium ``reset(options=...)`` may set the
+nominal value of any of them):
 ``q0`` (n,) initial joint angles (rad, +-0.3 by default); ``qdot0`` (n,) initial joint rates
 (rad/s, +-0.05); ``base_rotvec`` (3,) initial base attitude as a rotation vector (rad, +-0.2);
-``target`` (3,) target point in the inertial frame (m): drawn as the end-effector position at
-joint angles ``q0_nominal + U(+-target_q)`` (``target_q`` = 0.8 rad) with the base at its initial
+``target`` (3,) target point in the inertial frame (m, +-0.3 per axis): nominally the end
+effector's position at joint angles ``q0 + (0.5, -0.5, 0.5, ...)`` with the base at its initial
 attitude and the system centre of mass at the origin, where it stays (zero momentum);
 ``torque_limit`` (n,) N m (relative +-0.2); and, for the full dynamics only (the DEM is built from
 the nominal masses), ``base_inertia_scale`` () scaling the spacecraft body's mass and inertia
@@ -102,10 +103,10 @@ class SpaceArmEnv(tc.ArmTask):
         self.hold_radius, self.w_distance, self.w_hold = hold_radius, w_distance, w_hold
         self.w_attitude, self.w_effort = w_attitude, w_effort
         self.max_attitude_error, self.max_joint_speed = max_attitude_error, max_joint_speed
-        defaults = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target_q=0.8, torque_limit=0.2)
+        defaults = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target=0.3, torque_limit=0.2)
         if not self.dem:
             defaults["base_inertia_scale"] = 0.2
-        self._set_randomization(defaults, randomization)
+        self._set_randomization(defaults, randomization, relative=("torque_limit", "base_inertia_scale"))
         self.action_size = n
         self.observation_size = 21 + 3 * n
 
@@ -132,19 +133,6 @@ class SpaceArmEnv(tc.ArmTask):
         offset = 0.5 * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
         params["target"] = self._target_at(params, jnp.asarray(self.q0 + offset, d))
         return params
-
-    def sample_params(self, key, params=None):
-        params = self.default_params() if params is None else dict(params)
-        r, d, n = self.randomization, self.dtype, self.model.n
-        k = jax.random.split(key, 6)
-        out = dict(q0=params["q0"] + tc.uniform(k[0], r["q0"], (n,), d),
-                   qdot0=params["qdot0"] + tc.uniform(k[1], r["qdot0"], (n,), d),
-                   base_rotvec=params["base_rotvec"] + tc.uniform(k[2], r["base_rotvec"], (3,), d),
-                   torque_limit=tc.scale_draw(k[3], params["torque_limit"], r["torque_limit"], d))
-        if "base_inertia_scale" in params:
-            out["base_inertia_scale"] = tc.scale_draw(k[4], params["base_inertia_scale"], r["base_inertia_scale"], d)
-        out["target"] = self._target_at(out, params["q0"] + tc.uniform(k[5], r["target_q"], (n,), d))
-        return out
 
     # -- physics ---------------------------------------------------------------------------------
     def physics_state(self, state: EnvState) -> jaxvm.State:

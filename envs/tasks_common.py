@@ -54,6 +54,21 @@ def scale_draw(key, nominal, relative, dtype=jnp.float32):
     return nominal * (1 + uniform(key, relative, nominal.shape, dtype))
 
 
+def randomize(key, params: dict, half_widths: dict, dtype, relative=()) -> dict:
+    """Domain randomisation of a parameter dict: ``params[k] + U(-w, w)`` for each ``k: w`` of
+    ``half_widths`` that is a key of ``params``, ``params[k] * (1 + U(-w, w))`` for the keys in
+    ``relative``; other keys are copied. One subkey per name (sorted), so a draw does not depend
+    on which other names are present."""
+    out = dict(params)
+    names = sorted(half_widths)
+    for sub, name in zip(jax.random.split(key, len(names)), names, strict=True):
+        if name in params:
+            x = jnp.asarray(params[name], dtype)
+            out[name] = scale_draw(sub, x, half_widths[name], dtype) if name in relative else \
+                x + uniform(sub, half_widths[name], x.shape, dtype)
+    return out
+
+
 def tree_select(pred, a, b):
     """Leafwise ``where(pred, a, b)`` for two pytrees of the same structure."""
     return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
@@ -139,13 +154,22 @@ class ArmTask(FunctionalEnv):
 
     model: jaxvm.Model
 
-    def _set_randomization(self, defaults: dict, overrides):
+    def _set_randomization(self, defaults: dict, overrides, relative=()):
+        """``self.randomization``: half-widths by parameter name (``overrides`` may change them;
+        0 switches one off); those named in ``relative`` are relative (``x (1 + U(-w, w))``)."""
+        self.relative_keys = tuple(relative)
         self.randomization = dict(defaults)
         if overrides is not None:
             unknown = set(overrides) - set(defaults)
             if unknown:
                 raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(defaults)}")
             self.randomization.update(overrides)
+
+    def sample_params(self, key, params=None):
+        """Each parameter drawn uniformly around ``params`` (default: the nominal ones) with the
+        half-widths of ``self.randomization`` (see :func:`randomize`)."""
+        params = self.default_params() if params is None else dict(params)
+        return randomize(key, params, self.randomization, self.dtype, self.relative_keys)
 
     def physics_state(self, state: EnvState) -> jaxvm.State:
         """The jaxvm.State of ``self.model`` in an (unbatched or batched) env state."""

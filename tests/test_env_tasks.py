@@ -26,9 +26,19 @@ from jaxvm import waves
 ENVS = {
     "space": lambda: SpaceArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
     "auv": lambda: AUVArmEnv(integrator="euler", substeps=1, max_episode_steps=4),
-    "ship": lambda: ShipArmEnv(prediction="ar", substeps=1, episode_time=0.4, window=0.2, n_components=8,
-                               horizon=3, ar_order=4, ar_history=24),
+    "ship": lambda: ShipArmEnv(motion="roll", prediction="oracle", substeps=1, episode_time=0.4, window=0.2,
+                               horizon=2),
 }
+
+
+@pytest.fixture(scope="module", autouse=True)
+def fast_compiles():
+    """XLA without most optimisations for this module: compile time dominates these tests (the
+    computations are tiny); restored afterwards so other modules compile as usual."""
+    previous = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", previous)
 
 
 @functools.cache
@@ -156,21 +166,27 @@ def test_nonfinite_state_terminates_with_the_flag(name):
     assert not bool(step(s, jnp.zeros(env.action_size)).info["nonfinite"])
 
 
-@pytest.mark.parametrize("name", sorted(ENVS))
+@pytest.mark.parametrize("name", sorted(ENVS) + ["ship_sea_state"])
 def test_domain_randomisation_changes_every_parameter(name):
-    env, reset, _ = make(name)
+    env = ShipArmEnv() if name == "ship_sea_state" else make(name)[0]
     nominal = env.default_params()
-    p1 = jitted_sample_params(name)(jax.random.PRNGKey(6), nominal)
-    p2 = jitted_sample_params(name)(jax.random.PRNGKey(7), nominal)
-    assert sorted(p1) == sorted(nominal)
+    p1 = env.sample_params(jax.random.PRNGKey(6), nominal)
+    p2 = env.sample_params(jax.random.PRNGKey(7), nominal)
+    assert sorted(p1) == sorted(nominal) and sorted(env.randomization) == sorted(set(nominal) - {"wave_seed"})
     for k in nominal:
-        assert p1[k].shape == jnp.shape(nominal[k]), k
+        assert p1[k].shape == jnp.shape(nominal[k]) and p1[k].dtype == nominal[k].dtype, k
         assert not np.allclose(p1[k], p2[k]), k
         assert not np.allclose(p1[k], nominal[k]), k
-    # the episode uses the parameters it was given
-    s = reset(jax.random.PRNGKey(8), p1)
-    assert_trees_equal(s.params, jax.tree_util.tree_map(
-        lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, p1))
+        if k in env.randomization:  # within the documented half-widths (relative or absolute)
+            x0 = np.asarray(nominal[k], float)
+            w = np.asarray(env.randomization[k], float) * (np.abs(x0) if k in env.relative_keys else 1.0)
+            assert np.all(np.abs(np.asarray(p1[k], float) - x0) <= w + 1e-6), k
+    if name == "ship_sea_state":
+        return
+    # reset(key) draws its episode's parameters with sample_params from part of the key
+    key = jax.random.PRNGKey(8)
+    s = make(name)[1](key)
+    assert_trees_equal(s.params, env.sample_params(jax.random.split(key)[1]), rtol=1e-6)
 
 
 # -- SpaceArm: reward terms and physics ---------------------------------------------------------
@@ -253,25 +269,27 @@ def test_space_arm_dem_runs_the_same_episode():
     """dem=True (SO(3) DEM dynamics) and the full free-floating model under the same torques."""
     full_env, full = space64(False)
     _, dem = space64(True)
+    print(f"DEM vs full: max obs difference {float(jnp.abs(dem.obs - full.obs).max()):.1e}")
     np.testing.assert_allclose(dem.obs, full.obs, atol=1e-8)
     np.testing.assert_allclose(dem.reward, full.reward, atol=1e-8)
     assert float(jnp.abs(full.obs[-1] - full.obs[0]).max()) > 1e-2
 
 
 def test_space_arm_gradient_matches_finite_differences():
-    env = SpaceArmEnv(dtype=jnp.float64, integrator="euler", substeps=2)
+    env = SpaceArmEnv(dtype=jnp.float64, integrator="euler", substeps=1)
     s0 = env.reset(jax.random.PRNGKey(12), env.default_params())
 
-    @jax.jit
     def ret(actions):
         _, traj = rollout(env, s0, actions)
         return jnp.sum(traj.reward)
 
+    value_and_grad = jax.jit(jax.value_and_grad(ret))  # one compile serves the gradient and the FD values
     u = 0.3 * jax.random.uniform(jax.random.PRNGKey(13), (3, 3), jnp.float64, -1, 1)
-    g = jax.jit(jax.grad(ret))(u)
+    g = value_and_grad(u)[1]
     eps = 1e-6
-    fd = np.array([(ret(u.at[i, j].add(eps)) - ret(u.at[i, j].add(-eps))) / (2 * eps)
+    fd = np.array([(value_and_grad(u.at[i, j].add(eps))[0] - value_and_grad(u.at[i, j].add(-eps))[0]) / (2 * eps)
                    for i in range(3) for j in range(3)]).reshape(3, 3)
+    print(f"grad vs central FD: max rel error {np.abs(g - fd).max() / np.abs(g).max():.1e}")
     assert np.abs(g).max() > 1e-4
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
 
@@ -351,6 +369,7 @@ def test_auv_arm_current_is_galilean():
     assert float(jnp.abs(pc - pc[0]).max()) > 0.05  # it does move
     # exact for the flow; RKMK4's SE(3) exponential at h = 0.0125 s breaks it at ~1e-7 (a current
     # applied in the wrong frame or as an absolute velocity would be off by ~c t ~ 0.1 m)
+    print(f"Galilean: max position difference {float(jnp.abs(pc - p0 - c * t).max()):.1e}")
     np.testing.assert_allclose(pc, p0 + c * t, atol=1e-6)
     np.testing.assert_allclose(traj_c.sim["physics"].R, traj_0.sim["physics"].R, atol=1e-6)
     np.testing.assert_allclose(traj_c.sim["physics"].q, traj_0.sim["physics"].q, atol=1e-6)
@@ -447,5 +466,7 @@ def test_ship_arm_dynamics_against_mujoco():
                      qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
             t += h
     assert np.abs(qd).max() > 0.1
+    dq, dqd = np.abs(s.sim["q"] - q).max(), np.abs(s.sim["qdot"] - qd).max()
+    print(f"ShipArm vs MuJoCo: max |dq| {dq:.1e}, |dqdot| {dqd:.1e}")
     np.testing.assert_allclose(s.sim["q"], q, rtol=1e-9, atol=1e-10)
     np.testing.assert_allclose(s.sim["qdot"], qd, rtol=1e-9, atol=1e-10)
