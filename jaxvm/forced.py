@@ -133,15 +133,20 @@ class SampledBaseMotion:
         if not np.all(np.diff(t) > 0):
             raise ValueError("sampled base motion: the time grid t must be strictly increasing")
         t, R, p = jnp.asarray(t), jnp.asarray(R), jnp.asarray(p)
-        if V is None:
-            V = _difference(t, lambda i, j: se3_log(*lie.compose(*lie.inverse(R[i], p[i]), R[j], p[j])))
-        if Vdot is None:
-            Vdot = _difference(t, lambda i, j: V[j] - V[i])
-        V, Vdot = jnp.asarray(V), jnp.asarray(Vdot)
+        est = from_poses(t, R, p)
+        V = est.V if V is None else jnp.asarray(V)
+        Vdot = _difference(t, lambda i, j: V[j] - V[i]) if Vdot is None else jnp.asarray(Vdot)
         for name, x in (("V", V), ("Vdot", Vdot)):
             if x.shape != (T, 6):
                 raise ValueError(f"sampled base motion: {name} must be ({T}, 6), got {x.shape}")
         return SampledBaseMotion(t=t, R=R, p=p, V=V, Vdot=Vdot)
+
+
+def from_poses(t, R, p) -> SampledBaseMotion:
+    """Sampled motion from poses alone (jittable, unvalidated): ``V`` and ``Vdot`` by central
+    differences on SE(3) (see :meth:`SampledBaseMotion.make`)."""
+    V = _difference(t, lambda i, j: se3_log(*lie.compose(*lie.inverse(R[i], p[i]), R[j], p[j])))
+    return SampledBaseMotion(t=t, R=R, p=p, V=V, Vdot=_difference(t, lambda i, j: V[j] - V[i]))
 
 
 def _difference(t, delta):

@@ -1,0 +1,149 @@
+"""Inertia-aware planning (jaxvm.plan), float64: profiles against the seed's closed forms, the cost
+against a closed-form integral, gradients against finite differences, and the ordering of the
+algorithms of Table 4.1 on a small scenario."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvm
+from jaxvm import forced, plan, waves
+
+Q0, Q1 = jnp.array([-1.0, 0.0]), jnp.array([1.0, np.pi / 2])
+D = 1e-4 * jnp.ones(2)
+
+
+@pytest.fixture(scope="module")
+def arm():
+    """A 2-DoF deck arm: a 20 kg carriage on a rail along y, a 5 kg 1 m boom about x."""
+    links = [
+        jaxvm.Link("carriage", None, "prismatic", axis=(0, 1, 0), pos=(0, 0, 0.2), mass=20.0,
+                   inertia=0.5 * np.eye(3)),
+        jaxvm.Link("boom", "carriage", "revolute", axis=(1, 0, 0), pos=(0, 0, 0.3), mass=5.0, com=(0, 0, 0.5),
+                   inertia=np.diag([0.42, 0.42, 0.01])),
+    ]
+    return jaxvm.build_model("SE3", links, dtype=jnp.float64)
+
+
+def test_sinusoid_profile_matches_eq_3_26():
+    t0, t1 = jnp.array([1.0, 2.5]), jnp.array([4.0, 3.0])
+    b = 2 * np.pi / (t1 - t0)
+    a = (Q1 - Q0) * b**2 / (2 * np.pi)  # eq. (3.27)
+    for t in (0.5, 1.7, 2.8, 3.9, 5.0):
+        q, qd, qdd = plan.sinusoid_profile(t, Q0, Q1, t0, t1)
+        inside = (t > t0) & (t < t1)
+        s = jnp.clip(t - t0, 0, t1 - t0)
+        q_ref = jnp.where(t >= t1, Q1, Q0 + a / b * s - a / b**2 * jnp.sin(b * s))  # eq. (3.26)
+        np.testing.assert_allclose(q, q_ref, atol=1e-12)
+        np.testing.assert_allclose(qd, jnp.where(inside, a / b - a / b * jnp.cos(b * s), 0.0), atol=1e-12)
+        np.testing.assert_allclose(qdd, jnp.where(inside, a * jnp.sin(b * s), 0.0), atol=1e-12)
+
+
+def test_shape_profile_boundary_conditions_are_exact():
+    c = jnp.asarray(np.random.default_rng(0).normal(size=(2, 6)))
+    prof = jax.jit(lambda t: plan.shape_profile(t, Q0, Q1, jnp.array([1.0, 0.0]), jnp.array([9.0, 10.0]), c, 0.0, 10.0))
+    for t, q_end in ((0.0, Q0), (10.0, Q1)):
+        q, qd, qdd = prof(t)
+        np.testing.assert_allclose(q, q_end, atol=1e-12)
+        np.testing.assert_allclose(qd, 0.0, atol=1e-12)
+        np.testing.assert_allclose(qdd, 0.0, atol=1e-10)
+    # derivatives are those of q (central differences)
+    h = 1e-4
+    q, qd, qdd = prof(3.3)
+    np.testing.assert_allclose(qd, (prof(3.3 + h)[0] - prof(3.3 - h)[0]) / (2 * h), rtol=1e-6)
+    np.testing.assert_allclose(qdd, (prof(3.3 + h)[1] - prof(3.3 - h)[1]) / (2 * h), rtol=1e-6)
+
+
+def test_cost_against_closed_form(arm):
+    """Level static base, boom held upright while the carriage moves: the rail torque is
+    m_total qdd and the boom must resist m_b c qdd (its CoM sits c = 0.5 m above the pivot), so
+    int tau^T D tau = D (m_total^2 + (m_b c)^2) 2 pi^2 dq^2 / T^3."""
+    times = jnp.linspace(0.0, 10.0, 1001)
+    q1 = Q1.at[1].set(0.0)
+    t0, t1 = jnp.array([2.0, 0.0]), jnp.array([7.0, 10.0])
+    cost = jax.jit(lambda b: plan.window_cost(arm, b, Q0, q1, t0, t1, D))(plan.static_base(times))
+    ref = D[0] * (25.0**2 + 2.5**2) * 2 * np.pi**2 * 2.0**2 / 5.0**3
+    np.testing.assert_allclose(cost, ref, rtol=1e-6)
+
+
+def _scenario(key):
+    motion = waves.sea_state_motion(waves.supply_vessel_rao(), 3.0, 9.0, 1.3, key, n_components=32)
+    return motion, jnp.linspace(0.0, 6.0, 61)
+
+
+def test_cost_gradients_against_finite_differences(arm):
+    """Window edges off the grid: eq. (3.26) has a jerk jump at each edge, so the discretised cost
+    has a kink wherever an edge crosses a grid time."""
+    motion, times = _scenario(jax.random.PRNGKey(4))
+    times = times[::2]
+    pred = plan.predict_base(motion, times, 0.0, 6.0, None, n_history=100, order=8)
+
+    def cost(x):
+        t0, t1 = x[:2], x[2:]
+        return plan.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std * 50.0, 10.0)
+
+    def shape_cost(c):
+        prof = jax.vmap(lambda t: plan.shape_profile(t, Q0, Q1, jnp.array([0.5, 1.0]), jnp.array([5.0, 4.0]),
+                                                     c.reshape(2, 3), 0.0, 6.0))(times)
+        return plan.trajectory_cost(arm, pred.base, *prof, D, tau_max=jnp.array([30.0, 20.0]))
+
+    for f, x in ((cost, jnp.array([0.73, 1.27, 4.11, 5.33])), (shape_cost, 0.1 * jnp.arange(6.0))):
+        f = jax.jit(f)
+        g = jax.jit(jax.grad(f))(x)
+        h = 1e-6
+        fd = jnp.array([(f(x.at[i].add(h)) - f(x.at[i].add(-h))) / (2 * h) for i in range(x.shape[0])])
+        print("grad", np.asarray(g), "fd", np.asarray(fd))
+        np.testing.assert_allclose(g, fd, rtol=2e-5, atol=1e-9 * float(jnp.abs(fd).max()))
+
+
+def test_algorithm_ordering_small_scenario(arm):
+    """Table 4.1 on a small sea state: every optimised plan beats the full-duration baseline on
+    the true motion; known <= predicted (Table 4.8's Alg. 2 < Alg. 3); the full-shape optimiser
+    <= the known-motion windows; and under the prediction the variance-weighted plan (Alg. 4)
+    trades torque for variance (Tables 4.8/4.9: more torque, smaller uncertainty)."""
+    motion, times = _scenario(jax.random.PRNGKey(7))
+    true = plan.sample_ship(motion, times)
+    key = jax.random.PRNGKey(0)
+    opts = dict(n_starts=6, steps=80)
+    evaluate = jax.jit(lambda t0, t1: plan.evaluate(arm, true, *plan.window_profiles(times, Q0, Q1, t0, t1), D)["cost"])
+    base = evaluate(jnp.zeros(2), jnp.full(2, 6.0))
+    k0, k1, known = plan.optimise_windows(arm, true, Q0, Q1, D, key, **opts)
+    err_std = plan.prediction_error_std(motion, 0.1, 61, record_s=40.0, n_history=100, order=8, n_samples=8)
+    pred = plan.predict_base(motion, times, 0.0, 6.0, err_std, n_history=100, order=8)
+    p0, p1, _ = plan.optimise_windows(arm, pred.base, Q0, Q1, D, key, **opts)
+    v0, v1, _ = plan.optimise_windows(arm, pred.base, Q0, Q1, D, key, pred.std, 10.0, **opts)
+    _, _, _, shape = plan.optimise_shape(arm, true, Q0, Q1, D, key, k0, k1, n_basis=4, n_starts=2, steps=60)
+    costs = dict(baseline=base, known=known, predicted=evaluate(p0, p1), variance=evaluate(v0, v1), shape=shape)
+    print({k: round(float(v / base), 4) for k, v in costs.items()})
+    assert costs["shape"] <= costs["known"] * (1 + 1e-9)
+    assert costs["known"] <= costs["predicted"] * (1 + 1e-6) and costs["known"] <= costs["variance"] * (1 + 1e-6)
+    assert max(costs["predicted"], costs["variance"]) < base
+    on_pred = jax.jit(lambda t0, t1, kappa: plan.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std, kappa))
+    torque3, torque4 = on_pred(p0, p1, 0.0), on_pred(v0, v1, 0.0)
+    var3, var4 = on_pred(p0, p1, 1.0) - torque3, on_pred(v0, v1, 1.0) - torque4
+    print(f"under the prediction: Alg 3 torque {float(torque3):.4g} var {float(var3):.4g}; "
+          f"Alg 4 torque {float(torque4):.4g} var {float(var4):.4g}")
+    assert var4 <= var3 * (1 + 1e-6) and torque4 >= torque3 * (1 - 1e-6)
+
+
+def test_jit_vmap_over_sea_states(arm):
+    """Known-motion window optimisation for several sea states at once (vmap of the jitted planner)."""
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    times = jnp.linspace(0.0, 6.0, 31)
+    bases = jax.vmap(lambda k: plan.sample_ship(_scenario(k)[0], times))(keys)
+    run = jax.vmap(lambda b: plan.optimise_windows(arm, b, Q0, Q1, D, jax.random.PRNGKey(0), n_starts=2, steps=10))
+    t0, t1, cost = run(bases)
+    assert t0.shape == (3, 2) and bool(jnp.all(jnp.isfinite(cost)))
+    single = plan.optimise_windows(arm, jax.tree_util.tree_map(lambda x: x[1], bases), Q0, Q1, D,
+                                   jax.random.PRNGKey(0), n_starts=2, steps=10)
+    np.testing.assert_allclose(cost[1], single[2], rtol=1e-9)
+    assert bool(jnp.all((t0 >= 0) & (t1 <= 6.0 + 1e-12) & (t1 - t0 >= 1.0 - 1e-9)))
+
+
+def test_plan_errors(arm):
+    fixed = jaxvm.build_model("fixed", [jaxvm.Link("a", None, "revolute", (0, 0, 1), 1.0, np.eye(3))])
+    with pytest.raises(ValueError, match="SE3"):
+        plan.window_cost(fixed, plan.static_base(jnp.linspace(0, 1, 5)), Q0[:1], Q1[:1], jnp.zeros(1),
+                         jnp.ones(1), D[:1])
+    assert forced.check_model(arm) is None

@@ -1,0 +1,263 @@
+"""Inertia-aware motion planning for a ship manipulator (thesis sections 3.5.4 and 4.6).
+
+``python -m training.plan --scenario ship4dof`` runs the 4-DoF example of section 3.5.4 (roll
+``A sin(B t)``, A = 5/(4 pi), B = 2 pi/5, q from [-2.5, 0, 0, 0] to [2.5, pi/2, pi/2, pi/2] in
+(0, 10) s, D = 1e-6 I) and prints the cost ``int tau^T D tau dt`` on the true base motion of:
+the full-duration baseline (Alg. 1), windows optimised for a static base, for the known motion
+(Alg. 2), on AR predictions re-planned after 5 s (Alg. 3), the same with the variance term of
+eq. 4.25 (Alg. 4, kappa = 10), and the full-shape optimiser; saves joint and torque plots.
+``--scenario seastate`` does the same on an irregular sea state (supply-vessel RAOs, JONSWAP).
+``--study`` runs the 200-scenario study of Tables 4.8-4.10 (random sea states, horizon sweep)
+and writes a table, JSON and plots. ``--quick`` shrinks everything for a CPU smoke run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxvm import plan, presets, waves  # noqa: E402
+
+LABELS = {"baseline": "Alg. 1 baseline", "static": "static base", "known": "Alg. 2 known",
+          "predicted": "Alg. 3 predicted", "variance": "Alg. 4 predicted+variance", "shape": "full shape (known)"}
+
+
+def _settings(quick: bool) -> dict:
+    if quick:
+        return dict(n_starts=4, steps=60, shape_starts=2, shape_steps=60, n_basis=6, record_s=40.0, n_samples=8)
+    return dict(n_starts=16, steps=200, shape_starts=8, shape_steps=400, n_basis=8, record_s=120.0, n_samples=40)
+
+
+def roll_scenario():
+    """Section 3.5.4's base motion as a ShipMotion: roll A sin(B t)."""
+    A, B = 5 / (4 * np.pi), 2 * np.pi / 5
+    return waves.sinusoidal_motion(jnp.array([0, 0, 0, A, 0, 0.0]), jnp.array([1, 1, 1, B, 1, 1.0]))
+
+
+def sea_state(Hs, Tp, heading, key, n_components=64):
+    return waves.sea_state_motion(waves.supply_vessel_rao(), Hs, Tp, heading, key, n_components=n_components)
+
+
+def run_algorithms(model, motion, times, q0, q1, D, key, cfg, horizon=10.0, interval=5.0, kappa=10.0):
+    """Plan with every algorithm; return their windows/coefficients and true-motion costs."""
+    T0, T1 = float(times[0]), float(times[-1])
+    dt = float(times[1] - times[0])
+    n = q0.shape[0]
+    true = plan.sample_ship(motion, times)
+    opt = dict(n_starts=cfg["n_starts"], steps=cfg["steps"])
+    err_std = plan.prediction_error_std(motion, dt, times.shape[0], T0, cfg["record_s"], n_samples=cfg["n_samples"])
+    n_replans = math.ceil((T1 - T0) / interval - 1e-9)
+    rh = dict(horizon=horizon, interval=interval, n_replans=n_replans, err_std=err_std, kappa=kappa, **opt)
+    w = {"baseline": (jnp.full(n, T0), jnp.full(n, T1))}
+    w["static"] = plan.optimise_windows(model, plan.static_base(times), q0, q1, D, key, **opt)[:2]
+    w["known"] = plan.optimise_windows(model, true, q0, q1, D, key, **opt)[:2]
+    w["predicted"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, **rh)
+    w["variance"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, with_variance=True, **rh)
+    t0, t1, c, _ = plan.optimise_shape(model, true, q0, q1, D, key, *w["known"], n_basis=cfg["n_basis"],
+                                       n_starts=cfg["shape_starts"], steps=cfg["shape_steps"])
+    out = {}
+    for name, (a, b) in w.items():
+        prof = plan.window_profiles(times, q0, q1, a, b)
+        out[name] = dict(t0=a, t1=b, profile=prof, **plan.evaluate(model, true, *prof, D))
+    prof = jax.vmap(lambda t: plan.shape_profile(t, q0, q1, t0, t1, c, T0, T1))(times)
+    out["shape"] = dict(t0=t0, t1=t1, coeffs=c, profile=prof, **plan.evaluate(model, true, *prof, D))
+    return out
+
+
+def print_table(res, file=sys.stdout):
+    base = float(res["baseline"]["cost"])
+    print("| plan | cost int tau^T D tau | / baseline | max abs tau per joint | windows t0 -> t1 [s] |", file=file)
+    print("| --- | ---: | ---: | --- | --- |", file=file)
+    for name, r in res.items():
+        win = ", ".join(f"{a:.2f}-{b:.2f}" for a, b in zip(np.asarray(r["t0"]), np.asarray(r["t1"]), strict=True))
+        mx = ", ".join(f"{x:.0f}" for x in np.asarray(r["max_tau"]))
+        print(f"| {LABELS[name]} | {float(r['cost']):.3f} | {float(r['cost']) / base:.3f} | {mx} | {win} |", file=file)
+
+
+def plot_scenario(res, times, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = res["baseline"]["tau"].shape[1]
+    fig, ax = plt.subplots(2, n, figsize=(4 * n, 6), sharex=True)
+    units = ["m", "rad", "rad", "rad"]
+    for name, r in res.items():
+        for i in range(n):
+            ax[0, i].plot(times, r["profile"][0][:, i], label=LABELS[name])
+            ax[1, i].plot(times, r["tau"][:, i], label=LABELS[name])
+    for i in range(n):
+        ax[0, i].set_title(f"joint {i + 1}")
+        ax[0, i].set_ylabel(f"q [{units[i] if i < len(units) else ''}]")
+        ax[1, i].set_ylabel("required torque [N or N m]")
+        ax[1, i].set_xlabel("t [s]")
+    ax[0, 0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def single(args):
+    cfg = _settings(args.quick)
+    model = presets.ship_4dof(jnp.float64)
+    q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
+    D = 1e-6 * jnp.ones(4)
+    times = jnp.linspace(0.0, 10.0, 101 if args.quick else 201)
+    if args.scenario == "ship4dof":
+        motion, title = roll_scenario(), "roll 5/(4 pi) sin(2 pi t / 5)"
+    else:
+        motion = sea_state(args.hs, args.tp, math.radians(args.heading_deg), jax.random.PRNGKey(args.seed))
+        title = f"sea state Hs {args.hs} m, Tp {args.tp} s, heading {args.heading_deg} deg"
+    t = time.time()
+    res = run_algorithms(model, motion, times, q0, q1, D, jax.random.PRNGKey(args.seed), cfg)
+    jax.block_until_ready(res["shape"]["cost"])
+    print(f"{args.scenario}: {title}; D = 1e-6 I; planned in {time.time() - t:.0f} s "
+          f"({'quick' if args.quick else 'full'} settings)")
+    print_table(res)
+    shape, known = float(res["shape"]["cost"]), float(res["known"]["cost"])
+    print(f"full-shape optimiser vs time windows (known motion): {100 * (1 - shape / known):.1f}% lower cost")
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, f"plan_{args.scenario}.png")
+    plot_scenario(res, np.asarray(times), path, title)
+    print("saved", path)
+
+
+# -- the study of Tables 4.8-4.10 ---------------------------------------------------------------
+def _progress(i, n, t0, what):
+    frac = i / n
+    bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+    print(f"\r[{bar}] {i}/{n} {what:<28s} {time.time() - t0:6.0f} s", end="" if i < n else "\n", flush=True)
+
+
+def study(args):
+    cfg = _settings(args.quick)
+    n_sc = args.n or (4 if args.quick else 200)
+    horizons = [float(h) for h in (args.horizons or ("3,5" if args.quick else "1,3,4,5,6,7")).split(",")]
+    model = presets.ship_4dof(jnp.float64)
+    q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
+    D = 1e-6 * jnp.ones(4)
+    times = jnp.linspace(0.0, 10.0, 101 if args.quick else 201)
+    T0, T1, dt = 0.0, 10.0, float(times[1] - times[0])
+    rng = np.random.default_rng(args.seed)
+    Hs, Tp = rng.uniform(2.0, 4.0, n_sc), rng.uniform(8.0, 12.0, n_sc)
+    heading = rng.uniform(0.9, 2.2, n_sc)  # beam-ish seas: roll and sway matter
+    keys = jax.random.split(jax.random.PRNGKey(args.seed), n_sc)
+    motions = jax.vmap(sea_state)(jnp.asarray(Hs), jnp.asarray(Tp), jnp.asarray(heading), keys)
+    opt = dict(n_starts=cfg["n_starts"], steps=cfg["steps"])
+    key = jax.random.PRNGKey(0)
+    truth = jax.vmap(lambda m: plan.sample_ship(m, times))(motions)
+    err_std = jax.vmap(lambda m: plan.prediction_error_std(m, dt, times.shape[0], T0, cfg["record_s"],
+                                                           n_samples=cfg["n_samples"]))(motions)
+
+    def evaluate(b, t0, t1):
+        r = plan.evaluate(model, b, *plan.window_profiles(times, q0, q1, t0, t1), D)
+        return r["cost"], r["max_tau"], r["sq_tau"]
+
+    ev = jax.jit(jax.vmap(evaluate))
+
+    def rh(horizon, interval, variance):
+        n_rep = math.ceil((T1 - T0) / interval - 1e-9)
+        return jax.vmap(lambda m, e: plan.receding_horizon(
+            model, m, times, q0, q1, D, key, horizon, interval, n_rep, e, variance, 10.0, **opt))(motions, err_std)
+
+    stages = [("baseline", lambda: (jnp.zeros((n_sc, 4)), jnp.full((n_sc, 4), T1))),
+              ("known", lambda: jax.vmap(lambda b: plan.optimise_windows(model, b, q0, q1, D, key, **opt)[:2])(truth)),
+              ("predicted", lambda: rh(10.0, 5.0, False)), ("variance", lambda: rh(10.0, 5.0, True))]
+    stages += [(f"H{h:g}/{v}", lambda h=h, v=v: rh(h, h, v == "variance")) for h in horizons
+               for v in ("predicted", "variance")]
+    results, t_start = {}, time.time()
+    for i, (name, fn) in enumerate(stages):
+        _progress(i, len(stages), t_start, name)
+        t0, t1 = fn()
+        cost, mx, sq = ev(truth, t0, t1)
+        results[name] = dict(cost=np.asarray(cost), max_tau=np.asarray(mx), sq_tau=np.asarray(sq))
+    _progress(len(stages), len(stages), t_start, "done")
+    write_study(results, horizons, n_sc, args.out, time.time() - t_start)
+
+
+def write_study(results, horizons, n_sc, out, seconds):
+    os.makedirs(out, exist_ok=True)
+    algs = ["baseline", "known", "predicted", "variance"]
+    # Table 4.8: squared torque, per joint normalised by the baseline, averaged over joints and samples
+    sq = {a: float(np.mean(results[a]["sq_tau"] / results["baseline"]["sq_tau"])) for a in algs}
+    cost = {a: float(np.mean(results[a]["cost"] / results["baseline"]["cost"])) for a in algs}
+    # Table 4.9: max torque per joint, averaged, the largest algorithm scaled to 1
+    mx = {a: float(np.mean(results[a]["max_tau"] / results["baseline"]["max_tau"])) for a in algs}
+    top = max(mx.values())
+    mx = {a: v / top for a, v in mx.items()}
+    h_cost = {v: [float(np.mean(results[f"H{h:g}/{v}"]["cost"] / results["baseline"]["cost"])) for h in horizons]
+              for v in ("predicted", "variance")}
+    ref = h_cost["predicted"][0]
+    row = lambda title, d: f"| {title} | " + " | ".join(f"{d[a]:.3f}" for a in algs) + " |"  # noqa: E731
+    lines = [f"# Ship study: {n_sc} random sea states ({seconds:.0f} s)", "",
+             "| | Alg. 1 baseline | Alg. 2 known | Alg. 3 predicted | Alg. 4 predicted+variance |",
+             "| --- | ---: | ---: | ---: | ---: |",
+             row("squared torque, per joint / baseline, mean (Table 4.8)", sq),
+             row("cost int tau^T D tau / baseline, mean", cost),
+             row("max torque, mean, largest = 1 (Table 4.9)", mx), "",
+             "| horizon = re-plan interval [s] | Alg. 3 | Alg. 4 |", "| ---: | ---: | ---: |"]
+    for i, h in enumerate(horizons):
+        lines.append(f"| {h:g} | {h_cost['predicted'][i] / ref:.3f} | {h_cost['variance'][i] / ref:.3f} |")
+    lines.append("(Table 4.10's normalisation: cost / baseline, Alg. 3 at the first horizon = 1)")
+    text = "\n".join(lines)
+    print(text)
+    with open(os.path.join(out, "ship_study.md"), "w") as f:
+        f.write(text + "\n")
+    with open(os.path.join(out, "ship_study.json"), "w") as f:
+        json.dump({k: {kk: vv.tolist() for kk, vv in v.items()} for k, v in results.items()}
+                  | {"horizons": horizons}, f)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    names = [LABELS[a] for a in algs]
+    ax[0].bar(names, [sq[a] for a in algs])
+    ax[0].set_title("squared torque / baseline (Table 4.8)")
+    ax[1].bar(names, [mx[a] for a in algs])
+    ax[1].set_title("max torque, largest = 1 (Table 4.9)")
+    for a in ax[:2]:
+        a.tick_params(axis="x", labelrotation=25, labelsize=7)
+    ax[2].plot(horizons, np.array(h_cost["predicted"]) / ref, "o-", label="Alg. 3")
+    ax[2].plot(horizons, np.array(h_cost["variance"]) / ref, "s-", label="Alg. 4")
+    ax[2].set_xlabel("horizon = re-plan interval [s]")
+    ax[2].set_title("cost vs horizon (Table 4.10)")
+    ax[2].legend()
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "ship_study.png"), dpi=120)
+    plt.close(fig)
+    print("saved", os.path.join(out, "ship_study.md"), "and .json, .png")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", choices=("ship4dof", "seastate"), default="ship4dof")
+    parser.add_argument("--study", action="store_true", help="the 200-scenario study (Tables 4.8-4.10)")
+    parser.add_argument("--n", type=int, default=None, help="study: number of sea states (200; 4 with --quick)")
+    parser.add_argument("--horizons", default=None, help="study: comma-separated horizons in s (1,3,4,5,6,7)")
+    parser.add_argument("--quick", action="store_true", help="small CPU smoke run")
+    parser.add_argument("--hs", type=float, default=3.0)
+    parser.add_argument("--tp", type=float, default=11.0)
+    parser.add_argument("--heading-deg", type=float, default=70.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="plan_results")
+    args = parser.parse_args(argv)
+    study(args) if args.study else single(args)
+
+
+if __name__ == "__main__":
+    main()
