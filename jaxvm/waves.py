@@ -57,8 +57,8 @@ def _check_positive(name, value):
 # -- spectra -----------------------------------------------------------------------------------
 def _pm_shape(x):
     """Dimensionless PM shape f(x), x = w / w_p, with integral 1: S_PM(w) dw = Hs^2/16 f(x) dx."""
-    xs = jnp.where(x > 0, x, 1.0)
-    return jnp.where(x > 0, 5.0 * xs**-5 * jnp.exp(-1.25 * xs**-4), 0.0)
+    xs = jnp.where(x > 0, x, 1.0)  # double where: finite gradients at x <= 0
+    return jnp.where(x > 0, 5.0 * jnp.exp(-5.0 * jnp.log(xs) - 1.25 * xs**-4), 0.0)
 
 
 def pierson_moskowitz(w, Hs, Tp):
@@ -123,6 +123,12 @@ def cos2s_spreading(beta, beta0, s):
 
 
 # -- wave components ---------------------------------------------------------------------------
+def _safe_sqrt(x):
+    """sqrt with a zero (not NaN) gradient where x = 0 (bins whose spectrum underflows)."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class WaveComponents:
@@ -173,7 +179,7 @@ def wave_components(Hs, Tp, key, heading=0.0, spectrum_kind="jonswap", gamma=3.3
         weight = cos2s_spreading(beta, heading, spreading)
         weight = weight / jnp.sum(weight)
     n = n_components * beta.shape[0]
-    amplitude = jnp.sqrt(2.0 * var_w[:, None] * weight[None, :]).reshape(n)
+    amplitude = _safe_sqrt(2.0 * var_w[:, None] * weight[None, :]).reshape(n)
     return WaveComponents(
         frequency=jnp.repeat(w, beta.shape[0]),
         direction=jnp.tile(beta, n_components),

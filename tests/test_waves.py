@@ -261,16 +261,20 @@ def test_batched_jitted_and_differentiable():
     batched = jax.jit(jax.vmap(jax.vmap(waves.base_motion, (None, 0)), (0, None)))(motions, t)
     assert batched[2].shape == (3, 2, 6)
 
-    def accel2(hs):  # |Vdot|^2 at t = 4 s of the first sea state, unbatched
-        m = waves.sea_state_motion(rao, hs, 10.0, 2.5, keys[0], n_components=32)
+    def accel2(hs, tp, w_lo):  # |Vdot|^2 at t = 4 s of the first sea state, unbatched
+        m = waves.sea_state_motion(rao, hs, tp, 2.5, keys[0], n_components=32, w_range=(w_lo, rao.frequency[-1]))
         return jnp.sum(waves.base_motion(m, 4.0)[3] ** 2)
 
-    value_and_grad = jax.jit(jax.value_and_grad(accel2))
-    value, g = value_and_grad(1.0)
+    value_and_grad = jax.jit(jax.value_and_grad(accel2, (0, 1)))
+    value, _ = value_and_grad(1.0, 10.0, rao.frequency[0])
     assert float(value) == pytest.approx(float(jnp.sum(batched[3][0, 1] ** 2)), rel=1e-12)  # vmap == single
-    fd = float(value_and_grad(1.0 + 1e-5)[0] - value_and_grad(1.0 - 1e-5)[0]) / 2e-5
-    print(f"d|Vdot|^2/dHs: grad {float(g):.12f}, FD {fd:.12f}")
-    assert float(g) == pytest.approx(fd, rel=1e-6)
+    # w_lo = 0.02 rad/s: the lowest bin's spectrum underflows to 0, the gradient must stay finite
+    _, (g_hs, g_tp) = value_and_grad(1.0, 10.0, 0.02)
+    e = 1e-5
+    fd_hs = float(value_and_grad(1.0 + e, 10.0, 0.02)[0] - value_and_grad(1.0 - e, 10.0, 0.02)[0]) / (2 * e)
+    fd_tp = float(value_and_grad(1.0, 10.0 + e, 0.02)[0] - value_and_grad(1.0, 10.0 - e, 0.02)[0]) / (2 * e)
+    print(f"d|Vdot|^2/dHs: grad {float(g_hs):.12f}, FD {fd_hs:.12f}; d/dTp: grad {float(g_tp):.12f}, FD {fd_tp:.12f}")
+    assert float(g_hs) == pytest.approx(fd_hs, rel=1e-6) and float(g_tp) == pytest.approx(fd_tp, rel=1e-5)
 
 
 def test_input_errors():
