@@ -283,10 +283,18 @@ def cylinder(radius, length, axis: int = 2, center=(0.0, 0.0, 0.0), density: flo
 
 # -- kinematics of the bodies ----------------------------------------------------------------------
 def _bodies(model: Model, state: State):
-    """Rotation R_0i of every body in the inertial frame and its body twist V_i: (nb,3,3), (nb,6)."""
-    R_b, p_b = kinematics.link_poses(model, state.q)
-    P = kinematics.link_jacobians_from_poses(model, R_b, p_b)
-    return state.R @ R_b, (P @ state.v[..., None])[..., 0], P
+    """Rotation R_0i of every body in the inertial frame and its body twist V_i, (nb,3,3), (nb,6),
+    by the O(n) recursion ``R_0i = R_0p R_pi``, ``V_i = Ad_{g_pi}^-1 V_p + X_i qdot_i`` (eq. 2.64)."""
+    Rj, pj = kinematics.joint_transforms(model, state.q)
+    qd = state.v[model.m:]
+    R0, V = [state.R], [kinematics.base_twist(model, state.v)]
+    for k, par in enumerate(model.parent):
+        Vp = V[par + 1]
+        w = Rj[k].T @ Vp[3:]
+        v = Rj[k].T @ (Vp[:3] - jnp.cross(pj[k], Vp[3:]))
+        V.append(jnp.concatenate([v, w]) + model.joint_twist[k] * qd[k])
+        R0.append(R0[par + 1] @ Rj[k])
+    return jnp.stack(R0), jnp.stack(V)
 
 
 def _mv(A, x):
@@ -320,7 +328,7 @@ def _current_twists(R0i, current):
 def restoring_wrenches(model: Model, hydro: Hydro, state: State):
     """Weight at the centre of gravity and buoyancy at the centre of buoyancy of every body,
     from the rotation matrices alone (no Euler angles; eq. 2.18 plus buoyancy): (nb, 6)."""
-    R0i, _, _ = _bodies(model, state)
+    R0i, _ = _bodies(model, state)
     return _restoring(model, hydro, R0i)
 
 
@@ -364,7 +372,7 @@ def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, curre
     ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (zero without current).
     ``current`` is the inertial-frame fluid velocity (3,), ``current_rate`` its time derivative.
     """
-    R0i, V, _ = _bodies(model, state)
+    R0i, V = _bodies(model, state)
     return _wrenches(model, hydro, R0i, V, current, current_rate)
 
 
@@ -387,7 +395,7 @@ def _wrenches(model, hydro, R0i, V, current, current_rate):
 
 def generalized_forces(model: Model, state: State, wrenches):
     """``sum_i P_i^T w_i``: per-body wrenches (nb, 6) as generalised forces (m+n,)."""
-    _, _, P = _bodies(model, state)
+    P = kinematics.link_jacobians(model, state.q)
     return jnp.einsum("iaj,ia->j", P, wrenches)
 
 
@@ -452,7 +460,7 @@ def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None
     ``current`` the inertial-frame current (3,) or ``None``, ``current_rate`` its derivative
     (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches.
     """
-    R0i, V, _ = _bodies(model, state)
+    R0i, V = _bodies(model, state)
     w = _wrenches(model, hydro, R0i, V, current, current_rate)
     if f_ext is not None:
         w = w + f_ext
@@ -461,7 +469,7 @@ def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None
 
 def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=None, current_rate=None):
     """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`)."""
-    R0i, V, _ = _bodies(model, state)
+    R0i, V = _bodies(model, state)
     w = _wrenches(model, hydro, R0i, V, current, current_rate)
     return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, w, with_gravity=False)
 
