@@ -178,13 +178,17 @@ def _sine_fit_1d(y, dt, n_freqs, refine, pad):
     w = spectral_peaks(y, dt, n_freqs, pad)
     coeffs = jnp.linalg.lstsq(_sine_regressor(w, t), y)[0]  # eq. (4.9) with eq. (4.13)'s regressor
 
-    def resid(p):
-        return _sine_regressor(p[:n_freqs], t) @ p[n_freqs:] - y
+    def resid_jac(p):  # residual and its Jacobian in p = (w, a) (analytic)
+        w, a = p[:n_freqs], p[n_freqs:]
+        arg = t[:, None] * w[None, :]
+        s, c = jnp.sin(arg), jnp.cos(arg)
+        Phi = jnp.stack([s, c], -1).reshape(T, -1)
+        return Phi @ a - y, jnp.concatenate([t[:, None] * (a[0::2] * c - a[1::2] * s), Phi], 1)
 
     def gauss_newton(_, p):  # accept a step only if it lowers the residual
-        r = resid(p)
-        step = jnp.linalg.lstsq(jax.jacfwd(resid)(p), -r)[0]
-        better = jnp.sum(resid(p + step) ** 2) < jnp.sum(r**2)
+        r, J = resid_jac(p)
+        step = jnp.linalg.lstsq(J, -r)[0]
+        better = jnp.sum(resid_jac(p + step)[0] ** 2) < jnp.sum(r**2)
         return jnp.where(better, p + step, p)
 
     p = jax.lax.fori_loop(0, refine, gauss_newton, jnp.concatenate([w, coeffs]))
