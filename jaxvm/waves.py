@@ -453,7 +453,7 @@ def sinusoidal_motion(amplitude, frequency, phase=None, offset=None) -> ShipMoti
 
 
 def motion_from_waves(rao: RAOTable, waves: WaveComponents) -> ShipMotion:
-    """Pass each wave component through the RAOs (eq.: ``a |H| cos(w t + arg H + eps)``)."""
+    """Pass each wave component through the RAOs: ``a |H| cos(w t + arg H + eps)`` (Fossen 2021, ch. 10)."""
     H = rao_interp(rao, waves.frequency, waves.direction)  # (6, N)
     if rao.axes == "z_down":
         H = H * _Z_DOWN_TO_UP[:, None]
