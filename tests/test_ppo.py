@@ -57,6 +57,8 @@ class PointMass(FunctionalEnv):
 
 
 ENV = PointMass()
+# XLA's expensive CPU passes roughly double the compile time and buy nothing at these sizes
+JIT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 CONFIG = ppo.PPOConfig(env="PointMass", total_steps=20 * 32 * 32, num_envs=32, num_steps=32, num_minibatches=4,
                        update_epochs=4, learning_rate=3e-3, hidden=(32, 32), gamma=0.97, seed=0,
                        iterations_per_call=10)
@@ -64,12 +66,12 @@ CONFIG = ppo.PPOConfig(env="PointMass", total_steps=20 * 32 * 32, num_envs=32, n
 
 @functools.lru_cache
 def chunk(n, config=CONFIG):
-    return jax.jit(ppo.make_chunk(config, ENV, n))
+    return jax.jit(ppo.make_chunk(config, ENV, n), compiler_options=JIT_OPTIONS)
 
 
 @functools.lru_cache
 def initial():
-    return ppo.init_runner(CONFIG, ENV)
+    return ppo.init_runner(CONFIG, ENV, JIT_OPTIONS)
 
 
 @functools.lru_cache
@@ -94,11 +96,12 @@ def lqr_policy():
 
 
 EVAL_KEY = jax.random.PRNGKey(123)
-evaluate_ppo = ppo.make_evaluator(CONFIG, ENV, num_episodes=64)
+evaluate_ppo = ppo.make_evaluator(CONFIG, ENV, num_episodes=64, compiler_options=JIT_OPTIONS)
 
 
 def eval_return(policy):
-    return float(jax.jit(lambda k: ppo.evaluate(ENV, policy, k, num_episodes=64))(EVAL_KEY))
+    run = jax.jit(lambda k: ppo.evaluate(ENV, policy, k, num_episodes=64), compiler_options=JIT_OPTIONS)
+    return float(run(EVAL_KEY))
 
 
 def test_ppo_improves_towards_lqr():
@@ -213,6 +216,6 @@ def test_sb3_script_runs_updates(tmp_path):
     obs = np.random.default_rng(0).normal(size=(8, 2)).astype(np.float32)
     expected = model.predict(model.get_env().normalize_obs(obs), deterministic=True)[0]
     np.testing.assert_array_equal(policy(obs), expected)
-    sac, summary = sb3.train(ENV, "SAC", total_steps=48, num_envs=2, out=None, progress=False,
+    sac, summary = sb3.train(ENV, "SAC", total_steps=32, num_envs=4, out=None, progress=False,
                              log=lambda *_: None, learning_starts=16, batch_size=16)
-    assert summary["env_steps"] == 48 and sac._n_updates > 0
+    assert summary["env_steps"] == 32 and sac._n_updates == 4  # one gradient step per vector step after 16

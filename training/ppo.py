@@ -233,9 +233,10 @@ def autoreset(env) -> AutoReset:
     return AutoReset(env, AutoresetMode.SAME_STEP)
 
 
-def init_runner(config: PPOConfig, env) -> RunnerState:
-    """Fresh network, optimiser, statistics and ``num_envs`` reset envs, all from ``config.seed`` (jitted)."""
-    return jax.jit(functools.partial(_init_runner, config, env))()
+def init_runner(config: PPOConfig, env, compiler_options: dict | None = None) -> RunnerState:
+    """Fresh network, optimiser, statistics and ``num_envs`` reset envs, all from ``config.seed`` (jitted;
+    ``compiler_options`` go to ``jax.jit``, e.g. ``{"xla_backend_optimization_level": 0}``)."""
+    return jax.jit(functools.partial(_init_runner, config, env), compiler_options=compiler_options)()
 
 
 def _init_runner(config: PPOConfig, env) -> RunnerState:
@@ -411,10 +412,10 @@ def make_policy(config: PPOConfig, action_size: int, params, obs_stats, determin
     return policy
 
 
-def make_evaluator(config: PPOConfig, env, num_episodes: int = 16):
+def make_evaluator(config: PPOConfig, env, num_episodes: int = 16, compiler_options: dict | None = None):
     """Jitted ``(params, obs_stats, key) -> mean return`` of the deterministic policy (one compile)."""
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=compiler_options)
     def run(params, obs_stats, key):
         policy = functools.partial(policy_action, config, env.action_size, params, obs_stats)
         return evaluate(env, policy, key, num_episodes)
