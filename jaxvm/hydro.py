@@ -494,6 +494,10 @@ def rollout(model: Model, hydro: Hydro, state: State, taus, dt, integrator: str 
     ``current`` (and ``current_rate``) is either one inertial-frame velocity (3,) or one per step
     (T, 3) for a time-varying current (held constant within each step). Returns the final state
     and the trajectory of the states after each step.
+
+    For an accelerating current the model is Fossen's: the fluid acceleration enters through
+    ``M_A nudot_r`` only; the Froude-Krylov (pressure-gradient) force ``rho V R^T vdot_c`` of an
+    accelerating flow is not included.
     """
     T = taus.shape[0]
 

@@ -50,7 +50,7 @@ REMUS_STEPS = 1500  # one compiled rollout for the REMUS tests (the step size is
 
 
 def test_neutral_vehicle_at_rest_stays_at_rest():
-    """REMUS 100 (W = B, CB above CG) upright at rest: zero acceleration, stays put for 5 s."""
+    """REMUS 100 (W = B, CB above CG) upright at rest: zero acceleration, stays put for 30 s."""
     model, h = marine.remus100(F64)
     s0 = jaxvm.State.make(model, p=[1.0, 2.0, -3.0], dtype=F64)
     vdot = hydro.forward_dynamics(model, h, s0, jnp.zeros(6))
