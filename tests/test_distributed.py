@@ -70,6 +70,11 @@ policy = ppo.load_policy(out_dir)
 direct = ppo.make_policy(config, 1, r1.params, r1.obs_stats)
 obs = jax.random.normal(jax.random.PRNGKey(0), (64, 2))
 out["checkpoint_action_diff"] = float(np.max(np.abs(np.asarray(policy(obs)) - np.asarray(direct(obs)))))
+bad = ppo.PPOConfig(**{**config.__dict__, "num_envs": 18})
+try:
+    distributed.make_sharded_chunk(bad, env, mesh, 1, runner0)
+except ValueError as e:
+    out["divisibility_error"] = str(e)
 print("RESULT " + json.dumps(out))
 """
 
@@ -96,5 +101,23 @@ def test_four_devices_match_one():
     assert r["env_obs_diff"] < 1e-5
     assert all(v < 1e-5 for v in r["metrics_rel_diff"].values()), r["metrics_rel_diff"]
     assert r["checkpoint_action_diff"] < 1e-5
+    assert "num_envs=18 must be divisible by the 4 devices" in r["divisibility_error"]
     assert r["rollout_spec"] == "P(None, 'data')"
     assert r["rollout_diff"] < 1e-6 * max(1.0, r["rollout_reward_scale"])
+
+
+def test_mesh_errors_and_specs():
+    import jax
+    import pytest
+    from jax.sharding import PartitionSpec as P
+
+    from tests.test_ppo import initial
+    from training import distributed
+
+    with pytest.raises(ValueError, match="--devices"):
+        distributed.make_mesh(jax.device_count() + 1)
+    mesh = distributed.make_mesh(1)
+    assert mesh.axis_names == ("data",) and mesh.size == 1
+    specs = distributed.runner_specs(initial())
+    assert specs.env_state == P("data") and specs.rng == P("data")
+    assert specs.params == P() and specs.opt_state == P() and specs.obs_stats == P() and specs.iteration == P()

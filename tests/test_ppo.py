@@ -166,8 +166,6 @@ def test_running_stats_match_numpy():
 def test_checkpoint_round_trip_and_resume(tmp_path):
     """load_policy gives identical actions; 10 + resume 10 iterations equal 20 straight, bit for bit."""
     runner20, _ = trained()
-    with pytest.raises(ValueError, match="num_minibatches"):
-        ppo.PPOConfig(num_steps=30, num_minibatches=4)
     runner10, _ = chunk(10)(initial())
     ppo.save_checkpoint(tmp_path / "checkpoints", runner10, CONFIG, ENV)
     assert ppo.latest_step(tmp_path / "checkpoints") == 10
@@ -219,3 +217,25 @@ def test_sb3_script_runs_updates(tmp_path):
     sac, summary = sb3.train(ENV, "SAC", total_steps=32, num_envs=4, out=None, progress=False,
                              log=lambda *_: None, learning_starts=16, batch_size=16)
     assert summary["env_steps"] == 32 and sac._n_updates == 4  # one gradient step per vector step after 16
+
+
+def test_cli_flags_and_config_errors():
+    """Every PPOConfig field is a CLI flag; bad settings raise ValueErrors naming the parameter."""
+    import argparse
+
+    args = ppo.add_config_args(argparse.ArgumentParser()).parse_args(
+        ["--env", "ShipArm", "--total-steps", "4096", "--num-envs", "8", "--hidden", "32", "16",
+         "--anneal-lr", "false", "--env-kwargs", '{"prediction": "oracle"}', "--out", "/tmp/x"])
+    config = ppo.config_from_args(args)
+    assert (config.env, config.total_steps, config.num_envs, config.hidden, config.anneal_lr) == (
+        "ShipArm", 4096, 8, (32, 16), False)
+    assert config.num_iterations == 4096 // (8 * 64) and args.out == "/tmp/x"
+    assert ppo.PPOConfig(total_steps=10 * 64, num_envs=1, iterations_per_call=4).num_iterations == 12
+    with pytest.raises(ValueError, match="num_minibatches"):
+        ppo.PPOConfig(num_steps=30, num_minibatches=4)
+    with pytest.raises(ValueError, match="learning_rate"):
+        ppo.PPOConfig(learning_rate=float("nan"))
+    with pytest.raises(ValueError, match="num_envs"):
+        ppo.PPOConfig(num_envs=0)
+    with pytest.raises(ValueError, match="unknown task"):
+        ppo.make_env("Submarine")
