@@ -687,8 +687,8 @@ def record_video(task: str, policy, path, seed: int = 0, env_kwargs: str | dict 
         return None
     try:
         return record_episode(env, lambda obs: np.asarray(policy(jnp.asarray(obs))), path, seed=seed)
-    except RuntimeError as e:
-        print(f"no video: {e}")
+    except Exception as e:  # noqa: BLE001 - never lose a finished run to a rendering failure
+        print(f"no video: {type(e).__name__}: {e}")
         return None
     finally:
         env.close()
