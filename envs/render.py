@@ -9,7 +9,9 @@ Headless OpenGL: MuJoCo picks its GL backend from ``MUJOCO_GL`` when it is first
 that is unset on Linux without a display, the default (GLFW) cannot open a window, so
 :func:`ensure_headless_gl` switches MuJoCo's context class to EGL (Mesa's software EGL works on a
 CPU-only machine; it is part of the Debian image this project runs on) or, failing that, OSMesa
-(needs ``libosmesa6``). Set ``MUJOCO_GL=egl`` or ``osmesa`` yourself to choose.
+(needs ``libosmesa6``). Set ``MUJOCO_GL=egl`` or ``osmesa`` yourself to choose. Mesa's GL loads
+its own LLVM, which crashes a later ``import triton`` (torch's GPU compiler): triton, when
+installed, is imported before the first GL context (:func:`preload_triton`).
 
 ``VideoWriter(path, fps)`` writes frames to ``.mp4`` (imageio with imageio-ffmpeg), ``.gif``
 (Pillow, which matplotlib already needs) or, for any other path, a folder of PNG frames.
@@ -17,8 +19,11 @@ CPU-only machine; it is part of the Debian image this project runs on) or, faili
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
+import sys
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -28,10 +33,24 @@ MARKER_RGBA = np.array([0.1, 0.9, 0.2, 0.8], np.float32)
 MARKER_RADIUS = 0.05
 
 
+def preload_triton():
+    """Import triton (if installed, e.g. with torch) before Mesa's GL loads its LLVM: importing
+    triton after a Mesa EGL/OSMesa context exists crashes the process (two LLVMs, one symbol
+    namespace), and torch imports triton lazily (e.g. building an SB3 optimizer)."""
+    import importlib.util
+
+    if "triton" not in sys.modules and importlib.util.find_spec("triton") is not None:
+        try:
+            import triton  # noqa: F401
+        except Exception:  # noqa: BLE001 - a broken triton only matters to torch itself
+            pass
+
+
 def ensure_headless_gl() -> str:
     """Make MuJoCo's offscreen context headless when no backend was chosen; returns its name."""
     from mujoco.rendering.classic import gl_context
 
+    preload_triton()
     chosen = os.environ.get("MUJOCO_GL", "").lower().strip()
     if chosen or platform.system() != "Linux" or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return chosen or "default"
@@ -105,6 +124,15 @@ class MujocoRenderer:
             self._renderer = None
 
 
+@contextlib.contextmanager
+def ffmpeg_subprocess():
+    """JAX warns at every fork (threads + fork can deadlock); imageio-ffmpeg's fork execs ffmpeg
+    at once, which is safe, so that one warning is silenced here."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+        yield
+
+
 class VideoWriter:
     """Write RGB frames to ``.mp4`` (imageio + imageio-ffmpeg), ``.gif`` (Pillow) or a PNG folder."""
 
@@ -118,7 +146,8 @@ class VideoWriter:
             import imageio.v2 as imageio  # needs imageio-ffmpeg (ships its own ffmpeg binary)
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = imageio.get_writer(self.path, fps=self.fps, codec="libx264", macro_block_size=1)
+            with ffmpeg_subprocess():
+                self._writer = imageio.get_writer(self.path, fps=self.fps, codec="libx264", macro_block_size=1)
         elif self.kind == "png":
             self.path.mkdir(parents=True, exist_ok=True)
         else:
@@ -129,7 +158,8 @@ class VideoWriter:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise ValueError(f"a frame must be (H, W, 3) uint8, got {frame.shape} {frame.dtype}")
         if self.kind == "mp4":
-            self._writer.append_data(frame)
+            with ffmpeg_subprocess():
+                self._writer.append_data(frame)
         elif self.kind == "gif":
             self._gif.append(frame)
         else:
@@ -140,7 +170,8 @@ class VideoWriter:
 
     def close(self):
         if self.kind == "mp4" and self._writer is not None:
-            self._writer.close()
+            with ffmpeg_subprocess():
+                self._writer.close()
             self._writer = None
         elif self.kind == "gif" and self._gif:
             from PIL import Image
