@@ -21,6 +21,7 @@ Gymnasium-utility series (they warm up with one step, as Gymnasium's benchmark d
 
     python -m benchmarks.envs --quick --out /tmp/envs_bench          # CPU smoke (3 CPU-minutes, mostly compiles)
     python -m benchmarks.envs --out benchmarks/results               # GPU: num_envs 1 .. 2^16
+    python -m benchmarks.envs --series loop,mjx --log2-step 2 --out DIR   # a subset, every other size
 """
 
 from __future__ import annotations
@@ -216,6 +217,8 @@ def main(argv=None):
     ap.add_argument("--task", default="SpaceArm", choices=sorted(envs.TASKS))
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: small batches, short timings")
     ap.add_argument("--max-log2", type=int, default=None, help="largest num_envs = 2^k (default 16, quick 4)")
+    ap.add_argument("--min-log2", type=int, default=None, help="smallest num_envs = 2^k (default 0, quick 1)")
+    ap.add_argument("--log2-step", type=int, default=None, help="k increment (default 1, quick 3)")
     ap.add_argument("--steps", type=int, default=None, help="K steps per scanned call (default 100, quick 10)")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--min-rep-s", type=float, default=0.05)
@@ -227,7 +230,8 @@ def main(argv=None):
     steps = args.steps or (10 if args.quick else 100)
     duration = args.duration or (1.0 if args.quick else 5.0)
     reps = 2 if args.quick else args.reps
-    sizes = [2**k for k in range(1 if args.quick else 0, max_log2 + 1, 3 if args.quick else 1)]
+    min_log2 = args.min_log2 if args.min_log2 is not None else (1 if args.quick else 0)
+    sizes = [2**k for k in range(min_log2, max_log2 + 1, args.log2_step or (3 if args.quick else 1))]
     series = args.series.split(",")
     dev = jax.devices()[0]
     device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
@@ -238,7 +242,8 @@ def main(argv=None):
     result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(), jax=jax.__version__,
                   steps_per_call=steps, series=series, rows=rows, wall_s=time.time() - t0)
     os.makedirs(args.out, exist_ok=True)
-    tag = f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "")
+    tag = f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "") + (
+        "" if args.series == ap.get_default("series") else "_" + args.series.replace(",", "_"))
     with open(os.path.join(args.out, tag + ".json"), "w") as f:
         json.dump(result, f, indent=1)
     plot(result, os.path.join(args.out, tag + ".png"))
