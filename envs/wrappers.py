@@ -229,8 +229,8 @@ _COMPILED: dict = {}
 
 def compiled(env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> Compiled:
     """Jitted functions for ``env`` (cached per env object and mode, so a new face doesn't retrace;
-    the mode-independent ones are shared across modes). Off CPU the batched state is donated to
-    ``step`` (XLA's CPU backend would only warn that it can't use the donation)."""
+    the mode-independent ones are shared across modes). Nothing is donated: the returned
+    observations share values with the carried state, and a caller may keep them."""
     shared = _COMPILED.get(id(env))
     if shared is None or shared.env is not env:
         base = AutoReset(env)
@@ -239,6 +239,5 @@ def compiled(env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP) 
                                                jax.jit(env.step))
     key = (id(env), mode)
     if key not in _COMPILED or _COMPILED[key].env is not env:
-        donate = () if jax.default_backend() == "cpu" else (0,)
-        _COMPILED[key] = shared._replace(step=jax.jit(AutoReset(env, mode).step, donate_argnums=donate))
+        _COMPILED[key] = shared._replace(step=jax.jit(AutoReset(env, mode).step))
     return _COMPILED[key]
