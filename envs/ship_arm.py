@@ -39,7 +39,8 @@ Parameters (``default_params()``; ``sample_params(key, params)`` draws each unif
 given value with the half-width of ``env.randomization`` (relative where marked), and a fresh
 ``wave_seed``; a Gymnasium ``reset(options=...)`` may set the nominal value of any):
 ``q_start`` (4,) and ``q_goal`` (4,) (m, rad; nominal ``SHIP4DOF_Q0``/``Q1`` of section 3.5.4,
-+-0.3 each); ``torque_limit`` (4,) (N, N m; nominal (3000, 1000, 2000, 600), relative +-0.2);
++-0.3 each); ``torque_limit`` (4,) (N, N m; nominal (3000, 300, 1500, 300): about twice the rail force and
+the shoulder and elbow torques that hold the arm out at the example's roll, relative +-0.2);
 ``payload_scale`` () scaling the forearm's mass and inertia (relative +-0.3); for ``"sea_state"``:
 ``Hs`` () significant wave height (m, 2.5 +- 1.5), ``Tp`` () peak period (s, 9 +- 3),
 ``heading`` () relative wave direction (rad, pi/2 = beam sea, +-pi) and ``wave_seed`` () int32
@@ -74,7 +75,7 @@ class ShipArmEnv(tc.ArmTask):
     def __init__(self, motion: str = "sea_state", prediction: str = "none", model: jaxvm.Model | None = None,
                  end_effector: str = "end_effector", dt: float = 0.1, substeps: int = 4,
                  episode_time: float = 10.0, window: float = 2.0, dtype=jnp.float32, q_start=None, q_goal=None,
-                 torque_limit=(3000.0, 1000.0, 2000.0, 600.0), effort_weights=1e-6, horizon: int = 10,
+                 torque_limit=(3000.0, 300.0, 1500.0, 300.0), effort_weights=1e-6, horizon: int = 10,
                  horizon_dt: float = 0.5, ar_order: int = 10, ar_history: int = 120, n_components: int = 64,
                  w_effort: float = 1.0, w_goal: float = 1.0, w_rest: float = 0.5, w_shaping: float = 0.1,
                  rail_limit: float = 4.0, max_joint_speed: float = 5.0, randomization=None):

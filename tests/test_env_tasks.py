@@ -404,6 +404,12 @@ def test_ship_arm_reward_terms_and_ship_observation():
     np.testing.assert_allclose(s.obs[nj + 6:nj + 9], eta[:3], atol=1e-5)
     np.testing.assert_allclose(s.obs[nj + 9:nj + 12], R.T @ eta_d[:3], atol=1e-5)
     assert np.abs(eta[3:]).max() > 1e-3  # the ship does roll/pitch/yaw
+    # rendering hooks: MuJoCo's kinematics at render_qpos puts the ship at eta and the arm at q
+    d, R_mj = mujoco_kinematics(env, s)
+    np.testing.assert_allclose(d.qpos[:3], eta[:3], atol=1e-5)
+    np.testing.assert_allclose(R_mj.as_matrix(), R, atol=1e-5)
+    np.testing.assert_allclose(d.qpos[7:], q, atol=1e-6)
+    assert np.linalg.norm(env.markers(s)["target"] - d.site("end_effector").xpos) > 0.1  # the goal is elsewhere
 
 
 def test_ship_arm_predictions():
