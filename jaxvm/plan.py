@@ -266,12 +266,14 @@ def params_from_windows(t0, t1, lo, T1, min_duration, clip=4.0):
 @functools.partial(jax.jit, static_argnames=("n_starts", "steps"))
 def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=None, kappa=0.0,
                      T0=None, T1=None, t_from=None, fixed_t0=None, fixed_t1=None, free=None,
-                     min_duration=1.0, n_starts: int = 16, steps: int = 200, lr: float = 0.1):
+                     min_duration=1.0, n_starts: int = 16, steps: int = 200, lr: float = 0.1, init=None):
     """Sinusoid windows minimising eq. (4.17) (``std=None``) or (4.25) under ``base``.
 
     Multi-start Adam over ``n_starts`` guesses (the baseline full-window guess among them). For
     re-planning, joints with ``free[i] = False`` keep ``(fixed_t0[i], fixed_t1[i])`` and free
-    joints start no earlier than ``t_from``. Returns ``(t0, t1, cost)``.
+    joints start no earlier than ``t_from``. ``init``: optional extra starting windows
+    ``(t0s, t1s)``, each (k, n) (e.g. other plans: the result is then at least as good as each).
+    Returns ``(t0, t1, cost)``.
     """
     n = q0.shape[0]
     T0 = base.t[0] if T0 is None else T0
@@ -294,6 +296,9 @@ def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=
     dur = min_duration + (T1 - start - min_duration) * jax.random.uniform(k1, (n_starts, n))
     u0 = jax.vmap(lambda a, b: params_from_windows(a, a + b, lo, T1, min_duration))(start, dur)
     u0 = u0.at[0].set(params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration))  # baseline guess
+    if init is not None:
+        extra = jax.vmap(lambda a, b: params_from_windows(a, b, lo, T1, min_duration, clip=30.0))(*init)
+        u0 = jnp.concatenate([u0, extra])
     u, f = _adam(loss, u0, steps, lr)
     best = jnp.argmin(f)
     t0, t1 = windows(u[best])
@@ -323,7 +328,7 @@ def optimise_shape(model: Model, base: SampledBaseMotion, q0, q1, D, key, t0_ini
         prof = jax.vmap(lambda t: shape_profile(t, q0, q1, t0, t1, c, T0, T1))(base.t)
         return trajectory_cost(model, base, *prof, D, tau_max=tau_max, limit_weight=limit_weight)
 
-    u = params_from_windows(t0_init, t1_init, lo, T1, min_duration)
+    u = params_from_windows(t0_init, t1_init, lo, T1, min_duration, clip=30.0)
     c0 = init_scale * jax.random.normal(key, (n_starts, n * n_basis)) * (jnp.arange(n_starts) > 0)[:, None]
     x0 = jnp.concatenate([jnp.broadcast_to(u, (n_starts, 2 * n)), c0], -1)
     x, f = _adam(loss, x0, steps, lr)

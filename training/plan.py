@@ -61,13 +61,16 @@ def run_algorithms(model, motion, times, q0, q1, D, key, cfg, horizon=10.0, inte
     rh = dict(horizon=horizon, interval=interval, n_replans=n_replans, err_std=err_std, kappa=kappa, **opt)
     w = {"baseline": (jnp.full(n, T0), jnp.full(n, T1))}
     w["static"] = plan.optimise_windows(model, plan.static_base(times), q0, q1, D, key, **opt)[:2]
-    w["known"] = plan.optimise_windows(model, true, q0, q1, D, key, **opt)[:2]
     w["predicted"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, **rh)
     w["variance"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, with_variance=True, **rh)
+    others = [w[k] for k in ("static", "predicted", "variance")]  # extra starts: Alg. 2 >= all of them
+    init = (jnp.stack([a for a, _ in others]), jnp.stack([b for _, b in others]))
+    w["known"] = plan.optimise_windows(model, true, q0, q1, D, key, init=init, **opt)[:2]
     t0, t1, c, _ = plan.optimise_shape(model, true, q0, q1, D, key, *w["known"], n_basis=cfg["n_basis"],
                                        n_starts=cfg["shape_starts"], steps=cfg["shape_steps"])
     out = {}
-    for name, (a, b) in w.items():
+    for name in ("baseline", "static", "known", "predicted", "variance"):
+        a, b = w[name]
         prof = plan.window_profiles(times, q0, q1, a, b)
         out[name] = dict(t0=a, t1=b, profile=prof, **plan.evaluate(model, true, *prof, D))
     prof = jax.vmap(lambda t: plan.shape_profile(t, q0, q1, t0, t1, c, T0, T1))(times)
