@@ -268,6 +268,8 @@ def main(argv=None):
     ap.add_argument("--fused", default="auto", choices=["auto", "on", "off"],
                     help="time jaxvm.fused.rollout (auto: on a GPU)")
     ap.add_argument("--fused-block", type=int, default=128)
+    ap.add_argument("--fused-wait-s", type=float, default=90,
+                    help="how long a batch size waits for its fused kernel's compile before moving on")
     ap.add_argument("--baseline", action="store_true", help="also time benchmarks/baseline_v0.py")
     ap.add_argument("--baseline-max-log2", type=int, default=None)
     ap.add_argument("--mjx-max-log2", type=int, default=None)
@@ -400,15 +402,40 @@ def main(argv=None):
     print(f"traced and lowered {len(futures)} programs in {lower_s:.1f} s", flush=True)
     compiled, compile_s = {}, {}
 
-    def ready(B):
+    def ready(B, wait_fused=None):
         for key in [k for k in futures if k[1] == B]:
             try:
-                compiled[key], compile_s[key] = futures.pop(key).result()
+                if key[0] == "fused":  # a Triton compile may take long: don't hold up the other timings
+                    compiled[key], compile_s[key] = futures[key].result(timeout=wait_fused)
+                    futures.pop(key)
+                else:
+                    compiled[key], compile_s[key] = futures.pop(key).result()
+            except concurrent.futures.TimeoutError:
+                print(f"fused kernel for batch {B} not compiled yet; timed at the end if time allows", flush=True)
             except Exception as e:  # noqa: BLE001  (a variant that fails to compile is reported, not fatal)
                 if key[0] in ("fd", "rk4"):
                     raise
                 result.setdefault("errors", {})[f"{key[0]}_{key[1]}"] = repr(e)[:2000]
                 print("compile failed:", key, repr(e)[:2000], flush=True)
+
+    def time_fused(row, inputs, out_j):
+        B, K = row["batch"], row["steps_per_call"]
+        if ("fused", B) not in compiled:
+            row["fused_pending"] = ("fused", B) in futures
+            return
+        c = compiled.pop(("fused", B))
+        row["fused_compile_s"] = compile_s[("fused", B)]
+        row.pop("fused_pending", None)
+        t, raw, _ = time_compiled(c, [inputs], args.reps, args.min_rep_s)
+        row.update(fused_s_per_call=t, fused_steps_per_s=B * K / t, fused_reps_s=raw)
+        out_f = c(*inputs)
+        row["fused_finite"] = bool(jnp.all(jnp.isfinite(out_f.v)))
+        if out_j is not None:
+            row["fused_vs_rk4_max_abs_diff"] = dict(
+                R=float(jnp.abs(out_f.R - out_j.R).max()), q=float(jnp.abs(out_f.q - out_j.q).max()),
+                v=float(jnp.abs(out_f.v - out_j.v).max()), max_abs_v=float(jnp.abs(out_j.v).max()))
+        if "mjx_steps_per_s" in row:
+            row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
 
     hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'fused st/s':>11} {'MJX st/s':>11} {'ratio':>7}"
            f" {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
@@ -417,7 +444,7 @@ def main(argv=None):
         if args.budget_s and time.perf_counter() - t_start > args.budget_s:
             result["stopped_early"] = f"time budget {args.budget_s} s reached before batch {B}"
             break
-        ready(B)
+        ready(B, wait_fused=args.fused_wait_s)
         K = steps_for(B)
         row = dict(batch=B, steps_per_call=K)
         sets = [make_inputs(model, B, 100 + i, dtype) for i in range(3)]
@@ -437,15 +464,7 @@ def main(argv=None):
         row.update(rk4_s_per_call=t, rk4_steps_per_s=B * K / t, rk4_reps_s=raw)
         out_j = c(model, *sets[0])
         row["rk4_finite"] = bool(jnp.all(jnp.isfinite(out_j.v)))
-        if ("fused", B) in compiled:
-            c = compiled.pop(("fused", B))
-            row["fused_compile_s"] = compile_s[("fused", B)]
-            t, raw, _ = time_compiled(c, [sets[0]], args.reps, args.min_rep_s)
-            row.update(fused_s_per_call=t, fused_steps_per_s=B * K / t, fused_reps_s=raw)
-            out_f = c(*sets[0])
-            row["fused_vs_rk4_max_abs_diff"] = dict(
-                R=float(jnp.abs(out_f.R - out_j.R).max()), q=float(jnp.abs(out_f.q - out_j.q).max()),
-                v=float(jnp.abs(out_f.v - out_j.v).max()), max_abs_v=float(jnp.abs(out_j.v).max()))
+        time_fused(row, sets[0], out_j)
         if ("mjx", B) in compiled:
             c = compiled.pop(("mjx", B))
             row["mjx_compile_s"] = compile_s[("mjx", B)]
@@ -471,6 +490,14 @@ def main(argv=None):
               f" {row.get('baseline_fd_evals_per_s', float('nan')):>10.3e} | {row['fd_compile_s']:.1f} "
               f"{row['rk4_compile_s']:.1f} {row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
 
+    for row in result["rows"]:  # fused kernels that were still compiling: wait while the budget allows
+        B = row["batch"]
+        left = (args.budget_s or 1e9) - (time.perf_counter() - t_start)
+        if ("fused", B) in futures and left > 5:
+            ready(B, wait_fused=left)
+            time_fused(row, make_inputs(model, B, 100, dtype), None)
+            print(f"{B:>8} fused {row.get('fused_steps_per_s', float('nan')):.3e} env-steps/s", flush=True)
+            save()
     pool.shutdown(wait=False, cancel_futures=True)
     result["rows"].sort(key=lambda r: r["batch"])
     rows = result["rows"]

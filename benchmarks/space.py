@@ -13,9 +13,11 @@ benchmarks/core.py).
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import os
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +26,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from core import compile_fn, time_compiled  # noqa: E402
+from core import time_compiled  # noqa: E402
 
 import jaxvm  # noqa: E402
 from jaxvm import dem, presets, space  # noqa: E402
@@ -52,6 +54,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="satellite_iiwa7", choices=["sc_3dof", "satellite_iiwa7"])
     ap.add_argument("--max-log2", type=int, default=None)
+    ap.add_argument("--min-log2", type=int, default=0)
+    ap.add_argument("--compile-workers", type=int, default=None, help="compile threads (default 12 on GPU, 1 on CPU)")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
@@ -62,22 +66,35 @@ def main(argv=None):
     model = getattr(presets, args.preset)(dtype)
     dem_model = dem.from_space_manipulator(model, "end_effector")
     run = stepper(args.steps, 1e-3)
-    rows = []
-    for k in range(0, max_log2 + 1, 4):
+    # lower every program first, compile them in threads (XLA releases the GIL), then time
+    jobs = {}
+    for k in range(args.min_log2, max_log2 + 1, 4):
         B = 2**k
         full = batch_states(model, B, k, dtype)
         eq = jax.vmap(lambda s: dem.to_dem_state(model, s))(full)
         tau_full = jnp.zeros((B, model.nv), dtype).at[:, 6:].set(0.1)
         tau_dem = jnp.zeros((B, dem_model.nv), dtype).at[:, 3:].set(0.1)
-        row = dict(batch=B)
         for name, m, s, u in (("full", model, full, tau_full), ("dem", dem_model, eq, tau_dem)):
-            fn, c = compile_fn(run, m, s, u)
-            t, _, _ = time_compiled(fn, [(m, s, u)], args.reps, 0.05)
-            row[f"{name}_steps_per_s"] = B * args.steps / t
-            row[f"{name}_compile_s"] = c
-        row["dem_speedup"] = row["dem_steps_per_s"] / row["full_steps_per_s"]
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+            jobs[(name, B)] = ((m, s, u), jax.jit(run).lower(m, s, u))
+
+    def compile_timed(lowered):
+        t = time.perf_counter()
+        return lowered.compile(), time.perf_counter() - t
+
+    workers = args.compile_workers if args.compile_workers is not None else (12 if dev.platform == "gpu" else 1)
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        futures = {key: pool.submit(compile_timed, low) for key, (_, low) in jobs.items()}
+        rows = []
+        for B in sorted({B for _, B in jobs}):
+            row = dict(batch=B)
+            for name in ("full", "dem"):
+                fn, c = futures[(name, B)].result()
+                t, _, _ = time_compiled(fn, [jobs[(name, B)][0]], args.reps, 0.05)
+                row[f"{name}_steps_per_s"] = B * args.steps / t
+                row[f"{name}_compile_s"] = c
+            row["dem_speedup"] = row["dem_steps_per_s"] / row["full_steps_per_s"]
+            rows.append(row)
+            print(json.dumps(row), flush=True)
     os.makedirs(args.out, exist_ok=True)
     slug = "".join(ch if ch.isalnum() else "_" for ch in dev.device_kind).strip("_")
     path = os.path.join(args.out, f"space_{slug}.json")
