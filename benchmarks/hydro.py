@@ -143,14 +143,14 @@ def main(argv=None):
     result = dict(device=getattr(device, "device_kind", str(device)), backend=jax.default_backend(),
                   platform=platform.platform(), jax=jax.__version__, dtype=a.dtype, dt=a.dt, current=CURRENT,
                   jaxvm_implementation=jaxvm.linalg.IMPLEMENTATION, quick=a.quick, systems={})
-    for name in systems:
-        result["systems"][name] = run_system(name, batches, steps, a.dt, reps, min_rep, dtype, not a.no_mjx)
     os.makedirs(a.out, exist_ok=True)
     tag = a.tag or ("quick" if a.quick else result["device"].replace(" ", "_").lower())
     path = os.path.join(a.out, f"hydro_{tag}.json")
-    with open(path, "w") as f:
-        json.dump(result, f, indent=1)
-    print("wrote", path)
+    for name in systems:  # the JSON is rewritten after each system: a cut-off run keeps what it timed
+        result["systems"][name] = run_system(name, batches, steps, a.dt, reps, min_rep, dtype, not a.no_mjx)
+        with open(path, "w") as f:
+            json.dump(result, f, indent=1)
+        print("wrote", path, flush=True)
 
 
 if __name__ == "__main__":
