@@ -168,7 +168,7 @@ class AUVArmEnv(tc.ArmTask):
     def reset(self, key, params=None) -> EnvState:
         key, k_params = jax.random.split(key)
         params = self.sample_params(k_params) if params is None else params
-        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), params)
+        params = tc.cast_params(params, self.dtype)
         s = jaxvm.State(R=lie.so3_exp(params["base_rotvec"]), p=params["base_offset"], q=params["q0"],
                         v=jnp.zeros(self.model.nv, self.dtype))
         sim = dict(physics=s)

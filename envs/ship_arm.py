@@ -218,8 +218,7 @@ class ShipArmEnv(tc.ArmTask):
     def reset(self, key, params=None) -> EnvState:
         key, k_params = jax.random.split(key)
         params = self.sample_params(k_params) if params is None else params
-        params = jax.tree_util.tree_map(
-            lambda x: jnp.asarray(x, self.dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
+        params = tc.cast_params(params, self.dtype)
         n = self.model.n
         sim = dict(t=jnp.zeros((), self.dtype), q=params["q_start"], qdot=jnp.zeros(n, self.dtype),
                    motion=self.ship_motion(params))

@@ -172,7 +172,7 @@ class SpaceArmEnv(tc.ArmTask):
     def reset(self, key, params=None) -> EnvState:
         key, k_params = jax.random.split(key)
         params = self.sample_params(k_params) if params is None else params
-        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), params)
+        params = tc.cast_params(params, self.dtype)
         model = self._model(params)
         R0 = lie.so3_exp(params["base_rotvec"])
         s0 = jaxvm.State(R=R0, p=jnp.zeros(3, self.dtype), q=params["q0"], v=jnp.zeros(model.nv, self.dtype))

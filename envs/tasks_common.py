@@ -69,6 +69,13 @@ def randomize(key, params: dict, half_widths: dict, dtype, relative=()) -> dict:
     return out
 
 
+def cast_params(params, dtype):
+    """The floating leaves of a parameter pytree in ``dtype`` (integer seeds stay integers)."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else jnp.asarray(x),
+        params)
+
+
 def tree_select(pred, a, b):
     """Leafwise ``where(pred, a, b)`` for two pytrees of the same structure."""
     return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
