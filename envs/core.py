@@ -28,8 +28,8 @@ class EnvState:
     """One environment's state (a pytree; every leaf gains a leading axis when batched)."""
 
     sim: Any  # the task's physics state (e.g. a jaxvm.State plus task variables)
-    obs: jax.Array  # (observation_size,) float32
-    reward: jax.Array  # () float32, the reward of the transition that led here (0 after reset)
+    obs: jax.Array  # (observation_size,) in the env's dtype (float32 by default)
+    reward: jax.Array  # () same dtype, the reward of the transition that led here (0 after reset)
     terminated: jax.Array  # () bool
     truncated: jax.Array  # () bool, time limit
     steps: jax.Array  # () int32, steps since reset
