@@ -1,0 +1,81 @@
+"""training.trajopt: the gradient through the simulator matches finite differences, and both optimisers
+lower the cost of every scenario in a batch (SpaceArm, free-floating spacecraft, float64; a short
+horizon keeps the compile small)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from training import trajopt
+
+HORIZON = 6
+# validation runs: XLA's expensive CPU passes double the compile time and buy nothing here
+JIT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+
+def _problem(**kwargs):
+    env = trajopt.make_env("space", dtype=jnp.float64, max_episode_steps=HORIZON, substeps=1, dt=0.1,
+                           integrator="euler", **kwargs)
+    _, states0 = trajopt.scenarios(env, 2, seed=3)
+    return env, states0
+
+
+@pytest.fixture(scope="module")
+def problem():
+    """The full free-floating SE(3) model."""
+    return _problem()
+
+
+@pytest.fixture(scope="module")
+def dem_problem():
+    """The same task on the Dynamically Equivalent Manipulator (SO(3) base: a smaller compile)."""
+    return _problem(dem=True)
+
+
+def test_interpolation_matrix_is_a_partition_of_unity():
+    W = trajopt.interpolation_matrix(11, 6, np.float64)
+    np.testing.assert_allclose(W.sum(1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(W[0], np.eye(6)[0])
+    np.testing.assert_allclose(W[-1], np.eye(6)[-1])
+    np.testing.assert_allclose(W @ np.arange(6.0), np.linspace(0, 5, 11), atol=1e-14)  # linear data exactly
+    with pytest.raises(ValueError, match="knots"):
+        trajopt.interpolation_matrix(5, 1)
+    with pytest.raises(ValueError, match="method"):
+        trajopt.TrajoptConfig(method="sgd")
+
+
+def test_gradient_matches_finite_differences(problem):
+    env, states0 = problem
+    W = jnp.asarray(trajopt.interpolation_matrix(HORIZON, 3, np.float64))
+    cost = trajopt.make_objective(env, W, remat=True)
+    s0 = jax.tree_util.tree_map(lambda x: x[0], states0)
+    rng = np.random.default_rng(0)
+    u = jnp.asarray(0.5 * rng.normal(size=(3, env.action_size)))
+    d = jnp.asarray(rng.normal(size=u.shape))
+    value_and_grad = jax.jit(jax.value_and_grad(cost), compiler_options=JIT_OPTIONS)  # one compile
+    _, g = value_and_grad(u, s0)
+    eps = 1e-5
+    fd = (value_and_grad(u + eps * d, s0)[0] - value_and_grad(u - eps * d, s0)[0]) / (2 * eps)
+    ad = jnp.sum(g * d)
+    print(f"directional derivative: autodiff {float(ad):.10g}, central FD {float(fd):.10g}")
+    assert abs(float(ad)) > 1e-3  # the plan really changes the return
+    np.testing.assert_allclose(float(ad), float(fd), rtol=1e-6)
+
+
+@pytest.mark.parametrize("method,iters,lr", [("adam", 15, 0.1), ("lbfgs", 4, 1.0)])
+def test_optimizers_lower_the_cost_of_every_scenario(dem_problem, method, iters, lr):
+    env, states0 = dem_problem
+    config = trajopt.TrajoptConfig(method=method, iters=iters, lr=lr, knots=3)
+    u0 = jnp.zeros((2, 3, env.action_size))
+    res = trajopt.optimize(env, states0, config, u0=u0, progress=False, log_every=1, compiler_options=JIT_OPTIONS)
+    assert res.actions.shape == (2, HORIZON, env.action_size)
+    assert np.all(np.abs(res.actions) < 1)
+    # per scenario: the optimised plan beats the initial one (zero actions)
+    zero = res.initial_cost
+    print(f"{method}: costs {zero.tolist()} -> {res.cost.tolist()} in {iters} iterations")
+    assert np.all(res.cost < zero - 1e-3 * np.abs(zero)), (res.cost, zero)
+    costs = [r["mean"] for r in res.history]
+    assert costs[-1] < costs[0]

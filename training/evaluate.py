@@ -1,0 +1,202 @@
+"""Evaluate a policy, a trajectory-optimisation plan and the baselines on the same seeded scenarios.
+
+Every method runs the same ``--episodes`` scenarios (``env.reset(key)`` with the keys of
+``training.trajopt.scenarios(env, n, seed)``), one jitted ``vmap`` over episodes of a ``lax.scan``
+over steps, and one table is printed (mean over episodes, +- one standard deviation):
+
+* ``ship`` (envs.ship_arm): success = goal error |q - q_goal| < ``--tol`` at the end and no
+  failure; effort = ``integral tau^T D tau dt`` (eq. 3.25, the env's D); saving = 1 - effort /
+  effort of the compensating controller (the thesis's claim: >= 30 % with the same success).
+  Baselines: the computed-torque controller that compensates the ship's motion (eqs. 3.19-3.21)
+  on a minimum-jerk path, and the same controller ignoring the ship's motion.
+* ``space`` (envs.space_arm): success = end-effector distance < hold radius at the end and no
+  failure; base attitude disturbance = max |log(R0^T R)| over the episode; effort with D = I.
+  Baseline: generalized-Jacobian resolved rate.
+* ``auv`` (envs.auv_arm): success as for space; station-keeping error = mean |p - p_station|;
+  attitude error; final reach error; effort with D = I on the generalised forces.
+  Baseline: PD station keeping + resolved-rate arm.
+
+Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``);
+``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes) or
+``--trajopt-iters N`` to optimise plans here on the same scenarios (one action per step, warm
+started from the first baseline's actions: ``training.trajopt.warm_start``). The plans are open
+loop: they know the scenario (the ship's future motion), as the thesis's planner does (ch. 3-4).
+Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
+
+    python -m training.evaluate --env ship --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from training import trajopt
+
+
+def run_episodes(env, states0, act, steps=None):
+    """Roll out ``act(env_state, k) -> action`` from every state in the batch ``states0``.
+
+    Returns per-step arrays with leading axes (episodes, steps): the info dict, the actions and
+    ``terminated``; the step after a failure keeps running (no autoreset), ``alive`` marks the
+    steps before the first termination.
+    """
+    steps = steps or env.max_episode_steps
+
+    def one(s0):
+        def body(s, k):
+            a = act(s, k)
+            s2 = env.step(s, a)
+            return s2, (s2.info, a, s2.terminated)
+
+        _, (info, actions, term) = jax.lax.scan(body, s0, jnp.arange(steps))
+        return info, actions, term
+
+    info, actions, term = jax.jit(jax.vmap(one))(states0)
+    return jax.device_get(info), np.asarray(actions), np.asarray(term)
+
+
+def generalized_torque(system: str, env, params, a):
+    """The generalised forces of a normalised action (joint torques; AUV: thrusters' wrench too)."""
+    if system == "auv":
+        return env.generalized_forces(params, a)
+    return params["torque_limit"] * a
+
+
+def episode_metrics(system: str, env, states0, info, actions, term, tol: float = 0.05) -> dict:
+    """Per-episode metrics (arrays over episodes) for the table; see the module docstring."""
+    failed = term.any(1)
+    params = states0.params
+    tau = np.asarray(jax.vmap(jax.vmap(lambda p, a: generalized_torque(system, env, p, a), (None, 0)))(
+        params, jnp.asarray(actions)))
+    if system == "ship":
+        effort = info["effort_rate"].sum(1) * env.dt
+        err = info["goal_error"][:, -1]
+        return dict(success=(err < tol) & ~failed, effort=effort, goal_error=err, failed=failed)
+    effort = (tau**2).sum((1, 2)) * env.dt
+    dist = info["distance"][:, -1]
+    success = (dist < env.hold_radius) & ~failed
+    if system == "space":
+        return dict(success=success, effort=effort, attitude_max=info["attitude_error"].max(1), reach_error=dist,
+                    failed=failed)
+    return dict(success=success, effort=effort, station_error=info["station_error"].mean(1),
+                attitude_error=info["attitude_error"].mean(1), reach_error=dist, failed=failed)
+
+
+def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, plan=None, trajopt_config=None,
+             tol: float = 0.05, log=print) -> dict:
+    """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``."""
+    keys, states0 = trajopt.scenarios(env, episodes, seed)
+    results = {}
+    for name, act in trajopt.baselines(system, env).items():
+        log(f"running {name} ...")
+        results[name] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k, f=act: f(s)),
+                                        tol=tol)
+    if policy is not None:
+        log("running PPO policy ...")
+        results["PPO"] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k: policy(s.obs)),
+                                         tol=tol)
+    if plan is None and trajopt_config is not None:
+        log(f"optimising {episodes} trajopt plans ({trajopt_config.method}, {trajopt_config.iters} iterations) ...")
+        u0 = trajopt.warm_start(env, states0, system, trajopt_config)
+        plan = trajopt.optimize(env, states0, trajopt_config, u0=u0).actions
+    if plan is not None:
+        plan = jnp.asarray(plan, states0.obs.dtype)
+        if plan.shape[0] != episodes:
+            raise ValueError(f"the plan has {plan.shape[0]} episodes, the evaluation {episodes}")
+        info, actions, term = jax.device_get(jax.jit(jax.vmap(lambda s0, a: run_plan(env, s0, a)))(states0, plan))
+        results["trajopt plan"] = episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term),
+                                                  tol=tol)
+    return results
+
+
+def run_plan(env, s0, actions):
+    """One episode replaying ``actions`` (T, A): (info, actions, terminated) per step."""
+
+    def body(s, a):
+        s2 = env.step(s, a)
+        return s2, (s2.info, a, s2.terminated)
+
+    return jax.lax.scan(body, s0, actions)[1]
+
+
+def table(system: str, results: dict) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the summary table; effort saving relative to the first baseline."""
+    names = list(results)
+    ref = float(np.mean(results[names[0]]["effort"]))
+    metrics = [k for k in results[names[0]] if k not in ("success", "failed")]
+    header = ["method", "success %", "failed %"] + metrics + ["effort saving %"]
+    rows = []
+    for name in names:
+        r = results[name]
+        row = [name, f"{100 * np.mean(r['success']):.1f}", f"{100 * np.mean(r['failed']):.1f}"]
+        row += [f"{np.mean(r[k]):.4g} +- {np.std(r[k]):.2g}" for k in metrics]
+        row.append(f"{100 * (1 - np.mean(r['effort']) / ref):.1f}" if ref > 0 else "-")
+        rows.append(row)
+    return header, rows
+
+
+def format_table(header, rows) -> str:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    line = lambda xs: " | ".join(str(x).ljust(w) for x, w in zip(xs, widths, strict=True))  # noqa: E731
+    return "\n".join([line(header), "-+-".join("-" * w for w in widths)] + [line(r) for r in rows])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    parser.add_argument("--env", default="ship", choices=sorted(trajopt.SYSTEMS) + sorted(trajopt.ALIASES))
+    parser.add_argument("--episodes", type=int, default=128)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--policy", default=None, help="PPO checkpoint directory (training.ppo --out)")
+    parser.add_argument("--plan", default=None, help="plan.npz from training.trajopt (same env/seed/episodes)")
+    parser.add_argument("--trajopt-iters", type=int, default=0, help="optimise plans here (0: no trajopt row)")
+    parser.add_argument("--trajopt-method", default="adam", choices=("adam", "lbfgs"))
+    parser.add_argument("--trajopt-lr", type=float, default=0.02)
+    parser.add_argument("--tol", type=float, default=0.05, help="ShipArm goal tolerance (m and rad)")
+    parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 episodes, 5 trajopt iterations")
+    parser.add_argument("--out", default="runs/evaluate")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.episodes = 4
+        args.trajopt_iters = min(args.trajopt_iters, 5) if args.trajopt_iters else 5
+    args.env = trajopt.ALIASES.get(args.env, args.env)
+    env = trajopt.make_env(args.env)
+    policy = None
+    if args.policy:
+        from training.ppo import load_policy
+
+        policy = load_policy(args.policy)
+    plan = None
+    if args.plan:
+        data = np.load(args.plan)
+        if str(data["env"]) != args.env or int(data["seed"]) != args.seed:
+            raise ValueError(f"{args.plan} was made for env {data['env']} seed {data['seed']}, not {args.env} "
+                             f"seed {args.seed}")
+        plan = data["actions"]
+    config = None
+    if args.trajopt_iters and plan is None:
+        config = trajopt.TrajoptConfig(method=args.trajopt_method, iters=args.trajopt_iters, knots=0,
+                                       lr=args.trajopt_lr)
+    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol)
+    header, rows = table(args.env, results)
+    print(f"\n{args.env}: {args.episodes} seeded scenarios (seed {args.seed})")
+    print(format_table(header, rows))
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "evaluate.csv"), "w", newline="") as fh:
+        csv.writer(fh).writerows([header] + rows)
+    summary = {name: {k: float(np.mean(v)) for k, v in r.items()} for name, r in results.items()}
+    with open(os.path.join(args.out, "evaluate.json"), "w") as fh:
+        json.dump(dict(env=args.env, episodes=args.episodes, seed=args.seed, results=summary), fh, indent=2)
+    print(f"wrote evaluate.csv, evaluate.json in {args.out}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

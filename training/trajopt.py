@@ -1,0 +1,346 @@
+"""Batched gradient-based trajectory optimisation through the differentiable simulator.
+
+For any of the three tasks (``ship`` = envs.ship_arm, ``space`` = envs.space_arm, ``auv`` =
+envs.auv_arm) and a batch of seeded scenarios (``env.reset(key)`` for ``--scenarios`` keys), find
+open-loop action sequences that maximise the episode return (the env's own reward: for ShipArm the
+effort integral ``dt tau^T D tau`` of eq. 3.25 plus the goal terms, i.e. the planning problem of
+eqs. 3.22-3.24 solved on the exact dynamics instead of the seed's start/stop-time search):
+
+    minimise  J(u) = -sum_t r_t(s_t, a_t),   a = tanh(W u),   s_{t+1} = env.step(s_t, a_t)
+
+``u`` are ``--knots`` values per action channel, ``W`` (T x K) a fixed piecewise-linear
+interpolation matrix (smooth plans, fewer unknowns), ``tanh`` keeps the actions inside [-1, 1]
+with non-zero gradients. The rollout is a ``lax.scan`` whose body is rematerialised
+(``jax.checkpoint``) so the backward pass stores one env state per step, not every intermediate.
+Every scenario has its own optimiser state: the update is ``vmap``-ed over the batch (one compile
+for all). Optimisers: ``adam`` (optax, with per-scenario ``clip_by_global_norm``) or ``lbfgs``
+(``optax.lbfgs`` with a backtracking Armijo line search; no clipping, the line search controls the
+step).
+
+CLI (progress bar, CSV log, plot)::
+
+    python -m training.trajopt --env ship --scenarios 128 --iters 300 --out runs/trajopt_ship
+    python -m training.trajopt --env space --method lbfgs --iters 100 --quick
+
+writes ``trajopt.csv`` (iteration, wall time, best/mean/median/worst cost, mean gradient norm),
+``trajopt.png`` (cost curves, best plan's actions) and ``plan.npz`` (the scenarios' keys and
+actions), which ``training.evaluate --plan`` replays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+# short name -> (task name in envs.TASKS, constructor kwargs of the CLI's default configuration)
+SYSTEMS = {"ship": ("ShipArm", {}), "space": ("SpaceArm", {}), "auv": ("AUVArm", {})}
+ALIASES = {task: short for short, (task, _) in SYSTEMS.items()}  # the task names of training.ppo --env
+
+
+@dataclasses.dataclass(frozen=True)
+class TrajoptConfig:
+    """Optimiser settings (all static: one compile per configuration)."""
+
+    method: str = "adam"  # "adam" or "lbfgs"
+    iters: int = 200
+    lr: float = 0.05
+    knots: int = 20  # interpolation knots per action channel (<= horizon); 0: one per step
+    clip: float = 10.0  # adam: per-scenario global-norm gradient clipping
+    remat: bool = True  # jax.checkpoint the scan body
+    horizon: int | None = None  # steps; default env.max_episode_steps
+
+    def __post_init__(self):
+        if self.method not in ("adam", "lbfgs"):
+            raise ValueError(f"method must be 'adam' or 'lbfgs', got {self.method!r}")
+        if self.iters < 1 or self.knots == 1 or self.knots < 0 or self.lr <= 0 or self.clip <= 0:
+            raise ValueError(f"need iters >= 1, knots = 0 or >= 2, lr > 0, clip > 0; got {self}")
+
+
+def make_env(system: str, **kwargs):
+    """The functional env of a short system name (``ship``, ``space``, ``auv``)."""
+    import envs
+
+    system = ALIASES.get(system, system)
+    if system not in SYSTEMS:
+        raise ValueError(f"system must be one of {sorted(SYSTEMS)}, got {system!r}")
+    task, defaults = SYSTEMS[system]
+    return envs.make_functional(task, **{**defaults, **kwargs})
+
+
+def interpolation_matrix(horizon: int, knots: int, dtype=np.float32) -> np.ndarray:
+    """(horizon, knots) piecewise-linear interpolation from knots spread evenly over the horizon;
+    ``knots=0`` is the identity (one free action per step)."""
+    if knots == 0:
+        return np.eye(horizon, dtype=dtype)
+    if not 2 <= knots <= max(horizon, 2):
+        raise ValueError(f"knots must be in [2, horizon = {horizon}], got {knots}")
+    s = np.linspace(0.0, knots - 1.0, horizon)
+    return np.maximum(0.0, 1.0 - np.abs(s[:, None] - np.arange(knots)[None, :])).astype(dtype)
+
+
+def actions_from(u, W):
+    """Actions (T, A) in (-1, 1) from knot values u (K, A)."""
+    return jnp.tanh(W @ u)
+
+
+def rollout(env, state0, actions, remat: bool = True):
+    """Run ``env.step`` over ``actions`` (T, A) with ``lax.scan``; returns the final EnvState and
+    the per-step (reward, info, terminated). ``remat`` checkpoints the step (memory O(T) states)."""
+
+    def body(s, a):
+        s = env.step(s, a)
+        return s, (s.reward, s.info, s.terminated)
+
+    return jax.lax.scan(jax.checkpoint(body) if remat else body, state0, actions)
+
+
+def make_objective(env, W, remat: bool = True):
+    """``cost(u, state0) = -(episode return)`` of the plan ``tanh(W u)`` from ``state0``."""
+
+    def cost(u, state0):
+        _, (rewards, _, _) = rollout(env, state0, actions_from(u, W), remat)
+        return -jnp.sum(rewards)
+
+    return cost
+
+
+def make_update(cost, config: TrajoptConfig, compiler_options=None):
+    """``(init, update)``: ``init(u) -> opt_state`` and a jitted, batch-``vmap``-ed
+    ``update(u, opt_state, state0) -> (u, opt_state, cost, grad_norm)`` (cost before the step)."""
+    if config.method == "adam":
+        opt = optax.chain(optax.clip_by_global_norm(config.clip), optax.adam(config.lr))
+
+        def one(u, st, s0):
+            value, g = jax.value_and_grad(cost)(u, s0)
+            upd, st = opt.update(g, st, u)
+            return optax.apply_updates(u, upd), st, value, optax.tree.norm(g)
+    else:
+        # backtracking (Armijo) line search that keeps the gradient of the accepted point: one
+        # value-and-grad trace inside its loop (the default zoom search traces several)
+        opt = optax.lbfgs(linesearch=optax.scale_by_backtracking_linesearch(max_backtracking_steps=15,
+                                                                            store_grad=True))
+
+        def one(u, st, s0):
+            f = lambda x: cost(x, s0)  # noqa: E731
+            value, g = optax.value_and_grad_from_state(f)(u, state=st)
+            upd, st = opt.update(g, st, u, value=value, grad=g, value_fn=f)
+            return optax.apply_updates(u, upd), st, value, optax.tree.norm(g)
+
+    return jax.vmap(opt.init), jax.jit(jax.vmap(one), compiler_options=compiler_options)
+
+
+@dataclasses.dataclass
+class Result:
+    """Optimised knots (B, K, A), actions (B, T, A), initial and final costs (B,), and the
+    per-iteration history (cost statistics over the batch)."""
+
+    u: np.ndarray
+    actions: np.ndarray
+    initial_cost: np.ndarray
+    cost: np.ndarray
+    history: list
+
+
+def optimize(env, states0, config: TrajoptConfig = TrajoptConfig(), u0=None, key=None, progress: bool = True,
+             log_every: int = 10, log=None, compiler_options=None) -> Result:
+    """Optimise a plan for every scenario in the batch ``states0`` (EnvStates with a leading axis).
+
+    ``u0`` (B, K, A) initial knots; default small random values from ``key``. ``log(row)`` is
+    called every ``log_every`` iterations with a dict of cost statistics. One compile: the final
+    cost comes from one more (discarded) update, which reports the cost before its step.
+    """
+    horizon = config.horizon or env.max_episode_steps
+    dtype = states0.obs.dtype
+    W = jnp.asarray(interpolation_matrix(horizon, config.knots), dtype)
+    batch = states0.obs.shape[0]
+    if u0 is None:
+        key = jax.random.PRNGKey(0) if key is None else key
+        u0 = 0.1 * jax.random.normal(key, (batch, W.shape[1], env.action_size), dtype)
+    cost = make_objective(env, W, config.remat)
+    init, update = make_update(cost, config, compiler_options)
+    u, st = jnp.asarray(u0, dtype), init(jnp.asarray(u0, dtype))
+    bar = _progress_bar(config.iters, progress)
+    history, t0 = [], time.perf_counter()
+    initial = None
+    for it in range(config.iters):
+        u, st, values, gnorm = update(u, st, states0)
+        initial = values if initial is None else initial
+        if it % log_every == 0 or it == config.iters - 1:
+            v = np.asarray(values)
+            row = dict(iteration=it, wall_s=time.perf_counter() - t0, best=float(v.min()), mean=float(v.mean()),
+                       median=float(np.median(v)), worst=float(v.max()), grad_norm=float(np.mean(np.asarray(gnorm))))
+            history.append(row)
+            if log is not None:
+                log(row)
+            bar(it + 1, f"mean cost {row['mean']:.4g}")
+    bar(None, "")
+    final = update(u, st, states0)[2]
+    return Result(u=np.asarray(u), actions=np.asarray(jax.vmap(actions_from, (0, None))(u, W)),
+                  initial_cost=np.asarray(initial), cost=np.asarray(final), history=history)
+
+
+def baselines(system: str, env) -> dict:
+    """name -> ``act(env_state) -> action`` for the system's baseline controllers (jaxvm.control)."""
+    from jaxvm import control
+
+    system = ALIASES.get(system, system)
+    if system == "ship":
+        return {"compensating CT": control.ship_arm_policy(env, True),
+                "CT ignoring base": control.ship_arm_policy(env, False)}
+    if system == "space":
+        return {"resolved rate": control.space_arm_policy(env)}
+    return {"PD station keeping": control.auv_arm_policy(env)}
+
+
+def closed_loop_actions(env, states0, act, steps=None):
+    """Actions (B, T, A) of the feedback law ``act(env_state) -> action`` from every start state."""
+    steps = steps or env.max_episode_steps
+
+    def one(s0):
+        def body(s, _):
+            a = act(s)
+            return env.step(s, a), a
+
+        return jax.lax.scan(body, s0, None, length=steps)[1]
+
+    return jax.jit(jax.vmap(one))(states0)
+
+
+def warm_start(env, states0, system: str, config: TrajoptConfig):
+    """Initial knots u0 (B, K, A) that reproduce the first baseline's closed-loop actions:
+    ``u0 = W^+ artanh(a)`` (exact for ``knots=0``), so the optimiser starts from a feasible plan
+    and looks for one with less effort nearby."""
+    horizon = config.horizon or env.max_episode_steps
+    act = next(iter(baselines(system, env).values()))
+    a = closed_loop_actions(env, states0, act, horizon)
+    W = jnp.asarray(interpolation_matrix(horizon, config.knots), a.dtype)
+    return jnp.linalg.pinv(W) @ jnp.arctanh(jnp.clip(a, -0.995, 0.995))
+
+
+def _progress_bar(total, enabled):
+    """A minimal progress callback: tqdm when installed, else a text bar on stderr."""
+    if not enabled:
+        return lambda n, text: None
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="it", dynamic_ncols=True)
+    except ImportError:
+        bar = None
+    state = {"n": 0}
+
+    def update(n, text):
+        if n is None:
+            if bar is not None:
+                bar.close()
+            else:
+                sys.stderr.write("\n")
+            return
+        if bar is not None:
+            bar.update(n - state["n"])
+            bar.set_postfix_str(text)
+        else:
+            sys.stderr.write(f"\r[{'#' * int(30 * n / total):<30}] {n}/{total} {text}")
+        state["n"] = n
+
+    return update
+
+
+def scenarios(env, n: int, seed: int = 0):
+    """``n`` seeded scenarios: the keys (n, 2) and the EnvStates ``vmap(env.reset)(keys)``."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return keys, jax.jit(jax.vmap(env.reset))(keys)
+
+
+def save_plot(result: Result, path: str, env):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = result.history
+    fig, ax = plt.subplots(2, 1, figsize=(7, 7))
+    it = [r["iteration"] for r in h]
+    for k in ("best", "median", "mean", "worst"):
+        ax[0].plot(it, [r[k] for r in h], label=k)
+    ax[0].set_xlabel("iteration")
+    ax[0].set_ylabel("cost = -return")
+    ax[0].set_yscale("symlog")
+    ax[0].legend()
+    best = int(np.argmin(result.cost))
+    t = np.arange(result.actions.shape[1]) * env.dt
+    ax[1].plot(t, result.actions[best])
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_ylabel("action (normalised)")
+    ax[1].set_title(f"best plan (scenario {best}, cost {result.cost[best]:.4g})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    parser.add_argument("--env", default="ship", choices=sorted(SYSTEMS) + sorted(ALIASES))
+    parser.add_argument("--scenarios", type=int, default=128, help="seeded scenarios optimised at once (vmap)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed (training.evaluate uses the same)")
+    parser.add_argument("--method", default="adam", choices=("adam", "lbfgs"))
+    parser.add_argument("--iters", type=int, default=200)
+    parser.add_argument("--lr", type=float, default=0.05)
+    parser.add_argument("--knots", type=int, default=0, help="knots per action channel (0: one per step)")
+    parser.add_argument("--init", default="baseline", choices=("baseline", "random"),
+                        help="start from the first baseline controller's actions or small random knots")
+    parser.add_argument("--clip", type=float, default=10.0)
+    parser.add_argument("--no-remat", action="store_true", help="store every intermediate (more memory)")
+    parser.add_argument("--horizon", type=int, default=None, help="steps (default: the episode length)")
+    parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 scenarios, 10 iterations")
+    parser.add_argument("--out", default="runs/trajopt")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.scenarios, args.iters = 4, 10
+    config = TrajoptConfig(method=args.method, iters=args.iters, lr=args.lr, knots=args.knots, clip=args.clip,
+                           remat=not args.no_remat, horizon=args.horizon)
+    args.env = ALIASES.get(args.env, args.env)
+    env = make_env(args.env)
+    os.makedirs(args.out, exist_ok=True)
+    keys, states0 = scenarios(env, args.scenarios, args.seed)
+    csv_path = os.path.join(args.out, "trajopt.csv")
+    with open(csv_path, "w", newline="") as fh:
+        writer = None
+
+        def log(row):
+            nonlocal writer
+            if writer is None:
+                writer = csv.DictWriter(fh, fieldnames=list(row))
+                writer.writeheader()
+            writer.writerow(row)
+            fh.flush()
+
+        print(f"trajopt {args.env}: {args.scenarios} scenarios x {env.max_episode_steps} steps, {config.method}, "
+              f"{config.iters} iterations, {config.knots} knots x {env.action_size} actions")
+        u0 = warm_start(env, states0, args.env, config) if args.init == "baseline" else None
+        result = optimize(env, states0, config, u0=u0, key=jax.random.PRNGKey(args.seed + 1),
+                          progress=not args.no_progress, log=log)
+    first, last = result.history[0], result.history[-1]
+    c = result.cost
+    print(f"mean cost {first['mean']:.5g} -> {float(c.mean()):.5g} (median {float(np.median(c)):.5g}, "
+          f"best {float(c.min()):.5g}) in {last['wall_s']:.1f} s")
+    np.savez(os.path.join(args.out, "plan.npz"), keys=np.asarray(keys), actions=result.actions, cost=result.cost,
+             env=args.env, seed=args.seed)
+    save_plot(result, os.path.join(args.out, "trajopt.png"), env)
+    print(f"wrote {csv_path}, trajopt.png, plan.npz in {args.out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
