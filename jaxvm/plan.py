@@ -308,12 +308,14 @@ def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=
 @functools.partial(jax.jit, static_argnames=("n_basis", "n_starts", "steps"))
 def optimise_shape(model: Model, base: SampledBaseMotion, q0, q1, D, key, t0_init, t1_init, n_basis: int = 8,
                    n_starts: int = 8, steps: int = 300, lr: float = 0.03, min_duration=1.0, tau_max=None,
-                   limit_weight=100.0, init_scale=0.05):
+                   limit_weight=100.0, init_scale=0.05, q_min=None, q_max=None, q_limit_weight=1e3):
     """Full-shape optimisation (beyond the seed): windows and basis coefficients together.
 
     Guesses: the given windows with ``c = 0`` (so the result is never worse than them) and
-    ``n_starts - 1`` random coefficient perturbations (``init_scale`` rad or m). Returns
-    ``(t0, t1, coeffs (n, n_basis), cost)``; ``cost`` includes the torque-limit penalty.
+    ``n_starts - 1`` random coefficient perturbations (``init_scale`` rad or m). Joint limits
+    ``q_min``/``q_max`` (n,) enter as ``q_limit_weight int |violation|^2 dt`` (a free shape may
+    otherwise swing a rail carriage past its ends). Returns ``(t0, t1, coeffs (n, n_basis),
+    cost)``; ``cost`` includes the penalties.
     """
     n = q0.shape[0]
     T0, T1 = base.t[0], base.t[-1]
@@ -326,7 +328,11 @@ def optimise_shape(model: Model, base: SampledBaseMotion, q0, q1, D, key, t0_ini
     def loss(x):
         t0, t1, c = unpack(x)
         prof = jax.vmap(lambda t: shape_profile(t, q0, q1, t0, t1, c, T0, T1))(base.t)
-        return trajectory_cost(model, base, *prof, D, tau_max=tau_max, limit_weight=limit_weight)
+        cost = trajectory_cost(model, base, *prof, D, tau_max=tau_max, limit_weight=limit_weight)
+        lo_q = -jnp.inf if q_min is None else q_min
+        hi_q = jnp.inf if q_max is None else q_max
+        excess = jax.nn.relu(prof[0] - hi_q) + jax.nn.relu(lo_q - prof[0])
+        return cost + q_limit_weight * jnp.sum(_trapezoid_weights(base.t, T0)[:, None] * excess**2)
 
     u = params_from_windows(t0_init, t1_init, lo, T1, min_duration, clip=30.0)
     c0 = init_scale * jax.random.normal(key, (n_starts, n * n_basis)) * (jnp.arange(n_starts) > 0)[:, None]

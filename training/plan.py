@@ -35,7 +35,7 @@ LABELS = {"baseline": "Alg. 1 baseline", "static": "static base", "known": "Alg.
 
 def _settings(quick: bool) -> dict:
     if quick:
-        return dict(n_starts=4, steps=60, shape_starts=2, shape_steps=60, n_basis=6, record_s=40.0, n_samples=8)
+        return dict(n_starts=4, steps=60, shape_starts=2, shape_steps=60, n_basis=6, record_s=60.0, n_samples=8)
     return dict(n_starts=16, steps=200, shape_starts=8, shape_steps=400, n_basis=8, record_s=120.0, n_samples=40)
 
 
@@ -66,8 +66,11 @@ def run_algorithms(model, motion, times, q0, q1, D, key, cfg, horizon=10.0, inte
     others = [w[k] for k in ("static", "predicted", "variance")]  # extra starts: Alg. 2 >= all of them
     init = (jnp.stack([a for a, _ in others]), jnp.stack([b for _, b in others]))
     w["known"] = plan.optimise_windows(model, true, q0, q1, D, key, init=init, **opt)[:2]
+    # joint limits for the free shape: the rail ends at q0/q1 of joint 1, revolute joints +-pi
+    q_lim = jnp.where(jnp.arange(n) == 0, jnp.maximum(jnp.abs(q0), jnp.abs(q1)), jnp.pi)
     t0, t1, c, _ = plan.optimise_shape(model, true, q0, q1, D, key, *w["known"], n_basis=cfg["n_basis"],
-                                       n_starts=cfg["shape_starts"], steps=cfg["shape_steps"])
+                                       n_starts=cfg["shape_starts"], steps=cfg["shape_steps"], q_min=-q_lim,
+                                       q_max=q_lim)
     out = {}
     for name in ("baseline", "static", "known", "predicted", "variance"):
         a, b = w[name]
