@@ -18,9 +18,11 @@ over steps, and one table is printed (mean over episodes, +- one standard deviat
 
 Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``);
 ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes) or
-``--trajopt-iters N`` to optimise plans here on the same scenarios (one action per step, warm
-started from the first baseline's actions: ``training.trajopt.warm_start``). The plans are open
-loop: they know the scenario (the ship's future motion), as the thesis's planner does (ch. 3-4).
+``--trajopt-iters N`` to optimise plans here on the same scenarios (one value per step): by
+default a residual added to the first baseline controller (``clip(controller(s) + plan_t)``: it
+starts as the controller and stays stabilised), with ``--open-loop`` pure open-loop actions
+warm-started from the controller's (ill-conditioned over long horizons for unstable arms). The
+plans know the scenario (the ship's future motion), as the thesis's planner does (ch. 3-4).
 Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
 
     python -m training.evaluate --env ship --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
@@ -90,7 +92,7 @@ def episode_metrics(system: str, env, states0, info, actions, term, tol: float =
 
 
 def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, plan=None, trajopt_config=None,
-             tol: float = 0.05, log=print) -> dict:
+             tol: float = 0.05, log=print, residual: bool = True) -> dict:
     """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``."""
     keys, states0 = trajopt.scenarios(env, episodes, seed)
     results = {}
@@ -102,28 +104,32 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
         log("running PPO policy ...")
         results["PPO"] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k: policy(s.obs)),
                                          tol=tol)
+    feedback = next(iter(trajopt.baselines(system, env).values())) if residual else None
     if plan is None and trajopt_config is not None:
-        log(f"optimising {episodes} trajopt plans ({trajopt_config.method}, {trajopt_config.iters} iterations) ...")
-        u0 = trajopt.warm_start(env, states0, system, trajopt_config)
-        plan = trajopt.optimize(env, states0, trajopt_config, u0=u0).actions
+        log(f"optimising {episodes} trajopt plans ({trajopt_config.method}, {trajopt_config.iters} iterations, "
+            f"{'residual on the first baseline' if residual else 'open loop'}) ...")
+        u0 = None if residual else trajopt.warm_start(env, states0, system, trajopt_config)
+        plan = trajopt.optimize(env, states0, trajopt_config, u0=u0, feedback=feedback).actions
     if plan is not None:
         plan = jnp.asarray(plan, states0.obs.dtype)
         if plan.shape[0] != episodes:
             raise ValueError(f"the plan has {plan.shape[0]} episodes, the evaluation {episodes}")
-        info, actions, term = jax.device_get(jax.jit(jax.vmap(lambda s0, a: run_plan(env, s0, a)))(states0, plan))
-        results["trajopt plan"] = episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term),
-                                                  tol=tol)
+        info, actions, term = jax.device_get(jax.jit(jax.vmap(lambda s0, p: run_plan(env, s0, p, feedback)))(
+            states0, plan))
+        name = "trajopt (baseline + residual)" if residual else "trajopt plan (open loop)"
+        results[name] = episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term), tol=tol)
     return results
 
 
-def run_plan(env, s0, actions):
-    """One episode replaying ``actions`` (T, A): (info, actions, terminated) per step."""
+def run_plan(env, s0, plan, feedback=None):
+    """One episode of a plan (T, A) as in :func:`training.trajopt.rollout`: (info, actions, terminated)."""
 
-    def body(s, a):
+    def body(s, x):
+        a = x if feedback is None else jnp.clip(feedback(s) + x, -1.0, 1.0)
         s2 = env.step(s, a)
         return s2, (s2.info, a, s2.terminated)
 
-    return jax.lax.scan(body, s0, actions)[1]
+    return jax.lax.scan(body, s0, plan)[1]
 
 
 def table(system: str, results: dict) -> tuple[list[str], list[list[str]]]:
@@ -158,7 +164,9 @@ def main(argv=None):
     parser.add_argument("--plan", default=None, help="plan.npz from training.trajopt (same env/seed/episodes)")
     parser.add_argument("--trajopt-iters", type=int, default=0, help="optimise plans here (0: no trajopt row)")
     parser.add_argument("--trajopt-method", default="adam", choices=("adam", "lbfgs"))
-    parser.add_argument("--trajopt-lr", type=float, default=0.02)
+    parser.add_argument("--trajopt-lr", type=float, default=0.005, help="adam step (the plans start feasible)")
+    parser.add_argument("--open-loop", action="store_true",
+                        help="optimise open-loop actions (warm-started) instead of a residual on the baseline")
     parser.add_argument("--tol", type=float, default=0.05, help="ShipArm goal tolerance (m and rad)")
     parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 episodes, 5 trajopt iterations")
     parser.add_argument("--out", default="runs/evaluate")
@@ -180,11 +188,13 @@ def main(argv=None):
             raise ValueError(f"{args.plan} was made for env {data['env']} seed {data['seed']}, not {args.env} "
                              f"seed {args.seed}")
         plan = data["actions"]
+        args.open_loop = str(data["mode"]) != "residual" if "mode" in data else True
     config = None
     if args.trajopt_iters and plan is None:
         config = trajopt.TrajoptConfig(method=args.trajopt_method, iters=args.trajopt_iters, knots=0,
                                        lr=args.trajopt_lr)
-    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol)
+    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol,
+                       residual=not args.open_loop)
     header, rows = table(args.env, results)
     print(f"\n{args.env}: {args.episodes} seeded scenarios (seed {args.seed})")
     print(format_table(header, rows))

@@ -8,9 +8,13 @@ eqs. 3.22-3.24 solved on the exact dynamics instead of the seed's start/stop-tim
 
     minimise  J(u) = -sum_t r_t(s_t, a_t),   a = tanh(W u),   s_{t+1} = env.step(s_t, a_t)
 
-``u`` are ``--knots`` values per action channel, ``W`` (T x K) a fixed piecewise-linear
-interpolation matrix (smooth plans, fewer unknowns), ``tanh`` keeps the actions inside [-1, 1]
-with non-zero gradients. The rollout is a ``lax.scan`` whose body is rematerialised
+``u`` are ``--knots`` values per action channel (0: one per step), ``W`` (T x K) a fixed
+piecewise-linear interpolation matrix (smooth plans, fewer unknowns), ``tanh`` keeps the actions
+inside [-1, 1] with non-zero gradients. ``--mode residual`` (default) optimises instead a plan added
+to the task's first baseline controller, ``a_t = clip(controller(s_t) + (W u)_t)``: it starts as
+the controller (u = 0) and stays stabilised, where a pure open-loop plan of an unstable arm over a
+long horizon is ill-conditioned (single shooting); the gradient flows through the controller too.
+The rollout is a ``lax.scan`` whose body is rematerialised
 (``jax.checkpoint``) so the backward pass stores one env state per step, not every intermediate.
 Every scenario has its own optimiser state: the update is ``vmap``-ed over the batch (one compile
 for all). Optimisers: ``adam`` (optax, with per-scenario ``clip_by_global_norm``) or ``lbfgs``
@@ -92,22 +96,31 @@ def actions_from(u, W):
     return jnp.tanh(W @ u)
 
 
-def rollout(env, state0, actions, remat: bool = True):
-    """Run ``env.step`` over ``actions`` (T, A) with ``lax.scan``; returns the final EnvState and
-    the per-step (reward, info, terminated). ``remat`` checkpoints the step (memory O(T) states)."""
+def rollout(env, state0, plan, remat: bool = True, feedback=None):
+    """Run ``env.step`` over a plan (T, A) with ``lax.scan``; returns the final EnvState and the
+    per-step (reward, info, terminated). The actions are the plan itself, or with ``feedback``
+    (``feedback(env_state) -> action``, e.g. a jaxvm.control baseline) ``clip(feedback(s) + plan_t)``:
+    a residual on top of a stabilising controller. ``remat`` checkpoints the step (memory O(T))."""
 
-    def body(s, a):
+    def body(s, x):
+        a = x if feedback is None else jnp.clip(feedback(s) + x, -1.0, 1.0)
         s = env.step(s, a)
         return s, (s.reward, s.info, s.terminated)
 
-    return jax.lax.scan(jax.checkpoint(body) if remat else body, state0, actions)
+    return jax.lax.scan(jax.checkpoint(body) if remat else body, state0, plan)
 
 
-def make_objective(env, W, remat: bool = True):
-    """``cost(u, state0) = -(episode return)`` of the plan ``tanh(W u)`` from ``state0``."""
+def plan_from(u, W, feedback=None):
+    """The plan (T, A) of knots u: actions ``tanh(W u)``, or residuals ``W u`` with feedback."""
+    return actions_from(u, W) if feedback is None else W @ u
+
+
+def make_objective(env, W, remat: bool = True, feedback=None):
+    """``cost(u, state0) = -(episode return)`` of the plan of knots u from ``state0`` (open loop,
+    or the residual plan on top of ``feedback``; see :func:`rollout`)."""
 
     def cost(u, state0):
-        _, (rewards, _, _) = rollout(env, state0, actions_from(u, W), remat)
+        _, (rewards, _, _) = rollout(env, state0, plan_from(u, W, feedback), remat, feedback)
         return -jnp.sum(rewards)
 
     return cost
@@ -140,8 +153,8 @@ def make_update(cost, config: TrajoptConfig, compiler_options=None):
 
 @dataclasses.dataclass
 class Result:
-    """Optimised knots (B, K, A), actions (B, T, A), initial and final costs (B,), and the
-    per-iteration history (cost statistics over the batch)."""
+    """Best knots per scenario (B, K, A), their plans (B, T, A: actions, or residuals when optimised
+    with feedback), initial and best costs (B,), and the per-iteration history (batch statistics)."""
 
     u: np.ndarray
     actions: np.ndarray
@@ -151,41 +164,53 @@ class Result:
 
 
 def optimize(env, states0, config: TrajoptConfig = TrajoptConfig(), u0=None, key=None, progress: bool = True,
-             log_every: int = 10, log=None, compiler_options=None) -> Result:
+             log_every: int = 10, log=None, compiler_options=None, feedback=None) -> Result:
     """Optimise a plan for every scenario in the batch ``states0`` (EnvStates with a leading axis).
 
-    ``u0`` (B, K, A) initial knots; default small random values from ``key``. ``log(row)`` is
-    called every ``log_every`` iterations with a dict of cost statistics. One compile: the final
+    ``u0`` (B, K, A) initial knots; default small random values from ``key`` (zeros with
+    ``feedback``: the residual plan starts as the controller itself). ``log(row)`` is
+    called every ``log_every`` iterations with a dict of cost statistics. Returns each scenario's
+    best iterate (u0 included, so never worse than the start); one compile: the final iterate's
     cost comes from one more (discarded) update, which reports the cost before its step.
     """
     horizon = config.horizon or env.max_episode_steps
     dtype = states0.obs.dtype
     W = jnp.asarray(interpolation_matrix(horizon, config.knots), dtype)
     batch = states0.obs.shape[0]
-    if u0 is None:
+    if u0 is None and feedback is not None:
+        u0 = jnp.zeros((batch, W.shape[1], env.action_size), dtype)
+    elif u0 is None:
         key = jax.random.PRNGKey(0) if key is None else key
         u0 = 0.1 * jax.random.normal(key, (batch, W.shape[1], env.action_size), dtype)
-    cost = make_objective(env, W, config.remat)
+    cost = make_objective(env, W, config.remat, feedback)
     init, update = make_update(cost, config, compiler_options)
     u, st = jnp.asarray(u0, dtype), init(jnp.asarray(u0, dtype))
     bar = _progress_bar(config.iters, progress)
     history, t0 = [], time.perf_counter()
-    initial = None
-    for it in range(config.iters):
-        u, st, values, gnorm = update(u, st, states0)
-        initial = values if initial is None else initial
+    initial, best_u, best = None, u, None
+    for it in range(config.iters + 1):
+        u_prev = u
+        u, st, values, gnorm = update(u, st, states0)  # values: the cost of u_prev
+        if initial is None:
+            initial, best = values, values
+        better = values < best  # keep each scenario's best iterate (adam is not monotone)
+        best = jnp.where(better, values, best)
+        best_u = jnp.where(better[:, None, None], u_prev, best_u)
+        if it == config.iters:  # the last call only evaluated the final iterate
+            break
         if it % log_every == 0 or it == config.iters - 1:
             v = np.asarray(values)
             row = dict(iteration=it, wall_s=time.perf_counter() - t0, best=float(v.min()), mean=float(v.mean()),
-                       median=float(np.median(v)), worst=float(v.max()), grad_norm=float(np.mean(np.asarray(gnorm))))
+                       median=float(np.median(v)), worst=float(v.max()), grad_norm=float(np.mean(np.asarray(gnorm))),
+                       best_so_far_mean=float(np.mean(np.asarray(best))))
             history.append(row)
             if log is not None:
                 log(row)
-            bar(it + 1, f"mean cost {row['mean']:.4g}")
+            bar(it + 1, f"mean cost {row['mean']:.4g} (best so far {row['best_so_far_mean']:.4g})")
     bar(None, "")
-    final = update(u, st, states0)[2]
-    return Result(u=np.asarray(u), actions=np.asarray(jax.vmap(actions_from, (0, None))(u, W)),
-                  initial_cost=np.asarray(initial), cost=np.asarray(final), history=history)
+    plans = jax.vmap(lambda x: plan_from(x, W, feedback))(best_u)
+    return Result(u=np.asarray(best_u), actions=np.asarray(plans), initial_cost=np.asarray(initial),
+                  cost=np.asarray(best), history=history)
 
 
 def baselines(system: str, env) -> dict:
@@ -280,7 +305,7 @@ def save_plot(result: Result, path: str, env):
     t = np.arange(result.actions.shape[1]) * env.dt
     ax[1].plot(t, result.actions[best])
     ax[1].set_xlabel("time [s]")
-    ax[1].set_ylabel("action (normalised)")
+    ax[1].set_ylabel("plan (normalised action or residual)")
     ax[1].set_title(f"best plan (scenario {best}, cost {result.cost[best]:.4g})")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -295,10 +320,12 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0, help="scenario seed (training.evaluate uses the same)")
     parser.add_argument("--method", default="adam", choices=("adam", "lbfgs"))
     parser.add_argument("--iters", type=int, default=200)
-    parser.add_argument("--lr", type=float, default=0.05)
+    parser.add_argument("--lr", type=float, default=0.005, help="adam step (residual plans are in action units)")
     parser.add_argument("--knots", type=int, default=0, help="knots per action channel (0: one per step)")
-    parser.add_argument("--init", default="baseline", choices=("baseline", "random"),
-                        help="start from the first baseline controller's actions or small random knots")
+    parser.add_argument("--mode", default="residual", choices=("residual", "open-loop", "random"),
+                        help="residual: a plan added to the first baseline controller (starts as the "
+                             "controller, stays stabilised); open-loop: actions warm-started from the "
+                             "controller's; random: open-loop from small random knots")
     parser.add_argument("--clip", type=float, default=10.0)
     parser.add_argument("--no-remat", action="store_true", help="store every intermediate (more memory)")
     parser.add_argument("--horizon", type=int, default=None, help="steps (default: the episode length)")
@@ -328,15 +355,16 @@ def main(argv=None):
 
         print(f"trajopt {args.env}: {args.scenarios} scenarios x {env.max_episode_steps} steps, {config.method}, "
               f"{config.iters} iterations, {config.knots} knots x {env.action_size} actions")
-        u0 = warm_start(env, states0, args.env, config) if args.init == "baseline" else None
+        feedback = next(iter(baselines(args.env, env).values())) if args.mode == "residual" else None
+        u0 = warm_start(env, states0, args.env, config) if args.mode == "open-loop" else None
         result = optimize(env, states0, config, u0=u0, key=jax.random.PRNGKey(args.seed + 1),
-                          progress=not args.no_progress, log=log)
+                          progress=not args.no_progress, log=log, feedback=feedback)
     first, last = result.history[0], result.history[-1]
     c = result.cost
     print(f"mean cost {first['mean']:.5g} -> {float(c.mean()):.5g} (median {float(np.median(c)):.5g}, "
           f"best {float(c.min()):.5g}) in {last['wall_s']:.1f} s")
     np.savez(os.path.join(args.out, "plan.npz"), keys=np.asarray(keys), actions=result.actions, cost=result.cost,
-             env=args.env, seed=args.seed)
+             env=args.env, seed=args.seed, mode=args.mode)
     save_plot(result, os.path.join(args.out, "trajopt.png"), env)
     print(f"wrote {csv_path}, trajopt.png, plan.npz in {args.out}")
     return result
