@@ -38,7 +38,8 @@ joint angles (rad, +-0.2); ``base_offset`` (3,) initial position (m, +-0.1) and 
 (3,) initial attitude (rad, +-0.1) relative to the station; ``target`` (3,) inertial target (m,
 +-0.1 per axis; nominally the end effector's position at joint angles ``q0 + (0.3, -0.3, ...)``
 with the vehicle on station); ``torque_limit`` (n,) N m (relative +-0.2; nominal ``joint_accel`` times the
-joint's diagonal of M = M_RB + M_A at q0, capped by the preset's limit); ``added_mass_scale`` ()
+joint's diagonal of M = M_RB + M_A at q0 plus ``hold_margin`` times the static weight-minus-buoyancy
+load at q0, capped by the preset's limit); ``added_mass_scale`` ()
 and ``drag_scale`` () scaling every body's added mass and damping (relative +-0.2).
 
 Rendering: ``env.mjcf_model()``, ``env.render_qpos(state)``, ``env.markers(state)`` (target) as in
@@ -70,7 +71,8 @@ class AUVArmEnv(tc.ArmTask):
     def __init__(self, system: str = "bluerov2_alpha5", model: jaxvm.Model | None = None,
                  hydro: hydro_lib.Hydro | None = None, end_effector: str = "end_effector", dt: float = 0.05,
                  substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4",
-                 dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_radius: float = 0.03,
+                 dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
+                 hold_radius: float = 0.03,
                  w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
                  w_effort: float = 0.01, max_station_error: float = 1.0, max_attitude_error: float = 1.0,
                  max_joint_speed: float = 10.0, randomization=None):
@@ -98,9 +100,15 @@ class AUVArmEnv(tc.ArmTask):
         self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
         if self.q0.shape != (n,):
             raise ValueError(f"q0 must have {n} entries, got shape {self.q0.shape}")
-        Mq = np.diag(np.asarray(hydro_lib.mass_matrix(model, hydro, jnp.asarray(self.q0, dtype)), float))[6:]
-        self.torque_limit = tc.positive_vector(np.minimum(joint_accel * Mq, np.asarray(hydro.joint_limit)), n,
-                                               "torque_limit (joint_accel * M_qq diagonal)")
+        q0j = jnp.asarray(self.q0, dtype)
+        Mq = np.diag(np.asarray(hydro_lib.mass_matrix(model, hydro, q0j), float))[6:]
+        # the static weight-minus-buoyancy load at q0 (inverse dynamics at rest, still water): without
+        # it in the limit the arm cannot hold itself up (Alpha-5-like arm: 1.04 N m at its shoulder)
+        rest = jaxvm.State.make(model, q=q0j)
+        hold = np.abs(np.asarray(hydro_lib.inverse_dynamics(model, hydro, rest, jnp.zeros(model.nv, dtype)), float))[6:]
+        self.torque_limit = tc.positive_vector(
+            np.minimum(joint_accel * Mq + hold_margin * hold, np.asarray(hydro.joint_limit)), n,
+            "torque_limit (joint_accel * M_qq diagonal + hold_margin * static load)")
         self.hold_radius, self.w_station, self.w_attitude = hold_radius, w_station, w_attitude
         self.w_distance, self.w_hold, self.w_effort = w_distance, w_hold, w_effort
         self.max_station_error, self.max_attitude_error = max_station_error, max_attitude_error

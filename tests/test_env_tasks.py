@@ -78,7 +78,11 @@ def assert_trees_equal(a, b, rtol=0.0, atol=0.0):
     for x, y in zip(la, lb, strict=True):
         if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
             x, y = jax.random.key_data(x), jax.random.key_data(y)
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+        y = np.asarray(y)
+        # float32: entries are compared on the scale of their whole array (a stiff light wrist's
+        # small velocity next to a large one differs by rounding of the large one's size)
+        scale = float(np.max(np.abs(y))) if y.size and np.issubdtype(y.dtype, np.floating) else 0.0
+        np.testing.assert_allclose(np.asarray(x), y, rtol=rtol, atol=max(atol, rtol * scale))
 
 
 # -- the interface contract, for every task ------------------------------------------------------
