@@ -214,7 +214,8 @@ def agreement(out_j, out_m, steps):
 
 
 # -- driver -----------------------------------------------------------------------------------------
-def _slug(s):
+def device_slug(s):
+    """A device name as a file-name part (shared by the benchmarks)."""
     return "".join(c if c.isalnum() else "_" for c in s).strip("_").lower()
 
 
@@ -313,7 +314,7 @@ def main(argv=None):
         result["mujoco_version"] = f"unavailable: {e}"
         args.no_mjx = True
 
-    tag = args.tag or _slug(dev.device_kind)
+    tag = args.tag or device_slug(dev.device_kind)
     os.makedirs(args.out, exist_ok=True)
     json_path = os.path.join(args.out, f"core_{tag}.json")
     png_path = os.path.join(args.out, f"core_{tag}.png")

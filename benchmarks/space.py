@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from core import time_compiled  # noqa: E402
+from core import device_slug, time_compiled  # noqa: E402
 
 import jaxvm  # noqa: E402
 from jaxvm import dem, presets, space  # noqa: E402
@@ -96,7 +96,7 @@ def main(argv=None):
             rows.append(row)
             print(json.dumps(row), flush=True)
     os.makedirs(args.out, exist_ok=True)
-    slug = "".join(ch if ch.isalnum() else "_" for ch in dev.device_kind).strip("_")
+    slug = device_slug(dev.device_kind)
     path = os.path.join(args.out, f"space_{slug}.json")
     with open(path, "w") as f:
         json.dump(dict(benchmark="space DEM vs full", device=dev.device_kind, jax=jax.__version__,

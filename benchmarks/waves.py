@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from core import compile_fn, time_compiled  # noqa: E402
+from core import compile_fn, device_slug, time_compiled  # noqa: E402
 
 from jaxvm import prediction, waves  # noqa: E402
 
@@ -90,7 +90,7 @@ def main(argv=None):
         rows.append(row)
         print(json.dumps(row), flush=True)
     os.makedirs(args.out, exist_ok=True)
-    slug = "".join(ch if ch.isalnum() else "_" for ch in dev.device_kind).strip("_")
+    slug = device_slug(dev.device_kind)
     path = os.path.join(args.out, f"waves_{slug}{'_quick' if args.quick else ''}.json")
     with open(path, "w") as f:
         json.dump(dict(benchmark="ship motion", device=dev.device_kind, jax=jax.__version__, dtype="float32",
