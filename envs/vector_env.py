@@ -15,6 +15,8 @@ SAME_STEP mode ``final_obs`` (a dense ``(num_envs, obs)`` array) and ``final_inf
 episode ended. ``reset(seed=s)`` is deterministic; ``reset(options=...)`` sets nominal task
 parameters (per env with a leading ``num_envs`` axis) and ``randomize``, and
 ``options["reset_mask"]`` resets only the masked envs (Gymnasium's partial reset, for DISABLED).
+A step computes resets only for the envs that need one (``reset_chunk``: see
+``envs.wrappers.AutoReset``).
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ class JaxvmVectorEnv(gym.vector.VectorEnv):
 
     def __init__(self, task="SpaceArm", num_envs: int = 1, autoreset_mode=AutoresetMode.NEXT_STEP,
                  array_type: str = "numpy", render_mode: str | None = None, render_envs: int = 1,
-                 width: int = 480, height: int = 360, camera=None, **task_kwargs):
+                 width: int = 480, height: int = 360, camera=None, reset_chunk: int | None = None,
+                 **task_kwargs):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         if array_type not in ARRAY_TYPES:
@@ -72,7 +75,7 @@ class JaxvmVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._low = jnp.asarray(self.single_observation_space.low)
         self._high = jnp.asarray(self.single_observation_space.high)
-        self._fns = compiled(self.task, self.autoreset_mode)
+        self._fns = compiled(self.task, self.autoreset_mode, reset_chunk)
         self._vs = None
         self._render = (max(1, min(int(render_envs), self.num_envs)), width, height, camera)
         self._renderer = None

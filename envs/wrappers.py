@@ -24,9 +24,19 @@ array (valid where ``_final_obs``), so nothing leaves the device.
 
 A reset draws the episode's parameters with ``env.sample_params(key, base)`` around the nominal
 ``base`` parameters held (batched) in the state, or uses ``base`` exactly where ``randomize`` is
-False; :func:`params_from_options` maps Gymnasium ``reset(options=...)`` onto them. Both
-branches (stepped and reset) are computed for every env and selected leafwise, so a step never
-leaves the batch half reset and has one compiled shape (no host round trip, no retrace).
+False; :func:`params_from_options` maps Gymnasium ``reset(options=...)`` onto them.
+
+Resets are computed only where needed, on device (:meth:`AutoReset.reset_masked`): a
+``lax.switch`` at batch level on the number ``m`` of envs to reset (outside any per-env vmap,
+so not a select of both branches) keeps the stepped batch when ``m = 0``, resets a gathered
+chunk of ``reset_chunk`` envs and scatters it back when ``0 < m <= reset_chunk``, and resets the
+whole batch and selects leafwise otherwise. A step without an ended episode so costs one batched
+step, one with a few ends a step plus a chunk's reset (not a whole batch's), and either way every
+env's state is wholly its stepped or wholly its fresh state (never half reset), with one compiled
+shape (no host round trip, no retrace). The per-env reset keys advance every step exactly as if
+every env drew a reset, so the episodes do not depend on ``reset_chunk``. Under an outer
+``jax.vmap`` of ``step`` the switch becomes a select and all branches run (no saving, same
+results).
 """
 
 from __future__ import annotations
@@ -121,26 +131,84 @@ def params_from_options(env: FunctionalEnv, options: dict | None, num_envs: int 
     return params, jnp.full(batch, randomize)
 
 
-class AutoReset:
-    """Batched autoreset over a FunctionalEnv (see the module docstring). A static, hashable object."""
+def default_reset_chunk(num_envs: int) -> int:
+    """Envs reset by the gathered path of :meth:`AutoReset.reset_masked`: ``num_envs // 8`` from 64
+    envs on (steady-state RL has about ``num_envs / episode_length`` ends per step), else all."""
+    return num_envs // 8 if num_envs >= 64 else num_envs
 
-    def __init__(self, env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP):
+
+def split_reset_key(reset_key):
+    """One env's reset draw: ``(next reset_key, (k_params, k_env))``."""
+    reset_key, k_params, k_env = jax.random.split(reset_key, 3)
+    return reset_key, (k_params, k_env)
+
+
+def tree_take(tree, idx):
+    """Rows ``idx`` of every leaf (indices past the end read the last row; see :func:`tree_put`)."""
+    return jax.tree_util.tree_map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), tree)
+
+
+def tree_put(tree, idx, rows):
+    """``tree`` with rows ``idx`` of every leaf replaced by ``rows`` (indices past the end dropped)."""
+    return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), tree, rows)
+
+
+class AutoReset:
+    """Batched autoreset over a FunctionalEnv (see the module docstring). A static, hashable object.
+
+    ``reset_chunk`` (None: :func:`default_reset_chunk` of the batch size) is the number of envs
+    the gathered reset path handles; more ended envs in one step reset the whole batch."""
+
+    def __init__(self, env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP,
+                 reset_chunk: int | None = None):
         if not isinstance(mode, AutoresetMode):
             raise ValueError(f"mode must be a gymnasium.vector.AutoresetMode, got {mode!r}")
+        if reset_chunk is not None and int(reset_chunk) < 1:
+            raise ValueError(f"reset_chunk must be None or >= 1, got {reset_chunk}")
         self.env, self.mode = env, mode
+        self.reset_chunk = None if reset_chunk is None else int(reset_chunk)
 
     def __hash__(self):
-        return hash((id(self.env), self.mode))
+        return hash((id(self.env), self.mode, self.reset_chunk))
 
     def __eq__(self, other):
-        return isinstance(other, AutoReset) and other.env is self.env and other.mode == self.mode
+        return (isinstance(other, AutoReset) and other.env is self.env and other.mode == self.mode
+                and other.reset_chunk == self.reset_chunk)
 
     # -- resets ------------------------------------------------------------------------------------
-    def _reset_one(self, reset_key, base, randomize):
-        reset_key, k_params, k_env = jax.random.split(reset_key, 3)
+    def _reset_drawn(self, draw, base, randomize) -> EnvState:
+        k_params, k_env = draw
         params = self.env.sample_params(k_params, base)
         params = jax.tree_util.tree_map(lambda d, b: jnp.where(randomize, d, b), params, base)
-        return self.env.reset(k_env, params), reset_key
+        return self.env.reset(k_env, params)
+
+    def _reset_one(self, reset_key, base, randomize):
+        reset_key, draw = split_reset_key(reset_key)
+        return self._reset_drawn(draw, base, randomize), reset_key
+
+    def reset_masked(self, env: EnvState, mask, draws, base_params, randomize) -> EnvState:
+        """``env`` (batched) with the envs where ``mask`` (N,) replaced by fresh resets from
+        ``draws`` (per env, from :func:`split_reset_key`); the reset is computed only for as many
+        envs as needed (see the module docstring)."""
+        n = mask.shape[0]
+        chunk = min(n, self.reset_chunk or default_reset_chunk(n))
+        inputs = (draws, base_params, randomize)
+        count = jnp.sum(mask, dtype=jnp.int32)
+
+        def keep(_):
+            return env
+
+        def whole(_):
+            return tree_where(mask, jax.vmap(self._reset_drawn)(*inputs), env)
+
+        def gathered(_):
+            idx = jnp.nonzero(mask, size=chunk, fill_value=n)[0]  # the ended envs, then n (dropped)
+            return tree_put(env, idx, jax.vmap(self._reset_drawn)(*tree_take(inputs, idx)))
+
+        if chunk >= n:
+            return jax.lax.cond(count > 0, whole, keep, None)
+        return jax.lax.switch(jnp.where(count == 0, 0, jnp.where(count <= chunk, 1, 2)), [keep, gathered, whole],
+                              None)
 
     def init(self, key, num_envs: int, base_params=None, randomize=True):
         """Fresh batch: ``(VecState, Transition)`` with the reset observations and info.
@@ -160,11 +228,15 @@ class AutoReset:
                       base_params=base_params, randomize=randomize)
         return vs, Transition(states.obs, states.reward, false, false, with_masks(states.info, ~false))
 
+    def _reset_masked_vs(self, vs: VecState, env: EnvState, mask):
+        """``reset_masked`` with the draws of ``vs.reset_key``; returns (env, advanced keys)."""
+        keys, draws = jax.vmap(split_reset_key)(vs.reset_key)
+        return self.reset_masked(env, mask, draws, vs.base_params, vs.randomize), keys
+
     def reset_where(self, vs: VecState, mask):
         """Reset the envs where ``mask`` (N,) (Gymnasium's ``options["reset_mask"]``), keep the rest."""
-        fresh, keys = jax.vmap(self._reset_one)(vs.reset_key, vs.base_params, vs.randomize)
         mask = jnp.asarray(mask, bool)
-        env = tree_where(mask, fresh, vs.env)
+        env, keys = self._reset_masked_vs(vs, vs.env, mask)
         vs = dataclasses.replace(vs, env=env, autoreset=vs.autoreset & ~mask,
                                  episode_return=jnp.where(mask, 0.0, vs.episode_return),
                                  episode_length=jnp.where(mask, 0, vs.episode_length),
@@ -175,21 +247,11 @@ class AutoReset:
     def step(self, vs: VecState, actions) -> tuple[VecState, Transition]:
         """One batched step with autoreset in ``self.mode``; pure, jittable, no host round trip."""
         n = vs.autoreset.shape[0]
-        stepped = jax.vmap(self.env.step)(vs.env, actions)
-        if self.mode == AutoresetMode.DISABLED:
-            return self._finish(vs, stepped, stepped, jnp.zeros(n, bool), vs.reset_key)
-        fresh, keys = jax.vmap(self._reset_one)(vs.reset_key, vs.base_params, vs.randomize)
-        if self.mode == AutoresetMode.NEXT_STEP:
-            return self._finish(vs, stepped, tree_where(vs.autoreset, fresh, stepped), vs.autoreset, keys)
-        return self._finish(vs, stepped, fresh, None, keys)
-
-    def _finish(self, vs, stepped, new, was_reset, keys):
-        """Episode statistics, info masks and the new VecState. ``was_reset`` None means SAME_STEP."""
-        n = vs.autoreset.shape[0]
         all_true = jnp.ones(n, bool)
-        if was_reset is None:  # SAME_STEP: ``new`` is the fresh batch, taken where the episode ended
+        stepped = jax.vmap(self.env.step)(vs.env, actions)
+        if self.mode == AutoresetMode.SAME_STEP:  # reset where this step ended an episode
             done = stepped.terminated | stepped.truncated
-            carried = tree_where(done, new, stepped)
+            carried, keys = self._reset_masked_vs(vs, stepped, done)
             info = with_masks(carried.info, all_true)
             info.update(final_obs=stepped.obs, _final_obs=done, final_info=with_masks(stepped.info, done),
                         _final_info=done)
@@ -197,8 +259,12 @@ class AutoReset:
             ep_ret, ep_len = vs.episode_return + stepped.reward, vs.episode_length + 1
             next_ret, next_len = jnp.where(done, 0.0, ep_ret), jnp.where(done, 0, ep_len)
             autoreset = jnp.zeros_like(done)
-        else:  # NEXT_STEP (``new`` already selected) or DISABLED (``was_reset`` all False)
-            carried = new
+        else:  # NEXT_STEP: reset where the previous step ended an episode; DISABLED: never
+            if self.mode == AutoresetMode.NEXT_STEP:
+                was_reset = vs.autoreset
+                carried, keys = self._reset_masked_vs(vs, stepped, was_reset)
+            else:
+                was_reset, carried, keys = jnp.zeros(n, bool), stepped, vs.reset_key
             done = carried.terminated | carried.truncated
             out = Transition(carried.obs, carried.reward, carried.terminated, carried.truncated,
                              with_masks(carried.info, all_true))
@@ -227,17 +293,18 @@ class Compiled(NamedTuple):
 _COMPILED: dict = {}
 
 
-def compiled(env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP) -> Compiled:
-    """Jitted functions for ``env`` (cached per env object and mode, so a new face doesn't retrace;
-    the mode-independent ones are shared across modes). Nothing is donated: the returned
-    observations share values with the carried state, and a caller may keep them."""
+def compiled(env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP,
+             reset_chunk: int | None = None) -> Compiled:
+    """Jitted functions for ``env`` (cached per env object, mode and ``reset_chunk``, so a new face
+    doesn't retrace; the mode-independent ones are shared across modes). Nothing is donated: the
+    returned observations share values with the carried state, and a caller may keep them."""
     shared = _COMPILED.get(id(env))
     if shared is None or shared.env is not env:
         base = AutoReset(env)
-        shared = _COMPILED[id(env)] = Compiled(env, jax.jit(base.init, static_argnums=1), None,
-                                               jax.jit(base.reset_where), jax.jit(base._reset_one),
-                                               jax.jit(env.step))
-    key = (id(env), mode)
+        shared = _COMPILED[id(env)] = Compiled(env, jax.jit(base.init, static_argnums=1), None, None,
+                                               jax.jit(base._reset_one), jax.jit(env.step))
+    key = (id(env), mode, reset_chunk)
     if key not in _COMPILED or _COMPILED[key].env is not env:
-        _COMPILED[key] = shared._replace(step=jax.jit(AutoReset(env, mode).step))
+        wrapper = AutoReset(env, mode, reset_chunk)
+        _COMPILED[key] = shared._replace(step=jax.jit(wrapper.step), reset_where=jax.jit(wrapper.reset_where))
     return _COMPILED[key]
