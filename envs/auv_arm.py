@@ -18,7 +18,12 @@ Observation (the env's dtype, float32 by default; size ``24 + 3 n``, 36 for the 
 R^T (p_ee - target) (3), R^T (p_station - p) (3), R^T (current + current_bias) (3)]``: base
 attitude (first two columns of R), base body twist (v, w) over ground, joints, target and
 end-effector error in the body frame, the station offset and the (biased) current estimate in the
-body frame. The station is the origin with the level attitude R = I.
+body frame. The station is the origin with the level attitude R = I. ``observation_bounds()``:
++-1 for rot6d(R), sin q and cos q; +-``max_joint_speed`` for qdot and +-``max_station_error`` for
+the station offset (``|R^T p| = |p|``), where
+termination enforces these, so they hold for every observation of a running episode (a
+terminating one may exceed them; the Gymnasium faces clip it into the box); none (inf) for
+the twist, the target and end-effector errors and the current estimate (set by reset options).
 
 Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
 ``station = -w_station * |p - p_station|`` (m); ``attitude = -w_attitude * |log(R)|^2`` (rad^2);
@@ -120,6 +125,12 @@ class AUVArmEnv(tc.ArmTask):
         self.n_thrusters = k
         self.action_size = k + n
         self.observation_size = 24 + 3 * n
+
+    def observation_bounds(self):
+        """(low, high) of the observation, derived from the task (see the module docstring)."""
+        n = self.model.n
+        return tc.observation_box((6, 1.0), (6, np.inf), (2 * n, tc.joint_feature_bound(self.model)),
+                                  (n, self.max_joint_speed), (6, np.inf), (3, self.max_station_error), (3, np.inf))
 
     # -- parameters ----------------------------------------------------------------------------
     def _hydro(self, params):

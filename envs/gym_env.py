@@ -2,9 +2,12 @@
 
 Spaces: actions ``Box(-1, 1, (action_size,), float32)`` (the tasks' normalised actuator
 commands); observations ``Box(low, high, (observation_size,), float32)`` with the task's
-``observation_bounds() -> (low, high)`` when it defines one, else ``+-OBSERVATION_LIMIT`` (SI
-units; the tasks' observations are angles, unit vectors, metres and (rad/)s rates far inside it).
-Observations are clipped to the box, so they are always in the space.
+``observation_bounds() -> (low, high)`` (derived from the task: unit-norm rotation entries, sin and
+cos in [-1, 1], limits that termination enforces; ``inf`` where there is no bound), or no bounds
+for a task without one. An infinite bound is written as float32's largest finite value
+(``UNBOUNDED``, as Gymnasium's CartPole does): every finite float32 lies inside, and Gymnasium's
+``check_env`` warns about infinite Box bounds. Observations are clipped to the box, so they are
+always in the space (only a terminating observation beyond a termination limit is changed).
 
 Seeding follows Gymnasium: ``reset(seed=...)`` seeds ``self.np_random``, which draws the JAX
 PRNG key of the episode. ``reset(options=...)`` drives the domain randomisation: any key of the
@@ -28,19 +31,21 @@ from envs import make_functional
 from envs.core import FunctionalEnv
 from envs.wrappers import compiled, params_from_options
 
-OBSERVATION_LIMIT = 1.0e3
+UNBOUNDED = float(np.finfo(np.float32).max)
 
 
 def observation_bounds(task: FunctionalEnv) -> tuple[np.ndarray, np.ndarray]:
-    """float32 (low, high) of the task's observation box (see the module docstring)."""
+    """float32 (low, high) of the task's observation box, +-inf as +-UNBOUNDED (see the module docstring)."""
     n = task.observation_size
-    if hasattr(task, "observation_bounds"):
-        low, high = (np.broadcast_to(np.asarray(b, np.float32), (n,)).copy() for b in task.observation_bounds())
-    else:
-        low, high = np.full(n, -OBSERVATION_LIMIT, np.float32), np.full(n, OBSERVATION_LIMIT, np.float32)
-    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
-        raise ValueError(f"{type(task).__name__}.observation_bounds must be finite with low < high")
-    return low, high
+    bounds = task.observation_bounds() if hasattr(task, "observation_bounds") else (-np.inf, np.inf)
+    try:
+        low, high = (np.broadcast_to(np.asarray(b, np.float64), (n,)) for b in bounds)
+    except ValueError:
+        raise ValueError(f"{type(task).__name__}.observation_bounds must broadcast to ({n},)") from None
+    if np.any(np.isnan(low)) or np.any(np.isnan(high)) or not np.all(low < high):
+        raise ValueError(f"{type(task).__name__}.observation_bounds must have low < high (no NaN)")
+    return (np.clip(low, -UNBOUNDED, UNBOUNDED).astype(np.float32),
+            np.clip(high, -UNBOUNDED, UNBOUNDED).astype(np.float32))
 
 
 def task_spaces(task: FunctionalEnv) -> tuple[gym.spaces.Box, gym.spaces.Box]:

@@ -17,13 +17,18 @@ Action: joint torques (the rail: force) ``tau = params["torque_limit"] * a``, ``
 
 Observation (the env's dtype, float32 by default; size ``37 + 6 H`` with H the prediction
 horizon, 0 for ``prediction="none"``):
-``[joint features (7: q_rail, sin q, cos q of the revolute joints), qdot (4), q_goal - q (4),
+``[joint features (7: sin q, cos q of the revolute joints, q_rail), qdot (4), q_goal - q (4),
 time left / episode time (1), ship rot6d(R) (6), p (3), body twist V (6), Vdot (6),
 predicted eta (6 H)]``: with ``prediction="oracle"`` the true future ship motion
 ``eta = (surge, sway, heave, roll, pitch, yaw)`` at ``t + k horizon_dt``, k = 1..H; with
 ``prediction="ar"`` its AR(``ar_order``) prediction (``jaxvm.prediction``, eqs. 4.7-4.10) from the
 past motion sampled every ``horizon_dt``, the model fitted at reset on the ``ar_history`` samples
-before the episode.
+before the episode. ``observation_bounds()``: +-1 for sin q, cos q and rot6d(R); [0, 1] for the
+time left; +-``rail_limit`` for the carriage position (the first joint, when prismatic) and
++-``max_joint_speed`` for qdot, where
+termination enforces these, so they hold for every observation of a running episode (a
+terminating one may exceed them; the Gymnasium faces clip it into the box); none (inf) for the
+goal error (set by reset options), the ship's position, twist, acceleration and predicted motion.
 
 Reward per step (the sum of these terms, each in ``info["reward_<name>"]``), with
 ``e = |q - q_goal|`` (m and rad together), ``in_window = t >= episode_time - window`` and dt the
@@ -122,6 +127,15 @@ class ShipArmEnv(tc.ArmTask):
                                 relative=("torque_limit", "payload_scale", "roll_amplitude", "roll_frequency"))
         self.action_size = n
         self.observation_size = tc.joint_feature_size(model) + 2 * n + 1 + 21 + 6 * self.horizon
+
+    def observation_bounds(self):
+        """(low, high) of the observation, derived from the task (see the module docstring)."""
+        m, n = self.model, self.model.n
+        prismatic = np.flatnonzero(~np.asarray(m.is_revolute))
+        rail = np.where(prismatic == 0, self.rail_limit, np.inf)
+        return tc.observation_box((tc.joint_feature_size(m), tc.joint_feature_bound(m, rail)),
+                                  (n, self.max_joint_speed), (n, np.inf), (1, (0.0, 1.0)), (6, 1.0),
+                                  (3 + 6 + 6 + 6 * self.horizon, np.inf))  # p, V, Vdot, predicted eta
 
     # -- parameters ----------------------------------------------------------------------------
     def default_params(self):

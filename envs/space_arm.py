@@ -15,7 +15,11 @@ entries are replaced by 0 and out-of-range ones clipped, both flagged in ``info[
 Observation (float32 by default: the env's ``dtype``; size ``21 + 3 n`` for n revolute joints):
 ``[rot6d(R) (6), V_b (6), sin q (n), cos q (n), qdot (n), R^T (target - p) (3),
 R^T (p_ee - target) (3), log(R0^T R) (3)]`` with (R, p) the base pose, V_b its body twist
-(v, w), p_ee the end-effector position and R0 the base attitude at reset.
+(v, w), p_ee the end-effector position and R0 the base attitude at reset. ``observation_bounds()``:
++-1 for rot6d(R), sin q and cos q; +-``max_joint_speed`` for qdot and
++-``min(pi, max_attitude_error)`` for the rotation vector log(R0^T R) (``|log| <= pi``), where
+termination enforces these, so they hold for every observation of a running episode (a
+terminating one may exceed them; the Gymnasium faces clip it into the box); none (inf) for V_b and the positions.
 
 Reward per step (the sum of these terms, each reported in ``info["reward_<name>"]``):
 ``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m);
@@ -109,6 +113,12 @@ class SpaceArmEnv(tc.ArmTask):
         self._set_randomization(defaults, randomization, relative=("torque_limit", "base_inertia_scale"))
         self.action_size = n
         self.observation_size = 21 + 3 * n
+
+    def observation_bounds(self):
+        """(low, high) of the observation, derived from the task (see the module docstring)."""
+        n = self.model.n
+        return tc.observation_box((6, 1.0), (6, np.inf), (2 * n, tc.joint_feature_bound(self.model)),
+                                  (n, self.max_joint_speed), (6, np.inf), (3, min(np.pi, self.max_attitude_error)))
 
     # -- parameters ----------------------------------------------------------------------------
     def _model(self, params):

@@ -33,6 +33,24 @@ def joint_feature_size(model) -> int:
     return int(model.n + model.is_revolute.sum())
 
 
+def joint_feature_bound(model, prismatic=np.inf) -> np.ndarray:
+    """The bound |f| <= b of each entry of :func:`joint_features`: 1 for sin and cos, ``prismatic``
+    (a scalar or one per prismatic joint; inf: none) for the prismatic joints' q."""
+    rev = np.asarray(model.is_revolute)
+    return np.concatenate([np.ones(2 * int(rev.sum())), np.broadcast_to(prismatic, (int((~rev).sum()),))])
+
+
+def observation_box(*blocks) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of an observation made of consecutive blocks, each ``(size, bound)`` for
+    ``[-bound, bound]`` (a scalar or (size,); ``np.inf``: no bound) or ``(size, (low, high))``."""
+    lows, highs = [], []
+    for size, bound in blocks:
+        low, high = bound if isinstance(bound, tuple) else (-np.asarray(bound, float), bound)
+        lows.append(np.broadcast_to(np.asarray(low, float), (size,)))
+        highs.append(np.broadcast_to(np.asarray(high, float), (size,)))
+    return np.concatenate(lows), np.concatenate(highs)
+
+
 def safe_norm(x):
     """Euclidean norm with a finite gradient at 0."""
     return jnp.sqrt(jnp.sum(x**2) + jnp.finfo(x.dtype).tiny)
