@@ -168,7 +168,7 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
     runner20, _ = trained()
     runner10, _ = chunk(10)(initial())
     ppo.save_checkpoint(tmp_path / "checkpoints", runner10, CONFIG, ENV)
-    assert ppo.latest_step(tmp_path / "checkpoints") == 10
+    assert ppo.latest_step(tmp_path / "checkpoints") == 10 and ppo.load_config(tmp_path) == CONFIG
     messages = []
     resumed, hist = ppo.train(CONFIG, ENV, out=tmp_path, resume=True, progress=False, runner=initial(),
                               chunk_fn=chunk, log=messages.append)
@@ -239,3 +239,34 @@ def test_cli_flags_and_config_errors():
         ppo.PPOConfig(num_envs=0)
     with pytest.raises(ValueError, match="unknown task"):
         ppo.make_env("Submarine")
+
+
+def test_residual_ship_env_corrects_the_compensating_controller():
+    """training.residual on ShipArm (float64, the seed's roll): from rest at the start, a reference
+    shift of ``scale a`` makes the compensating computed-torque law command the joint acceleration
+    ``omega^2 scale a`` (omega = 4), which the forced-base forward dynamics (eq. 3.16, Cholesky of
+    M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship."""
+    import envs
+    from jaxvm import forced, waves
+    from training import residual
+
+    env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
+    ref = residual.ResidualEnv(env, "reference", 0.5)
+    s = env.reset(jax.random.PRNGKey(0), dict(env.default_params(), roll_phase=jnp.asarray(0.7, jnp.float64)))
+    actions = jnp.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.2, 0.3, -0.1]])
+
+    @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
+    def accel(s, a):
+        sim, params = s.sim, s.params
+        tau = params["torque_limit"] * ref.task_action(s, a)
+        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
+                                       sim["q"], sim["qdot"], tau)
+
+    qdd = jax.vmap(accel, (None, 0))(s, actions)
+    np.testing.assert_allclose(qdd, 16.0 * 0.5 * actions, atol=1e-9)
+    assert ref.observation_size == env.observation_size
+    assert ppo.make_env("ShipArm", "{}", "torque", 0.25).scale == 0.25
+    with pytest.raises(ValueError, match="residual"):
+        ppo.PPOConfig(residual="bogus")
+    with pytest.raises(ValueError, match="ShipArm"):
+        residual.ResidualEnv(ENV, "torque")

@@ -4,6 +4,8 @@ horizon keeps the compile small)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -79,3 +81,64 @@ def test_optimizers_lower_the_cost_of_every_scenario(dem_problem, method, iters,
     assert np.all(res.cost < zero - 1e-3 * np.abs(zero)), (res.cost, zero)
     costs = [r["mean"] for r in res.history]
     assert costs[-1] < costs[0]
+
+
+@pytest.fixture(scope="module")
+def ship():
+    """ShipArm on the seed's roll motion (eq. 3.28), float64 (no rollout: only its controller is compiled)."""
+    return trajopt.make_env("ship", motion="roll", dtype=jnp.float64)
+
+
+def ship_state(env, t=0.0, **params):
+    """A reset ShipArm state at time t with some parameters overridden."""
+    s = env.reset(jax.random.PRNGKey(0), dict(env.default_params(), **params))
+    return dataclasses.replace(s, sim=dict(s.sim, t=jnp.asarray(t, jnp.float64)))
+
+
+def test_path_plan_gradient_matches_finite_differences(ship):
+    """ShipArm path plans (joint windows + shape, tracked by the compensating computed torque): the
+    gradient of the commanded action w.r.t. the plan parameters (through the path's forward-mode
+    derivatives, the ship's motion and RNEA) vs central FD (1e-6); the windows end by the goal
+    window's start and last at least ``min_duration`` of it."""
+    env = ship
+    config = trajopt.TrajoptConfig(shape_terms=2)
+    s0 = ship_state(env, 3.0, roll_phase=jnp.asarray(0.7))  # inside the windows, the ship rolling
+    rng = np.random.default_rng(1)
+    theta = trajopt.initial_path_params(env, 1, config, jnp.float64)[0] + jnp.asarray(rng.normal(size=(4, 4)))
+    theta = theta.at[:, 2:].multiply(0.05)  # shape terms of a few cm / degrees
+    t_end = env.episode_time - env.window
+    path = trajopt.path_from(theta, s0.params, t_end, config.min_duration)
+    assert np.all(np.asarray(path.t0) >= 0) and np.all(np.asarray(path.t0 + path.duration) <= t_end + 1e-12)
+    assert np.all(np.asarray(path.duration) >= config.min_duration * t_end - 1e-12)
+    q, qd, _ = path(s0.sim["t"])  # the arm on its path: the torque is mostly the path's feed-forward
+    s0 = dataclasses.replace(s0, sim=dict(s0.sim, q=q + 0.01, qdot=qd))
+    w = jnp.asarray(rng.normal(size=4))
+    # the torque (unclipped action) of the controller, weighted: its gradient flows through everything
+    def f(th):
+        a = trajopt.path_policy(env, th)(s0)
+        return jnp.sum(w * a), a
+
+    value_and_grad = jax.jit(jax.value_and_grad(f, has_aux=True), compiler_options=JIT_OPTIONS)
+    (_, a), g = value_and_grad(theta)
+    assert np.all(np.abs(np.asarray(a)) < 1), a  # not clipped: the gradient is the controller's
+    d = jnp.asarray(rng.normal(size=theta.shape))
+    eps = 1e-6
+    fd = (value_and_grad(theta + eps * d)[0][0] - value_and_grad(theta - eps * d)[0][0]) / (2 * eps)
+    ad = float(jnp.sum(g * d))
+    print(f"path plan directional derivative: autodiff {ad:.10g}, central FD {float(fd):.10g}")
+    assert abs(ad) > 1e-6
+    np.testing.assert_allclose(ad, float(fd), rtol=1e-6)
+
+
+def test_hold_floor_is_the_static_holding_effort(ship):
+    """training.evaluate.hold_floor on a still ship: at q_goal the boom is horizontal and the forearm
+    hangs, so only the shoulder holds, g (m_boom c_boom + m_forearm l_boom) = 9.81 x 66 N m, and the
+    floor is window x 1e-6 x that squared (closed form)."""
+    from training import evaluate
+
+    env = ship
+    states0 = jax.tree_util.tree_map(lambda x: x[None], ship_state(env, roll_amplitude=jnp.zeros((), jnp.float64)))
+    floor = evaluate.hold_floor(env, states0, n_points=5)
+    tau = 9.81 * (50.0 * 0.6 + 30.0 * 1.2)
+    print(f"hold floor {floor[0]:.12g} vs closed form {env.window * 1e-6 * tau**2:.12g}")
+    np.testing.assert_allclose(floor, env.window * 1e-6 * tau**2, rtol=1e-12)

@@ -99,7 +99,7 @@ def make_sharded_rollout(config: ppo.PPOConfig, env, mesh: Mesh, runner_like: pp
 
 def train(config: ppo.PPOConfig, env=None, mesh: Mesh | None = None, **kwargs):
     """``training.ppo.train`` with the envs sharded over ``mesh`` and gradients averaged across it."""
-    env = ppo.make_env(config.env, config.env_kwargs) if env is None else env
+    env = ppo.config_env(config) if env is None else env
     mesh = make_mesh() if mesh is None else mesh
     _check(config, mesh)
     runner = kwargs.pop("runner", None)
@@ -121,7 +121,7 @@ def main(argv=None):
             raise ValueError("--coordinator needs --num-processes and --process-id")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     config = ppo.config_from_args(args)
-    env = ppo.make_env(config.env, config.env_kwargs)
+    env = ppo.config_env(config)
     mesh = make_mesh(args.devices)
     print(f"data-parallel PPO on {config.env}: {mesh.size} x {mesh.devices.flat[0].device_kind} "
           f"({jax.process_count()} process(es)), {config.num_envs // mesh.size} envs per device, "

@@ -16,13 +16,21 @@ over steps, and one table is printed (mean over episodes, +- one standard deviat
   attitude error; final reach error; effort with D = I on the generalised forces.
   Baseline: PD station keeping + resolved-rate arm.
 
-Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``);
-``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes) or
-``--trajopt-iters N`` to optimise plans here on the same scenarios (one value per step): by
-default a residual added to the first baseline controller (``clip(controller(s) + plan_t)``: it
-starts as the controller and stays stabilised), with ``--open-loop`` pure open-loop actions
-warm-started from the controller's (ill-conditioned over long horizons for unstable arms). The
+Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``;
+a residual policy, ``training.residual``, acts through the compensating controller as in
+training); ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes)
+or ``--trajopt-iters N`` to optimise plans here on the same scenarios. ``--trajopt-mode``:
+``path`` (ShipArm: per-joint motion windows and a smooth shape, ``trajopt.path_from``, tracked
+by the compensating controller: the path arrives at the goal when the window opens and is exact
+there), ``residual`` (one value per step added to the first baseline controller, ``clip(controller(s)
++ plan_t)``: it starts as the controller and stays stabilised) or ``open-loop`` (actions
+warm-started from the controller's; ill-conditioned over long horizons for unstable arms). The
 plans know the scenario (the ship's future motion), as the thesis's planner does (ch. 3-4).
+ShipArm also reports ``window_error`` (mean goal error over the goal window) and the **hold
+floor**: the effort of holding ``q_goal`` at rest through the goal window under each episode's
+ship motion (``integral tau_hold^T D tau_hold dt`` with ``tau_hold`` the inverse dynamics of
+eq. 3.16 at ``q = q_goal``, ``qdot = qddot = 0``), which no plan that holds the goal in the window
+can avoid: ``1 - floor / effort(compensating)`` bounds the possible saving.
 Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
 
     python -m training.evaluate --env ship --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
@@ -80,7 +88,10 @@ def episode_metrics(system: str, env, states0, info, actions, term, tol: float =
     if system == "ship":
         effort = info["effort_rate"].sum(1) * env.dt
         err = info["goal_error"][:, -1]
-        return dict(success=(err < tol) & ~failed, effort=effort, goal_error=err, failed=failed)
+        window = np.asarray(info["time"]) > env.episode_time - env.window + 1e-3 * env.dt
+        window_error = (info["goal_error"] * window).sum(1) / np.maximum(window.sum(1), 1)
+        return dict(success=(err < tol) & ~failed, effort=effort, goal_error=err, window_error=window_error,
+                    failed=failed)
     effort = (tau**2).sum((1, 2)) * env.dt
     dist = info["distance"][:, -1]
     success = (dist < env.hold_radius) & ~failed
@@ -91,9 +102,38 @@ def episode_metrics(system: str, env, states0, info, actions, term, tol: float =
                 attitude_error=info["attitude_error"].mean(1), reach_error=dist, failed=failed)
 
 
+def hold_floor(env, states0, n_points: int = 201):
+    """Per episode: ``integral tau_hold^T D tau_hold dt`` over the goal window, ``tau_hold`` the joint
+    torque that holds ``q_goal`` at rest under the episode's ship motion (eq. 3.16; trapezoidal rule)."""
+    from jaxvm import forced, waves
+
+    times = jnp.linspace(env.episode_time - env.window, env.episode_time, n_points, dtype=states0.obs.dtype)
+    D = jnp.asarray(env.effort_weights, states0.obs.dtype)
+
+    def one(s0):
+        params, motion = s0.params, s0.sim["motion"]
+        q = params["q_goal"]
+        z = jnp.zeros_like(q)
+        tau = jax.vmap(lambda t: forced.required_torque(env._model(params), lambda s: waves.base_motion(motion, s),
+                                                        t, q, z, z).total)(times)
+        return jnp.trapezoid(jnp.sum(D * tau**2, -1), times)
+
+    return np.asarray(jax.jit(jax.vmap(one))(states0))
+
+
+PLAN_NAMES = {"path": "trajopt (planned path + compensation)", "residual": "trajopt (baseline + residual)",
+              "open-loop": "trajopt plan (open loop)"}
+
+
 def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, plan=None, trajopt_config=None,
-             tol: float = 0.05, log=print, residual: bool = True) -> dict:
-    """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``."""
+             tol: float = 0.05, log=print, mode: str = "residual") -> dict:
+    """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``.
+    ``policy(obs)`` or ``(policy, residual_kind, scale)``; ``plan`` per-step values (B, T, A), or path
+    parameters (B, n, 2 + K) with ``mode="path"``."""
+    if mode not in PLAN_NAMES:
+        raise ValueError(f"mode must be one of {sorted(PLAN_NAMES)}, got {mode!r}")
+    if mode == "path" and system != "ship":
+        raise ValueError("path plans are for ShipArm (--env ship)")
     keys, states0 = trajopt.scenarios(env, episodes, seed)
     results = {}
     for name, act in trajopt.baselines(system, env).items():
@@ -102,23 +142,48 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
                                         tol=tol)
     if policy is not None:
         log("running PPO policy ...")
-        results["PPO"] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k: policy(s.obs)),
+        act = policy_actor(env, policy)
+        results["PPO"] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k: act(s)),
                                          tol=tol)
-    feedback = next(iter(trajopt.baselines(system, env).values())) if residual else None
+    feedback = next(iter(trajopt.baselines(system, env).values())) if mode == "residual" else None
+    min_duration = trajopt_config.min_duration if trajopt_config is not None else trajopt.TrajoptConfig.min_duration
     if plan is None and trajopt_config is not None:
         log(f"optimising {episodes} trajopt plans ({trajopt_config.method}, {trajopt_config.iters} iterations, "
-            f"{'residual on the first baseline' if residual else 'open loop'}) ...")
-        u0 = None if residual else trajopt.warm_start(env, states0, system, trajopt_config)
-        plan = trajopt.optimize(env, states0, trajopt_config, u0=u0, feedback=feedback).actions
+            f"{mode}) ...")
+        if mode == "path":
+            plan = trajopt.optimize_paths(env, states0, trajopt_config).u
+        else:
+            u0 = None if mode == "residual" else trajopt.warm_start(env, states0, system, trajopt_config)
+            plan = trajopt.optimize(env, states0, trajopt_config, u0=u0, feedback=feedback).actions
     if plan is not None:
         plan = jnp.asarray(plan, states0.obs.dtype)
         if plan.shape[0] != episodes:
             raise ValueError(f"the plan has {plan.shape[0]} episodes, the evaluation {episodes}")
-        info, actions, term = jax.device_get(jax.jit(jax.vmap(lambda s0, p: run_plan(env, s0, p, feedback)))(
-            states0, plan))
-        name = "trajopt (baseline + residual)" if residual else "trajopt plan (open loop)"
-        results[name] = episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term), tol=tol)
+        zeros = jnp.zeros((env.max_episode_steps, env.action_size), plan.dtype)
+        if mode == "path":
+            one = lambda s0, p: run_plan(env, s0, zeros, trajopt.path_policy(env, p, min_duration))  # noqa: E731
+        else:
+            one = lambda s0, p: run_plan(env, s0, p, feedback)  # noqa: E731
+        info, actions, term = jax.device_get(jax.jit(jax.vmap(one))(states0, plan))
+        results[PLAN_NAMES[mode]] = episode_metrics(system, env, states0, info, np.asarray(actions),
+                                                    np.asarray(term), tol=tol)
+    if system == "ship":
+        results["hold floor (lower bound)"] = dict(effort=hold_floor(env, states0))
     return results
+
+
+def policy_actor(env, policy):
+    """``act(env_state) -> action`` of ``policy(obs)``, or of ``(policy, kind, scale)``: a residual
+    policy (training.residual) acting through the baseline controller as in its training."""
+    if not isinstance(policy, tuple):
+        return lambda s: policy(s.obs)
+    from training import residual
+
+    fn, kind, scale = policy
+    wrapped = residual.wrap(env, kind, scale)
+    if kind == "none":
+        return lambda s: fn(s.obs)
+    return lambda s: wrapped.task_action(s, fn(s.obs))
 
 
 def run_plan(env, s0, plan, feedback=None):
@@ -139,10 +204,11 @@ def table(system: str, results: dict) -> tuple[list[str], list[list[str]]]:
     metrics = [k for k in results[names[0]] if k not in ("success", "failed")]
     header = ["method", "success %", "failed %"] + metrics + ["effort saving %"]
     rows = []
+    pct = lambda r, k: f"{100 * np.mean(r[k]):.1f}" if k in r else "-"  # noqa: E731
     for name in names:
         r = results[name]
-        row = [name, f"{100 * np.mean(r['success']):.1f}", f"{100 * np.mean(r['failed']):.1f}"]
-        row += [f"{np.mean(r[k]):.4g} +- {np.std(r[k]):.2g}" for k in metrics]
+        row = [name, pct(r, "success"), pct(r, "failed")]
+        row += [f"{np.mean(r[k]):.4g} +- {np.std(r[k]):.2g}" if k in r else "-" for k in metrics]
         row.append(f"{100 * (1 - np.mean(r['effort']) / ref):.1f}" if ref > 0 else "-")
         rows.append(row)
     return header, rows
@@ -165,8 +231,9 @@ def main(argv=None):
     parser.add_argument("--trajopt-iters", type=int, default=0, help="optimise plans here (0: no trajopt row)")
     parser.add_argument("--trajopt-method", default="adam", choices=("adam", "lbfgs"))
     parser.add_argument("--trajopt-lr", type=float, default=0.005, help="adam step (the plans start feasible)")
-    parser.add_argument("--open-loop", action="store_true",
-                        help="optimise open-loop actions (warm-started) instead of a residual on the baseline")
+    parser.add_argument("--trajopt-mode", default=None, choices=sorted(PLAN_NAMES),
+                        help="plan family (default: path for ship, residual otherwise)")
+    parser.add_argument("--shape-terms", type=int, default=4, help="path mode: shape coefficients per joint")
     parser.add_argument("--tol", type=float, default=0.05, help="ShipArm goal tolerance (m and rad)")
     parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 episodes, 5 trajopt iterations")
     parser.add_argument("--out", default="runs/evaluate")
@@ -176,25 +243,30 @@ def main(argv=None):
         args.trajopt_iters = min(args.trajopt_iters, 5) if args.trajopt_iters else 5
     args.env = trajopt.ALIASES.get(args.env, args.env)
     env = trajopt.make_env(args.env)
+    mode = args.trajopt_mode or ("path" if args.env == "ship" else "residual")
     policy = None
     if args.policy:
-        from training.ppo import load_policy
+        from training.ppo import load_config, load_policy
 
-        policy = load_policy(args.policy)
-    plan = None
+        cfg = load_config(args.policy)
+        if trajopt.ALIASES.get(cfg.env, cfg.env) != args.env:
+            raise ValueError(f"{args.policy} was trained on {cfg.env}, not {args.env}")
+        policy = (load_policy(args.policy), cfg.residual, cfg.residual_scale)
+    plan, config = None, None
     if args.plan:
         data = np.load(args.plan)
         if str(data["env"]) != args.env or int(data["seed"]) != args.seed:
             raise ValueError(f"{args.plan} was made for env {data['env']} seed {data['seed']}, not {args.env} "
                              f"seed {args.seed}")
-        plan = data["actions"]
-        args.open_loop = str(data["mode"]) != "residual" if "mode" in data else True
-    config = None
+        mode = str(data["mode"]) if "mode" in data else "open-loop"
+        plan = data["path"] if mode == "path" else data["actions"]
+        if mode == "path":
+            config = trajopt.TrajoptConfig(min_duration=float(data["min_duration"]))
     if args.trajopt_iters and plan is None:
-        config = trajopt.TrajoptConfig(method=args.trajopt_method, iters=args.trajopt_iters, knots=0,
-                                       lr=args.trajopt_lr)
-    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol,
-                       residual=not args.open_loop)
+        config = trajopt.TrajoptConfig(method=args.trajopt_method, iters=args.trajopt_iters,
+                                       knots=0, lr=args.trajopt_lr, shape_terms=args.shape_terms,
+                                       exclude=trajopt.DEFAULT_EXCLUDE.get(args.env, ()))
+    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol, mode=mode)
     header, rows = table(args.env, results)
     print(f"\n{args.env}: {args.episodes} seeded scenarios (seed {args.seed})")
     print(format_table(header, rows))
@@ -202,6 +274,9 @@ def main(argv=None):
     with open(os.path.join(args.out, "evaluate.csv"), "w", newline="") as fh:
         csv.writer(fh).writerows([header] + rows)
     summary = {name: {k: float(np.mean(v)) for k, v in r.items()} for name, r in results.items()}
+    ref = summary[next(iter(summary))]["effort"]
+    for r in summary.values():
+        r["effort_saving"] = 1 - r["effort"] / ref
     with open(os.path.join(args.out, "evaluate.json"), "w") as fh:
         json.dump(dict(env=args.env, episodes=args.episodes, seed=args.seed, results=summary), fh, indent=2)
     print(f"wrote evaluate.csv, evaluate.json in {args.out}")

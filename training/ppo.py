@@ -53,6 +53,8 @@ class PPOConfig:
 
     env: str = "SpaceArm"
     env_kwargs: str = "{}"  # JSON dict of task constructor arguments, e.g. '{"prediction": "oracle"}'
+    residual: str = "none"  # "torque" / "reference": correct ShipArm's compensating controller (training.residual)
+    residual_scale: float = 0.5  # residual per unit action (normalised torque, or m and rad of the reference)
     total_steps: int = 2_000_000
     num_envs: int = 256
     num_steps: int = 64  # rollout length per env and iteration
@@ -83,7 +85,12 @@ class PPOConfig:
         if self.num_steps % self.num_minibatches:
             raise ValueError(f"PPOConfig.num_minibatches={self.num_minibatches} must divide "
                              f"num_steps={self.num_steps}")
-        for name in ("learning_rate", "gamma", "gae_lambda", "clip_eps", "max_grad_norm", "reward_scale"):
+        from training.residual import KINDS
+
+        if self.residual not in KINDS:
+            raise ValueError(f"PPOConfig.residual must be one of {KINDS}, got {self.residual!r}")
+        for name in ("learning_rate", "gamma", "gae_lambda", "clip_eps", "max_grad_norm", "reward_scale",
+                     "residual_scale"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"PPOConfig.{name} must be positive and finite, got {v}")
@@ -100,15 +107,22 @@ class PPOConfig:
         return -(-n // k) * k
 
 
-def make_env(name: str, env_kwargs: str | dict = "{}"):
+def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", residual_scale: float = 0.5):
     """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)
-    built with ``env_kwargs`` (a dict or its JSON)."""
+    built with ``env_kwargs`` (a dict or its JSON); ``residual`` wraps it in
+    :class:`training.residual.ResidualEnv` (the action corrects the baseline controller)."""
     import envs
+    from training import residual as residual_lib
 
     kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
     if not isinstance(kwargs, dict):
         raise ValueError(f"env_kwargs must be a JSON object, got {env_kwargs!r}")
-    return envs.make_functional(name, **kwargs)
+    return residual_lib.wrap(envs.make_functional(name, **kwargs), residual, residual_scale)
+
+
+def config_env(config: PPOConfig):
+    """The (possibly residual) env a PPOConfig trains on."""
+    return make_env(config.env, config.env_kwargs, config.residual, config.residual_scale)
 
 
 # ----------------------------------------------------------------------------- networks
@@ -500,20 +514,37 @@ def restore_runner(directory, target: RunnerState, step=None) -> RunnerState:
     return jax.tree_util.tree_map(jnp.asarray, jax.device_get(out.state))
 
 
-def load_policy(path, step=None, deterministic: bool = True):
-    """``callable(obs) -> action`` from a checkpoint directory (``--out`` dir or its ``checkpoints``)."""
+def _checkpoint_dir(path):
+    directory = os.fspath(path)
+    inner = os.path.join(directory, "checkpoints")
+    return inner if os.path.isdir(inner) else directory
+
+
+def _restore_config(mgr, step, path):
     import orbax.checkpoint as ocp
 
-    directory = os.fspath(path)
-    if os.path.isdir(os.path.join(directory, "checkpoints")):
-        directory = os.path.join(directory, "checkpoints")
-    with _manager(directory, create=False) as mgr:
-        step = mgr.latest_step() if step is None else step
-        if step is None:
-            raise ValueError(f"no checkpoint in {path}")
-        meta = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore())).config
-        fields = {f.name for f in dataclasses.fields(PPOConfig)}
-        config = PPOConfig(**{k: v for k, v in meta.items() if k in fields})
+    step = mgr.latest_step() if step is None else step
+    if step is None:
+        raise ValueError(f"no checkpoint in {path}")
+    meta = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore())).config
+    fields = {f.name for f in dataclasses.fields(PPOConfig)}
+    return step, meta, PPOConfig(**{k: v for k, v in meta.items() if k in fields})
+
+
+def load_config(path, step=None) -> PPOConfig:
+    """The PPOConfig saved with a checkpoint (``--out`` dir or its ``checkpoints``)."""
+    with _manager(_checkpoint_dir(path), create=False) as mgr:
+        return _restore_config(mgr, step, path)[2]
+
+
+def load_policy(path, step=None, deterministic: bool = True):
+    """``callable(obs) -> action`` from a checkpoint directory (``--out`` dir or its ``checkpoints``).
+    For a residual policy (``config.residual``) this is the residual action: see
+    :func:`training.residual.ResidualEnv.task_action` and :func:`load_config`."""
+    import orbax.checkpoint as ocp
+
+    with _manager(_checkpoint_dir(path), create=False) as mgr:
+        step, meta, config = _restore_config(mgr, step, path)
         net = network(config, meta["action_size"])
         size = meta["observation_size"]
         abstract = jax.eval_shape(lambda: {"params": net.init(jax.random.PRNGKey(0), jnp.zeros(size, jnp.float32)),
@@ -572,7 +603,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoin
     0 = only at the end). ``chunk_fn(n)`` / ``place(runner)`` let ``training.distributed`` substitute
     a sharded chunk and placement; by default a jitted single-device chunk.
     """
-    env = make_env(config.env, config.env_kwargs) if env is None else env
+    env = config_env(config) if env is None else env
     if runner is None:
         runner = init_runner(config, env)
     ckpt_dir = None if out is None else os.path.join(os.fspath(out), "checkpoints")
@@ -732,7 +763,9 @@ def finish(config, env, runner, history, args):
                    wall_s=history[-1]["wall_s"] if history else None,
                    env_steps_per_s=steady_rate(history, config.iterations_per_call),
                    device=str(jax.devices()[0].device_kind), devices=jax.device_count())
-    if args.video:
+    if args.video and config.residual != "none":
+        print("no video: the residual policy needs the env state (record it with envs.render and task_action)")
+    elif args.video:
         video = record_video(config.env, policy, os.path.join(out, "eval.gif"), config.seed, config.env_kwargs)
         summary["video"] = None if video is None else dict(path=os.path.join(out, "eval.gif"), episode_return=video[0],
                                                            frames=video[1])
@@ -749,7 +782,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     t_start = time.perf_counter()
     config = config_from_args(args)
-    env = make_env(config.env, config.env_kwargs)
+    env = config_env(config)
     print(f"PPO on {config.env}: {config.num_iterations} iterations x {config.batch_size} env steps "
           f"({config.num_envs} envs x {config.num_steps} steps) on {jax.devices()[0].device_kind}")
     runner, history = train(config, env, out=args.out, resume=args.resume, checkpoint_every=args.checkpoint_every,

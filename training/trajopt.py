@@ -48,6 +48,9 @@ import optax
 # short name -> (task name in envs.TASKS, constructor kwargs of the CLI's default configuration)
 SYSTEMS = {"ship": ("ShipArm", {}), "space": ("SpaceArm", {}), "auv": ("AUVArm", {})}
 ALIASES = {task: short for short, (task, _) in SYSTEMS.items()}  # the task names of training.ppo --env
+# reward terms the CLI leaves out of the cost: ShipArm's shaping (-0.1 dt |q - q_goal| at every step) pays
+# for arriving early, about as much as the whole effort integral, against the task's goal window
+DEFAULT_EXCLUDE = {"ship": ("shaping",)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,12 +64,18 @@ class TrajoptConfig:
     clip: float = 10.0  # adam: per-scenario global-norm gradient clipping
     remat: bool = True  # jax.checkpoint the scan body
     horizon: int | None = None  # steps; default env.max_episode_steps
+    exclude: tuple[str, ...] = ()  # reward terms left out of the cost (info["reward_<name>"])
+    shape_terms: int = 4  # path mode: shape coefficients per joint (control.WindowedPath)
+    min_duration: float = 0.1  # path mode: shortest joint window, fraction of the arrival time
 
     def __post_init__(self):
         if self.method not in ("adam", "lbfgs"):
             raise ValueError(f"method must be 'adam' or 'lbfgs', got {self.method!r}")
         if self.iters < 1 or self.knots == 1 or self.knots < 0 or self.lr <= 0 or self.clip <= 0:
             raise ValueError(f"need iters >= 1, knots = 0 or >= 2, lr > 0, clip > 0; got {self}")
+        if self.shape_terms < 0 or not 0 < self.min_duration <= 1:
+            raise ValueError(f"need shape_terms >= 0 and 0 < min_duration <= 1; got {self}")
+        object.__setattr__(self, "exclude", tuple(self.exclude))
 
 
 def make_env(system: str, **kwargs):
@@ -115,13 +124,62 @@ def plan_from(u, W, feedback=None):
     return actions_from(u, W) if feedback is None else W @ u
 
 
-def make_objective(env, W, remat: bool = True, feedback=None):
+def episode_cost(rewards, info, exclude=()):
+    """``-(sum of the rewards)`` of an episode, without the reward terms named in ``exclude``."""
+    return -jnp.sum(rewards - sum((info[f"reward_{k}"] for k in exclude), jnp.zeros_like(rewards)))
+
+
+def make_objective(env, W, remat: bool = True, feedback=None, exclude=()):
     """``cost(u, state0) = -(episode return)`` of the plan of knots u from ``state0`` (open loop,
-    or the residual plan on top of ``feedback``; see :func:`rollout`)."""
+    or the residual plan on top of ``feedback``; see :func:`rollout`), less the ``exclude`` terms."""
 
     def cost(u, state0):
-        _, (rewards, _, _) = rollout(env, state0, plan_from(u, W, feedback), remat, feedback)
-        return -jnp.sum(rewards)
+        _, (rewards, info, _) = rollout(env, state0, plan_from(u, W, feedback), remat, feedback)
+        return episode_cost(rewards, info, exclude)
+
+    return cost
+
+
+# -- ShipArm path plans: joint windows + shape, tracked by the compensating controller ----------------
+def path_from(theta, params, t_end, min_duration: float = 0.1):
+    """The :class:`jaxvm.control.WindowedPath` of plan parameters ``theta`` (n, 2 + K) for one episode:
+    per joint a window ``duration = t_end (f + (1 - f) sigmoid(theta_1))`` (f = ``min_duration``) that
+    starts at ``t0 = (t_end - duration) sigmoid(theta_0)``, so it ends by ``t_end``, and K shape
+    coefficients ``theta_2:`` (m, rad). The path goes from ``q_start`` to ``q_goal``."""
+    from jaxvm import control
+
+    t_end = jnp.asarray(t_end, theta.dtype)
+    duration = t_end * (min_duration + (1 - min_duration) * jax.nn.sigmoid(theta[:, 1]))
+    t0 = (t_end - duration) * jax.nn.sigmoid(theta[:, 0])
+    return control.WindowedPath(params["q_start"], params["q_goal"], t0, duration, t_end, theta[:, 2:])
+
+
+def path_policy(env, theta, min_duration: float = 0.1):
+    """``act(env_state) -> action``: the compensating computed torque (``control.ship_arm_policy``)
+    tracking the path of ``theta``, which arrives when the goal window opens."""
+    from jaxvm import control
+
+    t_end = env.episode_time - env.window
+    return control.ship_arm_policy(env, True, path=lambda params: path_from(theta, params, t_end, min_duration))
+
+
+def initial_path_params(env, batch: int, config: TrajoptConfig, dtype=jnp.float32):
+    """theta (B, n, 2 + K) close to the baseline: every window spans (almost) the whole approach
+    (sigmoid(-4) = 0.018 start, sigmoid(4) = 0.98 of the time), no shape."""
+    n = env.action_size
+    window = jnp.stack([jnp.full(n, -4.0, dtype), jnp.full(n, 4.0, dtype)], 1)
+    theta = jnp.concatenate([window, jnp.zeros((n, config.shape_terms), dtype)], 1)
+    return jnp.broadcast_to(theta, (batch,) + theta.shape)
+
+
+def make_path_objective(env, config: TrajoptConfig):
+    """``cost(theta, state0)``: -(episode return, less ``config.exclude``) of the path plan theta."""
+    horizon = config.horizon or env.max_episode_steps
+
+    def cost(theta, state0):
+        zeros = jnp.zeros((horizon, env.action_size), state0.obs.dtype)
+        _, (rewards, info, _) = rollout(env, state0, zeros, config.remat, path_policy(env, theta, config.min_duration))
+        return episode_cost(rewards, info, config.exclude)
 
     return cost
 
@@ -182,9 +240,45 @@ def optimize(env, states0, config: TrajoptConfig = TrajoptConfig(), u0=None, key
     elif u0 is None:
         key = jax.random.PRNGKey(0) if key is None else key
         u0 = 0.1 * jax.random.normal(key, (batch, W.shape[1], env.action_size), dtype)
-    cost = make_objective(env, W, config.remat, feedback)
+    cost = make_objective(env, W, config.remat, feedback, config.exclude)
+    best_u, initial, best, history = descend(cost, jnp.asarray(u0, dtype), states0, config, progress, log_every,
+                                             log, compiler_options)
+    plans = jax.vmap(lambda x: plan_from(x, W, feedback))(best_u)
+    return Result(u=np.asarray(best_u), actions=np.asarray(plans), initial_cost=np.asarray(initial),
+                  cost=np.asarray(best), history=history)
+
+
+def optimize_paths(env, states0, config: TrajoptConfig = TrajoptConfig(), theta0=None, progress: bool = True,
+                   log_every: int = 10, log=None, compiler_options=None) -> Result:
+    """ShipArm path plans (:func:`path_from`) for every scenario in ``states0``: the joint windows and
+    shapes that the compensating controller tracks; ``theta0`` default :func:`initial_path_params`.
+    Returns the best theta per scenario in ``Result.u`` and its closed-loop actions in ``actions``."""
+    dtype = states0.obs.dtype
+    theta0 = initial_path_params(env, states0.obs.shape[0], config, dtype) if theta0 is None else theta0
+    best_u, initial, best, history = descend(make_path_objective(env, config), jnp.asarray(theta0, dtype), states0,
+                                             config, progress, log_every, log, compiler_options)
+    actions = path_actions(env, states0, best_u, config.min_duration, config.horizon)
+    return Result(u=np.asarray(best_u), actions=np.asarray(actions), initial_cost=np.asarray(initial),
+                  cost=np.asarray(best), history=history)
+
+
+def path_actions(env, states0, theta, min_duration: float = 0.1, steps=None):
+    """Closed-loop actions (B, T, A) of the path plans theta (B, n, 2 + K)."""
+    steps = steps or env.max_episode_steps
+
+    def one(s0, th):
+        act = path_policy(env, th, min_duration)
+        return jax.lax.scan(lambda s, _: (env.step(s, act(s)), act(s)), s0, None, length=steps)[1]
+
+    return jax.jit(jax.vmap(one))(states0, jnp.asarray(theta))
+
+
+def descend(cost, u0, states0, config: TrajoptConfig, progress: bool = True, log_every: int = 10, log=None,
+            compiler_options=None):
+    """Run ``config.iters`` vmapped optimiser steps of ``cost(u, state0)`` from ``u0`` (one compile);
+    returns each scenario's best iterate (u0 included), its initial and best costs and the history."""
     init, update = make_update(cost, config, compiler_options)
-    u, st = jnp.asarray(u0, dtype), init(jnp.asarray(u0, dtype))
+    u, st = u0, init(u0)
     bar = _progress_bar(config.iters, progress)
     history, t0 = [], time.perf_counter()
     initial, best_u, best = None, u, None
@@ -208,9 +302,7 @@ def optimize(env, states0, config: TrajoptConfig = TrajoptConfig(), u0=None, key
                 log(row)
             bar(it + 1, f"mean cost {row['mean']:.4g} (best so far {row['best_so_far_mean']:.4g})")
     bar(None, "")
-    plans = jax.vmap(lambda x: plan_from(x, W, feedback))(best_u)
-    return Result(u=np.asarray(best_u), actions=np.asarray(plans), initial_cost=np.asarray(initial),
-                  cost=np.asarray(best), history=history)
+    return best_u, initial, best, history
 
 
 def baselines(system: str, env) -> dict:
@@ -322,10 +414,16 @@ def main(argv=None):
     parser.add_argument("--iters", type=int, default=200)
     parser.add_argument("--lr", type=float, default=0.005, help="adam step (residual plans are in action units)")
     parser.add_argument("--knots", type=int, default=0, help="knots per action channel (0: one per step)")
-    parser.add_argument("--mode", default="residual", choices=("residual", "open-loop", "random"),
-                        help="residual: a plan added to the first baseline controller (starts as the "
-                             "controller, stays stabilised); open-loop: actions warm-started from the "
-                             "controller's; random: open-loop from small random knots")
+    parser.add_argument("--mode", default=None, choices=("path", "residual", "open-loop", "random"),
+                        help="path (ship, the default there): joint windows + shape tracked by the "
+                             "compensating controller; residual (default otherwise): a plan added to the first "
+                             "baseline controller (starts as the controller, stays stabilised); open-loop: "
+                             "actions warm-started from the controller's; random: open-loop from small random knots")
+    parser.add_argument("--shape-terms", type=int, default=4, help="path mode: shape coefficients per joint")
+    parser.add_argument("--min-duration", type=float, default=0.1,
+                        help="path mode: shortest joint window (fraction of the time to the goal window)")
+    parser.add_argument("--exclude", nargs="*", default=None,
+                        help="reward terms left out of the cost (default: shaping for ship, none otherwise)")
     parser.add_argument("--clip", type=float, default=10.0)
     parser.add_argument("--no-remat", action="store_true", help="store every intermediate (more memory)")
     parser.add_argument("--horizon", type=int, default=None, help="steps (default: the episode length)")
@@ -335,9 +433,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.scenarios, args.iters = 4, 10
-    config = TrajoptConfig(method=args.method, iters=args.iters, lr=args.lr, knots=args.knots, clip=args.clip,
-                           remat=not args.no_remat, horizon=args.horizon)
     args.env = ALIASES.get(args.env, args.env)
+    args.mode = args.mode or ("path" if args.env == "ship" else "residual")
+    if args.mode == "path" and args.env != "ship":
+        raise ValueError("--mode path is for ShipArm (--env ship)")
+    exclude = DEFAULT_EXCLUDE.get(args.env, ()) if args.exclude is None else tuple(args.exclude)
+    config = TrajoptConfig(method=args.method, iters=args.iters, lr=args.lr, knots=args.knots, clip=args.clip,
+                           remat=not args.no_remat, horizon=args.horizon, exclude=exclude,
+                           shape_terms=args.shape_terms, min_duration=args.min_duration)
     env = make_env(args.env)
     os.makedirs(args.out, exist_ok=True)
     keys, states0 = scenarios(env, args.scenarios, args.seed)
@@ -353,18 +456,24 @@ def main(argv=None):
             writer.writerow(row)
             fh.flush()
 
-        print(f"trajopt {args.env}: {args.scenarios} scenarios x {env.max_episode_steps} steps, {config.method}, "
-              f"{config.iters} iterations, {config.knots} knots x {env.action_size} actions")
-        feedback = next(iter(baselines(args.env, env).values())) if args.mode == "residual" else None
-        u0 = warm_start(env, states0, args.env, config) if args.mode == "open-loop" else None
-        result = optimize(env, states0, config, u0=u0, key=jax.random.PRNGKey(args.seed + 1),
-                          progress=not args.no_progress, log=log, feedback=feedback)
+        unknowns = (f"{config.shape_terms} shape terms + window" if args.mode == "path" else f"{config.knots} knots")
+        print(f"trajopt {args.env} ({args.mode}): {args.scenarios} scenarios x {env.max_episode_steps} steps, "
+              f"{config.method}, {config.iters} iterations, {unknowns} x {env.action_size} joints/actions, cost "
+              f"without {list(config.exclude)}")
+        if args.mode == "path":
+            result = optimize_paths(env, states0, config, progress=not args.no_progress, log=log)
+        else:
+            feedback = next(iter(baselines(args.env, env).values())) if args.mode == "residual" else None
+            u0 = warm_start(env, states0, args.env, config) if args.mode == "open-loop" else None
+            result = optimize(env, states0, config, u0=u0, key=jax.random.PRNGKey(args.seed + 1),
+                              progress=not args.no_progress, log=log, feedback=feedback)
     first, last = result.history[0], result.history[-1]
     c = result.cost
     print(f"mean cost {first['mean']:.5g} -> {float(c.mean()):.5g} (median {float(np.median(c)):.5g}, "
           f"best {float(c.min()):.5g}) in {last['wall_s']:.1f} s")
+    extra = dict(path=result.u, min_duration=config.min_duration) if args.mode == "path" else {}
     np.savez(os.path.join(args.out, "plan.npz"), keys=np.asarray(keys), actions=result.actions, cost=result.cost,
-             env=args.env, seed=args.seed, mode=args.mode)
+             env=args.env, seed=args.seed, mode=args.mode, **extra)
     save_plot(result, os.path.join(args.out, "trajopt.png"), env)
     print(f"wrote {csv_path}, trajopt.png, plan.npz in {args.out}")
     return result

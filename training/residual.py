@@ -1,0 +1,78 @@
+"""Residual policies: a learned correction on top of a baseline controller (for PPO on ShipArm).
+
+``ResidualEnv(env, kind, scale)`` is the same functional task whose action is a correction of the
+compensating computed-torque controller of ``jaxvm.control.ship_arm_policy`` (eqs. 3.19-3.21, a
+minimum-jerk path that arrives when the goal window opens):
+
+* ``kind="torque"``: the task's action is ``clip(baseline(s) + scale a)`` (normalised torques);
+* ``kind="reference"``: the controller tracks its path shifted by ``scale a`` (m, rad per unit
+  action), ``q_d(t) + scale a``, at the path's velocity and acceleration: the policy bends the
+  motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
+  stabilised and compensates the ship's motion.
+
+A zero action is the baseline itself, so PPO starts from a policy that reaches the goal.
+Observations, rewards, parameters and episode length are the task's own.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from envs.core import EnvState, FunctionalEnv, sanitize_action
+
+KINDS = ("none", "torque", "reference")
+
+
+class ResidualEnv(FunctionalEnv):
+    """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller."""
+
+    def __init__(self, env, kind: str = "reference", scale: float = 0.5):
+        if kind not in KINDS[1:]:
+            raise ValueError(f"residual kind must be one of {KINDS[1:]}, got {kind!r}")
+        if not hasattr(env, "episode_time") or not hasattr(env, "_model"):
+            raise ValueError(f"residual policies need the ShipArm task, got {type(env).__name__}")
+        if not scale > 0:
+            raise ValueError(f"residual scale must be positive, got {scale}")
+        self.env, self.kind, self.scale = env, kind, float(scale)
+        for name in ("observation_size", "action_size", "max_episode_steps", "dt", "dtype"):
+            setattr(self, name, getattr(env, name))
+
+    def default_params(self):
+        return self.env.default_params()
+
+    def sample_params(self, key, params=None):
+        return self.env.sample_params(key, params)
+
+    def reset(self, key, params=None) -> EnvState:
+        return self.env.reset(key, params)
+
+    def task_action(self, state: EnvState, action):
+        """The inner task's action in [-1, 1] for the residual ``action`` in ``state``."""
+        from jaxvm import control
+
+        a, _ = sanitize_action(action, self.action_size, self.dtype)
+        if self.kind == "torque":
+            return jnp.clip(control.ship_arm_policy(self.env, True)(state) + self.scale * a, -1.0, 1.0)
+        shift = self.scale * a
+        t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
+
+        def path(params):
+            base = control.MinimumJerk(params["q_start"], params["q_goal"], t_arrive)
+
+            def ref(t):
+                q, qd, qdd = base(t)
+                return q + shift, qd, qdd
+
+            return ref
+
+        return control.ship_arm_policy(self.env, True, path=path)(state)
+
+    def step(self, state: EnvState, action) -> EnvState:
+        return self.env.step(state, self.task_action(state, action))
+
+
+def wrap(env, kind: str = "none", scale: float = 0.5):
+    """``env`` itself for ``kind="none"``, else :class:`ResidualEnv`."""
+    if kind not in KINDS:
+        raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
+    return env if kind == "none" else ResidualEnv(env, kind, scale)
