@@ -130,8 +130,14 @@ def time_compiled(fn, arg_sets, reps, min_rep_s):
 
 
 def compile_fn(f, *args):
+    return compile_timed(jax.jit(f).lower(*args))
+
+
+def compile_timed(lowered):
+    """Compile a lowered program: (executable, seconds). XLA releases the GIL while it compiles, so
+    the benchmarks hand these to a thread pool (the device machine has 16 cores)."""
     t = time.perf_counter()
-    compiled = jax.jit(f).lower(*args).compile()
+    compiled = lowered.compile()
     return compiled, time.perf_counter() - t
 
 
@@ -258,6 +264,7 @@ def main(argv=None):
     ap.add_argument("--max-log2", type=int, default=None,
                     help="largest batch is 2**max_log2 (default 20 on GPU, 12 on CPU)")
     ap.add_argument("--min-log2", type=int, default=0)
+    ap.add_argument("--log2-step", type=int, default=2, help="batch sizes 2**k for k = min, min + step, ...")
     ap.add_argument("--steps", type=int, default=100, help="K: RK4 steps per scanned call")
     ap.add_argument("--max-steps-per-call", type=int, default=2**24,
                     help="K shrinks (to at least 10) so that batch * K stays under this")
@@ -290,7 +297,7 @@ def main(argv=None):
     dev = jax.devices()[0]
     gpu = dev.platform == "gpu"
     max_log2 = args.max_log2 if args.max_log2 is not None else (20 if gpu else 12)
-    batches = [2**k for k in range(args.min_log2, max_log2 + 1, 2)]
+    batches = [2**k for k in range(args.min_log2, max_log2 + 1, args.log2_step)]
     model = make_arm(dtype)
     dt = args.dt
 
@@ -352,11 +359,6 @@ def main(argv=None):
                             v=sds((B, model.nv), dtype))
         return state, sds((B, model.nv), dtype)
 
-    def do_compile(key, lowered):
-        t = time.perf_counter()
-        c = lowered.compile()
-        return c, time.perf_counter() - t
-
     use_fused = args.fused == "on" or (args.fused == "auto" and gpu)
     result["fused_block"] = args.fused_block if use_fused else None
     order = sorted(batches, reverse=True)
@@ -394,7 +396,7 @@ def main(argv=None):
                 result.setdefault("errors", {})[f"{name}_{B}"] = repr(e)[:2000]
                 print("lowering failed:", name, B, repr(e)[:2000], flush=True)
                 continue
-            futures[(name, B)] = pool.submit(do_compile, (name, B), lowered)
+            futures[(name, B)] = pool.submit(compile_timed, lowered)
         lower_s += time.perf_counter() - t0
     result["lower_s_total"] = lower_s
     result["compile_note"] = (f"compiled up to {workers} at a time in threads while later batch sizes were "

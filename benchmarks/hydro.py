@@ -25,6 +25,7 @@ Writes ``hydro_<tag>.json`` into ``--out``.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -35,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxvm
-from benchmarks.core import compile_fn, mjx_data, mjx_fn, time_compiled
+from benchmarks.core import compile_timed, mjx_data, mjx_fn, time_compiled
 from jaxvm import hydro
 from jaxvm.presets import marine
 
@@ -82,32 +83,48 @@ def mjx_box_setup(model, h, dt):
     return mj, mjx.put_model(mj, impl="jax")
 
 
-def run_system(name, batches, steps, dt, reps, min_rep_s, dtype, with_mjx):
+SERIES = ("rigid", "hydro", "hydro_box", "mjx_box")
+
+
+def lower_system(name, batches, steps, dt, dtype, series):
+    """Trace and lower every (series, batch) program of one system: {(series, batch): (lowered,
+    argument sets)}. Compiling is left to the caller's thread pool."""
     model, h = SYSTEMS[name](dtype)
     h_box = dataclasses.replace(h, viscosity=jnp.asarray(1e-3, dtype), inertia_box=True)  # water, 1 mPa s
-    rows = []
+    jobs = {}
     for batch in batches:
         sets = [make_inputs(model, batch, seed, dtype) for seed in range(3)]
-        row = dict(batch=batch, steps_per_call=steps)
         for key, hh in (("rigid", None), ("hydro", h), ("hydro_box", h_box)):
-            fn, c = compile_fn(rollout_fn(steps, dt, hh), model, *sets[0])
-            sec, raw, _ = time_compiled(fn, [(model, *s) for s in sets], reps, min_rep_s)
+            if key in series:
+                args = [(model, *s) for s in sets]
+                jobs[(key, batch)] = (jax.jit(rollout_fn(steps, dt, hh)).lower(*args[0]), args)
+        if "mjx_box" in series:
+            mj, mx = mjx_box_setup(model, h_box, dt)
+            args = [(mx, mjx_data(mj, mx, model, *s)) for s in sets]
+            jobs[("mjx_box", batch)] = (jax.jit(mjx_fn(steps)).lower(*args[0]), args)
+    return jobs
+
+
+def time_system(name, jobs, futures, steps, reps, min_rep_s):
+    """Time the compiled programs of one system, largest batch first (a cut-off run keeps the
+    numbers that matter most): one row per batch."""
+    rows = []
+    for batch in sorted({b for _, b in jobs}, reverse=True):
+        row = dict(batch=batch, steps_per_call=steps)
+        for key in SERIES:
+            if (key, batch) not in jobs:
+                continue
+            fn, c = futures[(key, batch)].result()
+            sec, raw, _ = time_compiled(fn, jobs[(key, batch)][1], reps, min_rep_s)
             row[f"{key}_steps_per_s"] = batch * steps / sec
             row[f"{key}_compile_s"] = c
             row[f"{key}_raw_s"] = raw
-        if with_mjx:
-            mj, mx = mjx_box_setup(model, h_box, dt)
-            dsets = [mjx_data(mj, mx, model, *s) for s in sets]
-            fn, c = compile_fn(mjx_fn(steps), mx, dsets[0])
-            sec, raw, _ = time_compiled(fn, [(mx, d) for d in dsets], reps, min_rep_s)
-            row["mjx_box_steps_per_s"] = batch * steps / sec
-            row["mjx_box_compile_s"] = c
-            row["mjx_box_raw_s"] = raw
-        row["overhead"] = row["rigid_steps_per_s"] / row["hydro_steps_per_s"] - 1
-        row["overhead_box"] = row["rigid_steps_per_s"] / row["hydro_box_steps_per_s"] - 1
-        print(f"{name} batch {batch:>8}: rigid {row['rigid_steps_per_s']:.3e}  hydro {row['hydro_steps_per_s']:.3e} "
-              f"(+{100 * row['overhead']:.0f}%)  hydro+box {row['hydro_box_steps_per_s']:.3e}"
-              + (f"  mjx+box {row['mjx_box_steps_per_s']:.3e}" if with_mjx else ""), flush=True)
+        for key in ("hydro", "hydro_box"):
+            if f"{key}_steps_per_s" in row and "rigid_steps_per_s" in row:
+                row["overhead" + key[5:]] = row["rigid_steps_per_s"] / row[f"{key}_steps_per_s"] - 1
+        print(f"{name} batch {batch:>8}: " + "  ".join(
+            f"{k} {row[k + '_steps_per_s']:.3e}" for k in SERIES if k + "_steps_per_s" in row)
+            + (f"  hydro overhead {100 * row['overhead']:+.0f}%" if "overhead" in row else ""), flush=True)
         rows.append(row)
     return rows
 
@@ -127,6 +144,9 @@ def main(argv=None):
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--no-mjx", action="store_true")
     ap.add_argument("--systems", default=",".join(SYSTEMS))
+    ap.add_argument("--series", default=",".join(SERIES), help="comma list of " + ", ".join(SERIES))
+    ap.add_argument("--compile-workers", type=int, default=None,
+                    help="compile threads (default 12 on GPU; 0 = one at a time in the main thread)")
     a = ap.parse_args(argv)
     if a.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
@@ -146,11 +166,34 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)
     tag = a.tag or ("quick" if a.quick else result["device"].replace(" ", "_").lower())
     path = os.path.join(a.out, f"hydro_{tag}.json")
+    series = tuple(s for s in a.series.split(",") if not (s == "mjx_box" and a.no_mjx))
+    workers = a.compile_workers if a.compile_workers is not None else (12 if gpu else 0)
+    pool = concurrent.futures.ThreadPoolExecutor(workers) if workers else None
+    jobs, futures = {}, {}
+    for name in systems:  # lower everything first; on a GPU the compiles run in threads meanwhile
+        jobs[name] = lower_system(name, batches, steps, a.dt, dtype, series)
+        for key, (low, _) in jobs[name].items():
+            futures[name, key] = pool.submit(compile_timed, low) if pool else _Later(low)
     for name in systems:  # the JSON is rewritten after each system: a cut-off run keeps what it timed
-        result["systems"][name] = run_system(name, batches, steps, a.dt, reps, min_rep, dtype, not a.no_mjx)
+        mine = {key: futures[name, key] for key in jobs[name]}
+        result["systems"][name] = time_system(name, jobs[name], mine, steps, reps, min_rep)
         with open(path, "w") as f:
             json.dump(result, f, indent=1)
         print("wrote", path, flush=True)
+    if pool:
+        pool.shutdown(cancel_futures=True)
+
+
+class _Later:
+    """Compile in the main thread when asked (CPU: concurrent XLA CPU compiles can hang a 2-core box)."""
+
+    def __init__(self, lowered):
+        self.lowered = lowered
+
+    def result(self):
+        return compile_timed(self.lowered)
+
+
 
 
 if __name__ == "__main__":

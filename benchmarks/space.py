@@ -17,7 +17,6 @@ import concurrent.futures
 import json
 import os
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +25,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from core import device_slug, time_compiled  # noqa: E402
+from core import compile_timed, device_slug, time_compiled  # noqa: E402
 
 import jaxvm  # noqa: E402
 from jaxvm import dem, presets, space  # noqa: E402
@@ -76,10 +75,6 @@ def main(argv=None):
         tau_dem = jnp.zeros((B, dem_model.nv), dtype).at[:, 3:].set(0.1)
         for name, m, s, u in (("full", model, full, tau_full), ("dem", dem_model, eq, tau_dem)):
             jobs[(name, B)] = ((m, s, u), jax.jit(run).lower(m, s, u))
-
-    def compile_timed(lowered):
-        t = time.perf_counter()
-        return lowered.compile(), time.perf_counter() - t
 
     workers = args.compile_workers if args.compile_workers is not None else (12 if dev.platform == "gpu" else 1)
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:

@@ -290,15 +290,21 @@ def _bodies(model: Model, state: State):
     R0, V = [state.R], [kinematics.base_twist(model, state.v)]
     for k, par in enumerate(model.parent):
         Vp = V[par + 1]
-        w = Rj[k].T @ Vp[3:]
-        v = Rj[k].T @ (Vp[:3] - jnp.cross(pj[k], Vp[3:]))
+        RjT = Rj[k].T
+        w = lie.small_matvec(RjT, Vp[3:])
+        v = lie.small_matvec(RjT, Vp[:3] - jnp.cross(pj[k], Vp[3:]))
         V.append(jnp.concatenate([v, w]) + model.joint_twist[k] * qd[k])
-        R0.append(R0[par + 1] @ Rj[k])
+        R0.append(lie.small_matmul(R0[par + 1], Rj[k]))
     return jnp.stack(R0), jnp.stack(V)
 
 
 def _mv(A, x):
-    return (A @ x[..., None])[..., 0]
+    return lie.small_matvec(A, x)
+
+
+def _mtv(A, x):
+    """``A^T x`` row-wise (a vector into every body frame)."""
+    return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
 
 
 def _coad_neg(V, h):
@@ -320,7 +326,7 @@ def _wrench_to_origin(F, d):
 def _current_twists(R0i, current):
     """Twist of the fluid (uniform current, inertial-frame velocity) in every body frame."""
     c = jnp.zeros(3, R0i.dtype) if current is None else jnp.asarray(current, R0i.dtype)
-    u = jnp.einsum("iba,b->ia", R0i, c)
+    u = _mtv(R0i, c)
     return jnp.concatenate([u, jnp.zeros_like(u)], -1)
 
 
@@ -336,7 +342,7 @@ def _restoring(model, hydro, R0i):
     I = model.inertia
     mass = I[:, 0, 0]
     mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)  # m c from the m c^ block
-    g_b = jnp.einsum("iba,b->ia", R0i, model.gravity)  # gravity in every body frame
+    g_b = _mtv(R0i, model.gravity)  # gravity in every body frame
     fw = mass[:, None] * g_b
     fb = -(hydro.density * hydro.volume)[:, None] * g_b
     return jnp.concatenate([fw + fb, jnp.cross(mc, g_b) + jnp.cross(hydro.cob, fb)], -1)
@@ -352,8 +358,8 @@ def _inertia_box(hydro, R0i, Vr):
     """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
     Q, c, box = hydro.box_rot, hydro.box_com, hydro.box
     rho, mu = hydro.density, hydro.viscosity
-    lin = jnp.einsum("iba,ib->ia", Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
-    ang = jnp.einsum("iba,ib->ia", Q, Vr[:, 3:])
+    lin = _mtv(Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
+    ang = _mtv(Q, Vr[:, 3:])
     diam = jnp.mean(box, -1, keepdims=True)
     b0, b1, b2 = box[:, 0], box[:, 1], box[:, 2]
     area = jnp.stack([b1 * b2, b0 * b2, b0 * b1], -1)
@@ -387,7 +393,7 @@ def _wrenches(model, hydro, R0i, V, current, current_rate):
         # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
         Udot_lin = -jnp.cross(V[:, 3:], U[:, :3])
         if current_rate is not None:
-            Udot_lin = Udot_lin + jnp.einsum("iba,b->ia", R0i, jnp.asarray(current_rate, R0i.dtype))
+            Udot_lin = Udot_lin + _mtv(R0i, jnp.asarray(current_rate, R0i.dtype))
         Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
         w = w + _mv(A, Udot) - _coad_neg(Vr, _mv(A, Vr)) + _coad_neg(V, _mv(A, V))
     return w

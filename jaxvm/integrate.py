@@ -69,7 +69,8 @@ def _step_rkmk4(model, s, tau, dt, f_ext, dyn):
                 _accel(dyn, model, R, p, q, v, tau, f_ext))
 
     xi0 = jnp.zeros(6, s.v.dtype)
-    k1 = f(xi0, s.q, s.v)
+    # first stage at xi = 0: exp(0) = I and dexp^-1_0 = I, written out (XLA keeps float x * 0)
+    k1 = (kinematics.base_twist(model, s.v), s.v[m:], _accel(dyn, model, s.R, s.p, s.q, s.v, tau, f_ext))
     k2 = f(*(y + 0.5 * dt * k for y, k in zip((xi0, s.q, s.v), k1, strict=False)))
     k3 = f(*(y + 0.5 * dt * k for y, k in zip((xi0, s.q, s.v), k2, strict=False)))
     k4 = f(*(y + dt * k for y, k in zip((xi0, s.q, s.v), k3, strict=False)))

@@ -85,8 +85,8 @@ def joint_transforms(model: Model, q):
     a, r = model.joint_axis, model.joint_anchor
     s, c = jnp.sin(q)[:, None, None], jnp.cos(q)[:, None, None]
     A = lie.hat(a)
-    R_rev = jnp.eye(3, dtype=q.dtype) + s * A + (1 - c) * (A @ A)
-    p_rev = r - (R_rev @ r[..., None])[..., 0]  # rotation about the axis through the anchor
+    R_rev = jnp.eye(3, dtype=q.dtype) + s * A + (1 - c) * lie.small_matmul(A, A)
+    p_rev = r - lie.small_matvec(R_rev, r)  # rotation about the axis through the anchor
     rev = jnp.asarray(model.is_revolute)
     R_j = jnp.where(rev[:, None, None], R_rev, jnp.eye(3, dtype=q.dtype))
     p_j = jnp.where(rev[:, None], p_rev, a * q[:, None])

@@ -8,7 +8,10 @@ Twists are ``V = (v, w)``: linear first, angular second.
 
 All functions act on the trailing axes and broadcast over leading ones, so they jit, vmap and
 differentiate. Exponentials use Taylor branches near zero with a "double where" so gradients stay
-finite at the identity.
+finite at the identity. The operations an integrator step calls on every stage (compose, inverse,
+exponentials, dexp^-1) are written as elementwise products and sums of 3-vectors rather than
+matrix products: under vmap a ``@`` becomes a batched dot, which on a GPU is a kernel of its own
+with a round trip through memory, while elementwise code fuses with the dynamics around it.
 """
 
 from __future__ import annotations
@@ -38,6 +41,26 @@ def twist_hat(V):
     return jnp.concatenate([top, bottom], -2)
 
 
+def small_matmul(A, B):
+    """``A @ B`` for small matrices as a sum of broadcast products (fuses; no batched dot)."""
+    return sum(A[..., :, k, None] * B[..., None, k, :] for k in range(A.shape[-1]))
+
+
+def small_matvec(A, x):
+    """``A @ x`` for a small matrix and vector as a sum of broadcast products."""
+    return sum(A[..., :, k] * x[..., None, k] for k in range(A.shape[-1]))
+
+
+def _dot3(a, b):
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _cross(a, b):
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def _blocks(a, b, c, d):
     return jnp.concatenate([jnp.concatenate([a, b], -1), jnp.concatenate([c, d], -1)], -2)
 
@@ -45,14 +68,14 @@ def _blocks(a, b, c, d):
 def adjoint(R, p):
     """``Ad_g`` of g = (R, p): maps twists in the frame of g's target to g's source frame."""
     Z = jnp.zeros_like(R)
-    return _blocks(R, hat(p) @ R, Z, R)
+    return _blocks(R, small_matmul(hat(p), R), Z, R)
 
 
 def adjoint_inv(R, p):
     """``Ad_{g^-1}`` without forming the inverse: ``[[R^T, -R^T p^], [0, R^T]]``."""
     Rt = jnp.swapaxes(R, -1, -2)
     Z = jnp.zeros_like(R)
-    return _blocks(Rt, -Rt @ hat(p), Z, Rt)
+    return _blocks(Rt, -small_matmul(Rt, hat(p)), Z, Rt)
 
 
 def ad(V):
@@ -74,17 +97,17 @@ def coad_skew(mu):
 
 def compose(R1, p1, R2, p2):
     """(R1, p1) * (R2, p2)."""
-    return R1 @ R2, (R1 @ p2[..., None])[..., 0] + p1
+    return small_matmul(R1, R2), small_matvec(R1, p2) + p1
 
 
 def inverse(R, p):
     Rt = jnp.swapaxes(R, -1, -2)
-    return Rt, -(Rt @ p[..., None])[..., 0]
+    return Rt, -small_matvec(Rt, p)
 
 
 def _so3_coefficients(w):
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor branches."""
-    return so3_coefficients(jnp.sum(w * w, -1))
+    return so3_coefficients(_dot3(w, w))
 
 
 def so3_coefficients(theta2):
@@ -108,21 +131,22 @@ def so3_coefficients(theta2):
 def so3_exp(w):
     """Rodrigues' formula: exp(w^) for a rotation vector w."""
     A, B, _ = _so3_coefficients(w)
+    return _rodrigues(w, A, B)
+
+
+def _rodrigues(w, A, B):
+    """``I + A w^ + B w^2`` with ``w^2 = w w^T - |w|^2 I``."""
     W = hat(w)
-    eye = jnp.eye(3, dtype=w.dtype)
-    return eye + A[..., None, None] * W + B[..., None, None] * (W @ W)
+    W2 = w[..., :, None] * w[..., None, :] - _dot3(w, w)[..., None, None] * jnp.eye(3, dtype=w.dtype)
+    return jnp.eye(3, dtype=w.dtype) + A[..., None, None] * W + B[..., None, None] * W2
 
 
 def se3_exp(V):
     """exp of the twist V = (v, w): returns (R, p) with p = (I + B w^ + C w^2) v."""
     v, w = V[..., :3], V[..., 3:]
     A, B, C = _so3_coefficients(w)
-    W = hat(w)
-    W2 = W @ W
-    eye = jnp.eye(3, dtype=V.dtype)
-    R = eye + A[..., None, None] * W + B[..., None, None] * W2
-    Jl = eye + B[..., None, None] * W + C[..., None, None] * W2
-    return R, (Jl @ v[..., None])[..., 0]
+    wv = _cross(w, v)
+    return _rodrigues(w, A, B), v + B[..., None] * wv + C[..., None] * _cross(w, wv)
 
 
 def so3_log(R):
@@ -157,9 +181,14 @@ def dexp_inv(xi, V):
     """Left-trivialised ``dexp^-1_xi(V) = V - 1/2 [xi, V] + 1/12 [xi, [xi, V]]``, truncated at the
     order RKMK4 needs (Munthe-Kaas 1998), for ``g = exp(xi) g_0`` with ``g' = V^ g``. For the
     right-acting update ``g = g_0 exp(xi)``, ``g' = g V^`` (body twists) use ``dexp_inv(-xi, V)``."""
-    A = ad(xi)
-    aV = (A @ V[..., None])[..., 0]
-    return V - 0.5 * aV + (A @ aV[..., None])[..., 0] / 12.0
+    aV = _bracket(xi, V)
+    return V - 0.5 * aV + _bracket(xi, aV) / 12.0
+
+
+def _bracket(X, V):
+    """``ad_X V = (w x v + u x o, w x o)`` for X = (u, w), V = (v, o): the Lie bracket [X, V]."""
+    u, w, v, o = X[..., :3], X[..., 3:], V[..., :3], V[..., 3:]
+    return jnp.concatenate([_cross(w, v) + _cross(u, o), _cross(w, o)], -1)
 
 
 def quat_to_rot(qw):
