@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxvm import forced, lie, prediction, waves
+from jaxvm import dynamics, forced, lie, prediction, waves
 from jaxvm.forced import SampledBaseMotion
 from jaxvm.model import Model
 
@@ -168,6 +168,19 @@ def _perturbed_torque(model, R, p, V, Vdot, q, qd, qdd, delta):
     return forced.required_torque(model, (Rp, p, V + delta[3:9], Vdot + delta[9:]), None, q, qd, qdd).total
 
 
+def torque_jacobian(model: Model, R, p, V, Vdot, q, qd, qdd):
+    """``J = d tau / d (delta theta, delta V, delta Vdot)`` (n, 15) of :func:`_perturbed_torque` at 0.
+
+    tau is linear in ``Vdot`` with coefficient ``M_qV`` (eq. 3.24), and gravity enters the RNEA
+    as the base acceleration ``-R^T g``; a body-frame attitude error turns ``R^T g`` by
+    ``hat(R^T g) delta theta``, so its columns are ``-M_qV[:, :3] hat(R^T g)``. Only the twist
+    columns need forward-mode AD (6 tangents instead of 15)."""
+    MqV = dynamics.mass_matrix(model, q)[6:, :6]
+    JV = jax.jacfwd(lambda x: forced.required_torque(model, (R, p, x, Vdot), None, q, qd, qdd).total)(V)
+    gb = R.T @ model.gravity.astype(R.dtype)
+    return jnp.concatenate([-MqV[:, :3] @ lie.hat(gb), JV, MqV], -1)
+
+
 def _safe_norm(x):
     sq = jnp.sum(x * x)
     pos = sq > 0
@@ -181,36 +194,42 @@ def torque_series(model: Model, base: SampledBaseMotion, q, qd, qdd):
 
 
 def trajectory_cost(model: Model, base: SampledBaseMotion, q, qd, qdd, D, std=None, kappa=0.0, t_from=None,
-                    tau_max=None, limit_weight=100.0):
+                    tau_max=None, limit_weight=100.0, var_stride: int = 1):
     """Eq. (4.25) on the grid: ``sum_k w_k (tau_k^T D tau_k + kappa ||D^1/2 Sigma_tau,k D^1/2||_F)``,
     plus ``limit_weight sum_k w_k sum_i D_ii relu(|tau_ik| - tau_max_i)^2`` when ``tau_max`` is given.
-    Only grid times ``>= t_from`` count (receding horizon: the past is sunk)."""
+    Only grid times ``>= t_from`` count (receding horizon: the past is sunk). ``var_stride`` > 1
+    integrates the variance term on every ``var_stride``-th grid time only (trapezoid weights of
+    that coarser grid; it dominates the cost of a step, the torque term keeps the full grid)."""
     D = jnp.asarray(D)
     Dm = jnp.diag(D) if D.ndim == 1 else D
-    w = _trapezoid_weights(base.t, base.t[0] if t_from is None else t_from)
+    t_from = base.t[0] if t_from is None else t_from
+    w = _trapezoid_weights(base.t, t_from)
     tau = torque_series(model, base, q, qd, qdd).total
-    integrand = jnp.einsum("ti,ij,tj->t", tau, Dm, tau)
+    total = jnp.sum(w * jnp.einsum("ti,ij,tj->t", tau, Dm, tau))
     if std is not None:
+        Dh = jnp.sqrt(jnp.diagonal(Dm))
+
         def var_term(R, p, V, Vdot, a, b, c, s):
-            J = jax.jacfwd(lambda d: _perturbed_torque(model, R, p, V, Vdot, a, b, c, d))(jnp.zeros(N_STD, a.dtype))
-            Dh = jnp.sqrt(jnp.diagonal(Dm))
-            L = Dh[:, None] * J * s[None, :]
+            L = Dh[:, None] * torque_jacobian(model, R, p, V, Vdot, a, b, c) * s[None, :]
             return _safe_norm(L @ L.T)
 
-        integrand = integrand + kappa * jax.vmap(var_term)(base.R, base.p, base.V, base.Vdot, q, qd, qdd, std)
+        sub = slice(None, None, var_stride)
+        args = [x[sub] for x in (base.R, base.p, base.V, base.Vdot, q, qd, qdd, std)]
+        total = total + kappa * jnp.sum(_trapezoid_weights(base.t[sub], t_from) * jax.vmap(var_term)(*args))
     if tau_max is not None:
         excess = jax.nn.relu(jnp.abs(tau) - tau_max)
-        integrand = integrand + limit_weight * jnp.einsum("ti,i->t", excess**2, jnp.diagonal(Dm))
-    return jnp.sum(w * integrand)
+        total = total + limit_weight * jnp.sum(w * jnp.einsum("ti,i->t", excess**2, jnp.diagonal(Dm)))
+    return total
 
 
 def window_profiles(times, q0, q1, t0, t1):
     return jax.vmap(lambda t: sinusoid_profile(t, q0, q1, t0, t1))(times)
 
 
-def window_cost(model, base, q0, q1, t0, t1, D, std=None, kappa=0.0, t_from=None):
+def window_cost(model, base, q0, q1, t0, t1, D, std=None, kappa=0.0, t_from=None, var_stride: int = 1):
     """The seed's cost (eqs. 3.25, 4.17, 4.25) of the sinusoid windows (t0, t1) (n,)."""
-    return trajectory_cost(model, base, *window_profiles(base.t, q0, q1, t0, t1), D, std, kappa, t_from)
+    return trajectory_cost(model, base, *window_profiles(base.t, q0, q1, t0, t1), D, std, kappa, t_from,
+                           var_stride=var_stride)
 
 
 def evaluate(model: Model, base: SampledBaseMotion, q, qd, qdd, D):
@@ -263,17 +282,18 @@ def params_from_windows(t0, t1, lo, T1, min_duration, clip=4.0):
     return jnp.concatenate([logit(f0), logit(f1)])
 
 
-@functools.partial(jax.jit, static_argnames=("n_starts", "steps"))
+@functools.partial(jax.jit, static_argnames=("n_starts", "steps", "var_stride"))
 def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=None, kappa=0.0,
                      T0=None, T1=None, t_from=None, fixed_t0=None, fixed_t1=None, free=None,
-                     min_duration=1.0, n_starts: int = 16, steps: int = 200, lr: float = 0.1, init=None):
+                     min_duration=1.0, n_starts: int = 16, steps: int = 200, lr: float = 0.1, init=None,
+                     var_stride: int = 1):
     """Sinusoid windows minimising eq. (4.17) (``std=None``) or (4.25) under ``base``.
 
     Multi-start Adam over ``n_starts`` guesses (the baseline full-window guess among them). For
     re-planning, joints with ``free[i] = False`` keep ``(fixed_t0[i], fixed_t1[i])`` and free
     joints start no earlier than ``t_from``. ``init``: optional extra starting windows
     ``(t0s, t1s)``, each (k, n) (e.g. other plans: the result is then at least as good as each).
-    Returns ``(t0, t1, cost)``.
+    ``var_stride``: see :func:`trajectory_cost`. Returns ``(t0, t1, cost)``.
     """
     n = q0.shape[0]
     T0 = base.t[0] if T0 is None else T0
@@ -289,7 +309,7 @@ def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=
         return jnp.where(free, t0, fixed_t0), jnp.where(free, t1, fixed_t1)
 
     def loss(u):
-        return window_cost(model, base, q0, q1, *windows(u), D, std, kappa, t_from)
+        return window_cost(model, base, q0, q1, *windows(u), D, std, kappa, t_from, var_stride)
 
     k0, k1 = jax.random.split(key)
     start = jax.random.uniform(k0, (n_starts, n), minval=lo, maxval=T1 - min_duration)
@@ -345,16 +365,21 @@ def optimise_shape(model: Model, base: SampledBaseMotion, q0, q1, D, key, t0_ini
 
 # -- the four algorithms of Table 4.1 ---------------------------------------------------------------
 @functools.partial(jax.jit, static_argnames=("n_replans", "with_variance", "n_starts", "steps", "n_history",
-                                             "order"))
+                                             "order", "var_stride"))
 def receding_horizon(model: Model, motion: waves.ShipMotion, times, q0, q1, D, key, horizon, interval,
                      n_replans: int, err_std=None, with_variance: bool = False, kappa=10.0, n_starts: int = 16,
-                     steps: int = 200, lr: float = 0.1, min_duration=1.0, n_history: int = 400, order: int = 20):
+                     steps: int = 200, lr: float = 0.1, min_duration=1.0, n_history: int = 400, order: int = 20,
+                     var_stride: int = 1, init=None):
     """Receding-horizon re-planning on predictions (section 4.6.5; Algs. 3 and 4 of Table 4.1).
 
-    At ``t_j = T0 + j interval`` (j < n_replans) the base motion is predicted from the measured
-    past (:func:`predict_base`, trusted for ``horizon`` s, error std ``err_std``) and the windows
-    of the joints that have not started yet are re-optimised over ``[t_j, T1]`` (eq. 4.17, or
-    eq. 4.25 ``with_variance``); joints already moving keep their windows. Returns the final ``(t0, t1)``.
+    At ``t_j = T0 + j interval`` (j < n_replans, and only while ``t_j < T1``) the base motion is
+    predicted from the measured past (:func:`predict_base`, trusted for ``horizon`` s, error std
+    ``err_std``) and the windows of the joints that have not started yet are re-optimised over
+    ``[t_j, T1]`` (eq. 4.17, or eq. 4.25 ``with_variance``); joints already moving keep their
+    windows. ``horizon`` and ``interval`` may be traced: one compiled function serves every horizon
+    (``n_replans`` is then the most any of them needs; re-plans past ``T1`` are skipped).
+    ``init``: extra starting windows ``(t0s, t1s)`` (k, n) for every re-plan (e.g. Alg. 3's plan
+    as a warm start of Alg. 4). Returns the final ``(t0, t1)``.
     """
     n = q0.shape[0]
     T0, T1 = times[0], times[-1]
@@ -363,14 +388,21 @@ def receding_horizon(model: Model, motion: waves.ShipMotion, times, q0, q1, D, k
         t0, t1, key = carry
         key, sub = jax.random.split(key)
         t_now = T0 + j * interval
-        pred = predict_base(motion, times, t_now, horizon, err_std, n_history, order)
-        free = t0 >= t_now - 1e-9
-        n0, n1, _ = optimise_windows(model, pred.base, q0, q1, D, sub, pred.std if with_variance else None,
-                                     kappa, T0, T1, t_now, t0, t1, free, min_duration, n_starts, steps, lr)
-        return (n0, n1, key), None
 
-    init = (jnp.full(n, T0), jnp.full(n, T1), key)
-    (t0, t1, _), _ = jax.lax.scan(replan, init, jnp.arange(n_replans))
+        def plan_now():
+            pred = predict_base(motion, times, t_now, horizon, err_std, n_history, order)
+            free = t0 >= t_now - 1e-9
+
+            def optimise(std):
+                return optimise_windows(model, pred.base, q0, q1, D, sub, std, kappa, T0, T1, t_now, t0, t1, free,
+                                        min_duration, n_starts, steps, lr, init, var_stride)[:2]
+
+            return optimise(pred.std if with_variance else None)
+
+        return (*jax.lax.cond(t_now < T1, plan_now, lambda: (t0, t1)), key), None
+
+    carry = (jnp.full(n, T0), jnp.full(n, T1), key)
+    (t0, t1, _), _ = jax.lax.scan(replan, carry, jnp.arange(n_replans))
     return t0, t1
 
 

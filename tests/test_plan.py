@@ -145,6 +145,36 @@ def test_algorithm_ordering_small_scenario(arm):
     assert var4 <= var3 * (1 + 1e-9)
 
 
+def test_torque_jacobian_closed_form_columns_match_autodiff(arm):
+    """The variance term's linearisation (eq. 4.25): the attitude columns -M_qV[:, :3] hat(R^T g)
+    and the acceleration columns M_qV of plan.torque_jacobian against forward-mode AD of the
+    required torque under the perturbed base (15 channels)."""
+    rng = np.random.default_rng(3)
+    R = jaxvm.lie.so3_exp(jnp.asarray(rng.normal(size=3)))
+    p, V, Vdot = (jnp.asarray(rng.normal(size=k)) for k in (3, 6, 6))
+    q, qd, qdd = (jnp.asarray(rng.normal(size=2)) for _ in range(3))
+    J = jax.jit(lambda *a: plan.torque_jacobian(arm, *a))(R, p, V, Vdot, q, qd, qdd)
+    ref = jax.jit(jax.jacfwd(lambda d: plan._perturbed_torque(arm, R, p, V, Vdot, q, qd, qdd, d)))(jnp.zeros(15))
+    print("max |J - AD|", float(jnp.abs(J - ref).max()), "scale", float(jnp.abs(ref).max()))
+    np.testing.assert_allclose(J, ref, rtol=1e-12, atol=1e-12 * float(jnp.abs(ref).max()))
+
+
+def test_receding_horizon_traced_interval_skips_replans_past_the_window(arm):
+    """One compiled planner for every horizon (traced horizon and interval, n_replans the most any
+    needs): on a 6 s window, interval 6 s and 600 s both plan once at t = 0 and skip the other
+    re-plans (t_j >= T1), so they agree exactly; interval 2 s (re-plans at 2 and 4 s, same
+    compiled function) keeps every window feasible."""
+    motion, times = _scenario(jax.random.PRNGKey(5))
+    times = times[::2]
+    key = jax.random.PRNGKey(0)
+    run = jax.jit(lambda h, iv: plan.receding_horizon(arm, motion, times, Q0, Q1, D, key, h, iv, 3, n_starts=2,
+                                                      steps=5, n_history=60, order=4))
+    once, far = run(6.0, 6.0), run(6.0, 600.0)
+    np.testing.assert_array_equal(np.asarray(once), np.asarray(far))
+    t0, t1 = run(6.0, 2.0)
+    assert bool(jnp.all((t0 >= 0) & (t1 <= 6.0 + 1e-12) & (t1 - t0 >= 1.0 - 1e-9)))
+
+
 def test_jit_vmap_over_sea_states(arm):
     """Known-motion window optimisation for several sea states at once (vmap of the jitted planner)."""
     keys = jax.random.split(jax.random.PRNGKey(1), 3)

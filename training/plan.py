@@ -7,6 +7,7 @@ the full-duration baseline (Alg. 1), windows optimised for a static base, for th
 (Alg. 2), on AR predictions re-planned after 5 s (Alg. 3), the same with the variance term of
 eq. 4.25 (Alg. 4, kappa = 10), and the full-shape optimiser; saves joint and torque plots.
 ``--scenario seastate`` does the same on an irregular sea state (supply-vessel RAOs, JONSWAP).
+``--sensitivity`` measures that example's ordering against the arm's mass and the roll's sign.
 ``--study`` runs the 200-scenario study of Tables 4.8-4.10 (random sea states, horizon sweep)
 and writes a table, JSON and plots. ``--quick`` shrinks everything for a CPU smoke run.
 """
@@ -141,6 +142,40 @@ def single(args):
     print("saved", path)
 
 
+def sensitivity(args):
+    """Section 3.5.4's ordering against the arm's mass (``presets.ship_4dof(arm_scale=...)``) and the
+    roll's sign: baseline, static-base plan and known-motion plan on the true roll, one jit(vmap)
+    over the arm variants."""
+    scales = [float(x) for x in args.scales.split(",")]
+    models = [presets.ship_4dof(jnp.float64, arm_scale=m) for m in scales]
+    models = jax.tree.map(lambda *x: jnp.stack(x), *models)
+    q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
+    D, times, key = 1e-6 * jnp.ones(4), jnp.linspace(0.0, 10.0, 101), jax.random.PRNGKey(args.seed)
+    opt = dict(n_starts=4 if args.quick else 8, steps=40 if args.quick else 100)
+    n = len(scales)
+    static = jax.vmap(lambda m: plan.optimise_windows(m, plan.static_base(times), q0, q1, D, key, **opt)[:2])(models)
+    cost = jax.jit(jax.vmap(lambda m, b, a, c: plan.evaluate(m, b, *plan.window_profiles(times, q0, q1, a, c),
+                                                             D)["cost"], in_axes=(0, None, 0, 0)))
+    known = jax.jit(jax.vmap(lambda m, b, a, c: plan.optimise_windows(m, b, q0, q1, D, key, init=(a[None], c[None]),
+                                                                      **opt)[2], in_axes=(0, None, 0, 0)))
+    lines = ["| arm mass scale | roll | baseline | static-base plan / baseline | known-motion plan / baseline |",
+             "| ---: | --- | ---: | ---: | ---: |"]
+    for sign in (1.0, -1.0):
+        A, B = sign * 5 / (4 * np.pi), 2 * np.pi / 5
+        true = plan.sample_ship(waves.sinusoidal_motion(jnp.array([0, 0, 0, A, 0, 0.0]),
+                                                        jnp.array([1, 1, 1, B, 1, 1.0])), times)
+        base = cost(models, true, jnp.zeros((n, 4)), jnp.full((n, 4), 10.0))
+        st, kn = cost(models, true, *static), known(models, true, *static)
+        for i, m in enumerate(scales):
+            lines.append(f"| {m:g} | {'+' if sign > 0 else '-'}A sin(Bt) | {float(base[i]):.2f} | "
+                         f"{float(st[i] / base[i]):.3f} | {float(kn[i] / base[i]):.3f} |")
+    text = "\n".join(lines)
+    print(text)
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "ship4dof_sensitivity.md"), "w") as f:
+        f.write(f"# Section 3.5.4 ordering vs arm mass ({opt})\n\n" + text + "\n")
+
+
 # -- the study of Tables 4.8-4.10 ---------------------------------------------------------------
 def _progress(i, n, t0, what):
     frac = i / n
@@ -148,53 +183,106 @@ def _progress(i, n, t0, what):
     print(f"\r[{bar}] {i}/{n} {what:<28s} {time.time() - t0:6.0f} s", end="" if i < n else "\n", flush=True)
 
 
+def _study_settings(quick: bool) -> dict:
+    """The study plans 8 times per sea state (Table 4.10's sweep included), so it runs leaner than
+    ``--scenario``: plans on 51 grid times (dt 0.2 s; the AR(20) predictor runs at that rate on 40 s
+    of history), 4 starts x 40 Adam steps; Alg. 4 (eq. 4.25, whose variance term costs ~8 torque
+    evaluations per time and is integrated on every second grid time) starts from Alg. 3's plan of
+    the same stage, the full-window guess and one random guess, 20 steps. Every plan is evaluated on the true
+    motion on 201 grid times (dt 0.05 s)."""
+    cfg = dict(n_starts=4, steps=40, var_starts=2, var_steps=20, var_stride=2, n_grid=51, n_eval=201,
+               n_history=200, record_s=120.0, n_samples=40, chunk=25)
+    if quick:  # 4 sea states
+        cfg.update(steps=20, var_steps=10, record_s=60.0, n_samples=8, chunk=4)
+    return cfg
+
+
 def study(args):
-    cfg = _settings(args.quick)
+    """Tables 4.8-4.10: every stage is one jit(vmap) over a chunk of sea states; the receding-horizon
+    stages (both cost functions, every horizon) share one compiled function (horizon, interval and
+    the variance switch are traced)."""
+    cfg = _study_settings(args.quick)
     n_sc = args.n or (4 if args.quick else 200)
     horizons = [float(h) for h in (args.horizons or ("3,5" if args.quick else "1,3,4,5,6,7")).split(",")]
     model = presets.ship_4dof(jnp.float64)
     q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
     D = 1e-6 * jnp.ones(4)
-    times = jnp.linspace(0.0, 10.0, 101 if args.quick else 201)
+    times = jnp.linspace(0.0, 10.0, cfg["n_grid"])
     T0, T1, dt = 0.0, 10.0, float(times[1] - times[0])
     rng = np.random.default_rng(args.seed)
     Hs, Tp = rng.uniform(2.0, 4.0, n_sc), rng.uniform(8.0, 12.0, n_sc)
     heading = rng.uniform(0.9, 2.2, n_sc)  # beam-ish seas: roll and sway matter
     keys = jax.random.split(jax.random.PRNGKey(args.seed), n_sc)
-    motions = jax.vmap(sea_state)(jnp.asarray(Hs), jnp.asarray(Tp), jnp.asarray(heading), keys)
     opt = dict(n_starts=cfg["n_starts"], steps=cfg["steps"])
     key = jax.random.PRNGKey(0)
-    truth = jax.vmap(lambda m: plan.sample_ship(m, times))(motions)
-    err_std = jax.vmap(lambda m: plan.prediction_error_std(m, dt, times.shape[0], T0, cfg["record_s"],
-                                                           n_samples=cfg["n_samples"]))(motions)
+    # (name, horizon, re-plan interval, variance term): Alg. 3/4 as in section 4.6.3, then Table 4.10
+    rh_stages = [("predicted", 10.0, 5.0, False), ("variance", 10.0, 5.0, True)]
+    rh_stages += [(f"H{h:g}/{v}", h, h, v == "variance") for h in horizons for v in ("predicted", "variance")]
+    n_rep = max(math.ceil((T1 - T0) / iv - 1e-9) for _, _, iv, _ in rh_stages)
 
-    def evaluate(b, t0, t1):
-        r = plan.evaluate(model, b, *plan.window_profiles(times, q0, q1, t0, t1), D)
-        return r["cost"], r["max_tau"], r["sq_tau"]
+    eval_times = jnp.linspace(T0, T1, cfg["n_eval"])
 
-    ev = jax.jit(jax.vmap(evaluate))
+    @jax.jit
+    def setup(Hs, Tp, heading, keys):
+        motions = jax.vmap(sea_state)(Hs, Tp, heading, keys)
+        truth = jax.vmap(lambda m: plan.sample_ship(m, times))(motions)
+        fine = jax.vmap(lambda m: plan.sample_ship(m, eval_times))(motions)
+        err_std = jax.vmap(lambda m: plan.prediction_error_std(m, dt, times.shape[0], T0, cfg["record_s"],
+                                                               cfg["n_history"], n_samples=cfg["n_samples"]))(motions)
+        return motions, truth, fine, err_std
 
-    def rh(horizon, interval, variance):
-        n_rep = math.ceil((T1 - T0) / interval - 1e-9)
-        return jax.vmap(lambda m, e: plan.receding_horizon(
-            model, m, times, q0, q1, D, key, horizon, interval, n_rep, e, variance, 10.0, **opt))(motions, err_std)
+    @jax.jit
+    def evaluate(fine, t0, t1):
+        def one(b, a, c):
+            r = plan.evaluate(model, b, *plan.window_profiles(eval_times, q0, q1, a, c), D)
+            return r["cost"], r["max_tau"], r["sq_tau"]
 
-    stages = [("baseline", lambda: (jnp.zeros((n_sc, 4)), jnp.full((n_sc, 4), T1))),
-              ("known", lambda: jax.vmap(lambda b: plan.optimise_windows(model, b, q0, q1, D, key, **opt)[:2])(truth)),
-              ("predicted", lambda: rh(10.0, 5.0, False)), ("variance", lambda: rh(10.0, 5.0, True))]
-    stages += [(f"H{h:g}/{v}", lambda h=h, v=v: rh(h, h, v == "variance")) for h in horizons
-               for v in ("predicted", "variance")]
-    results, t_start = {}, time.time()
-    for i, (name, fn) in enumerate(stages):
-        _progress(i, len(stages), t_start, name)
-        t0, t1 = fn()
-        cost, mx, sq = ev(truth, t0, t1)
-        results[name] = dict(cost=np.asarray(cost), max_tau=np.asarray(mx), sq_tau=np.asarray(sq))
-    _progress(len(stages), len(stages), t_start, "done")
-    write_study(results, horizons, n_sc, args.out, time.time() - t_start)
+        return jax.vmap(one)(fine, t0, t1)
+
+    known = jax.jit(jax.vmap(lambda b: plan.optimise_windows(model, b, q0, q1, D, key, **opt)[:2]))
+    rh = dict(kappa=10.0, var_stride=cfg["var_stride"], n_history=cfg["n_history"])
+    predicted = jax.jit(jax.vmap(
+        lambda m, e, h, iv: plan.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, **rh, **opt),
+        in_axes=(0, 0, None, None)))
+    variance = jax.jit(jax.vmap(
+        lambda m, e, h, iv, a, b: plan.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, True,
+                                                        n_starts=cfg["var_starts"], steps=cfg["var_steps"],
+                                                        init=(a[None], b[None]), **rh),
+        in_axes=(0, 0, None, None, 0, 0)))
+
+    names = ["baseline", "known"] + [name for name, *_ in rh_stages]
+    results = {name: dict(cost=[], max_tau=[], sq_tau=[]) for name in names}
+    chunk = min(cfg["chunk"], n_sc)
+    n_chunks = math.ceil(n_sc / chunk)
+    steps_total, done, t_start = n_chunks * (len(names) - 1), 0, time.time()
+    for c in range(n_chunks):
+        idx = np.arange(c * chunk, (c + 1) * chunk) % n_sc  # the last chunk wraps (same shapes: no retrace)
+        keep = (c * chunk + np.arange(chunk)) < n_sc
+        motions, truth, fine, err_std = setup(jnp.asarray(Hs[idx]), jnp.asarray(Tp[idx]), jnp.asarray(heading[idx]),
+                                              keys[idx])
+        plans = {"baseline": (jnp.zeros((chunk, 4)), jnp.full((chunk, 4), T1))}
+        _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} known")
+        plans["known"] = jax.block_until_ready(known(truth))
+        done += 1
+        for name, h, iv, var in rh_stages:  # each Alg. 4 stage follows its Alg. 3 stage (warm start)
+            _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} {name}")
+            h, iv = jnp.asarray(h), jnp.asarray(iv)
+            warm = plans[name.replace("variance", "predicted")] if var else None
+            plans[name] = jax.block_until_ready(variance(motions, err_std, h, iv, *warm) if var else
+                                                predicted(motions, err_std, h, iv))
+            done += 1
+        for name, (t0, t1) in plans.items():
+            for k, v in zip(("cost", "max_tau", "sq_tau"), evaluate(fine, t0, t1), strict=True):
+                results[name][k].append(np.asarray(v)[keep])
+    _progress(steps_total, steps_total, t_start, "done")
+    results = {name: {k: np.concatenate(v) for k, v in r.items()} for name, r in results.items()}
+    write_study(results, horizons, n_sc, args.out, time.time() - t_start,
+                dict(Hs=Hs, Tp=Tp, heading=heading, settings=cfg))
 
 
-def write_study(results, horizons, n_sc, out, seconds):
+def write_study(results, horizons, n_sc, out, seconds, meta=None):
+    """ship_study.md (tables), ship_study.csv (one row per sea state: cost / baseline of every plan),
+    ship_study.json (raw per-scenario costs, max and squared torques) and ship_study.png."""
     os.makedirs(out, exist_ok=True)
     algs = ["baseline", "known", "predicted", "variance"]
     # Table 4.8: squared torque, per joint normalised by the baseline, averaged over joints and samples
@@ -218,10 +306,24 @@ def write_study(results, horizons, n_sc, out, seconds):
     for i, h in enumerate(horizons):
         lines.append(f"| {h:g} | {h_cost['predicted'][i] / ref:.3f} | {h_cost['variance'][i] / ref:.3f} |")
     lines.append("(Table 4.10's normalisation: cost / baseline, Alg. 3 at the first horizon = 1)")
+    rel = {k: r["cost"] / results["baseline"]["cost"] for k, r in results.items()}
+    lines += ["", "| plan | median cost / baseline | share of sea states below baseline |", "| --- | ---: | ---: |"]
+    lines += [f"| {k} | {np.median(v):.3f} | {np.mean(v < 1):.2f} |" for k, v in rel.items() if k != "baseline"]
+    order = sorted(algs, key=lambda a: sq[a])
+    lines += ["", "ordering by mean squared torque (Table 4.8): " + " < ".join(LABELS[a] for a in order)]
+    if meta is not None:
+        lines.append(f"settings: {meta['settings']}")
     text = "\n".join(lines)
     print(text)
     with open(os.path.join(out, "ship_study.md"), "w") as f:
         f.write(text + "\n")
+    with open(os.path.join(out, "ship_study.csv"), "w") as f:
+        cols = ["Hs", "Tp", "heading"] if meta is not None else []
+        plans = [k for k in rel if k != "baseline"]
+        f.write(",".join(["scenario", *cols, "baseline_cost", *[f"{k}/baseline" for k in plans]]) + "\n")
+        for i in range(n_sc):
+            vals = [f"{meta[c][i]:.4f}" for c in cols] + [f"{results['baseline']['cost'][i]:.6g}"]
+            f.write(",".join([str(i), *vals, *[f"{rel[k][i]:.5f}" for k in plans]]) + "\n")
     with open(os.path.join(out, "ship_study.json"), "w") as f:
         json.dump({k: {kk: vv.tolist() for kk, vv in v.items()} for k, v in results.items()}
                   | {"horizons": horizons}, f)
@@ -246,7 +348,7 @@ def write_study(results, horizons, n_sc, out, seconds):
     fig.tight_layout()
     fig.savefig(os.path.join(out, "ship_study.png"), dpi=120)
     plt.close(fig)
-    print("saved", os.path.join(out, "ship_study.md"), "and .json, .png")
+    print("saved", os.path.join(out, "ship_study.md"), "and .csv, .json, .png")
 
 
 def main(argv=None):
@@ -255,6 +357,8 @@ def main(argv=None):
     parser.add_argument("--study", action="store_true", help="the 200-scenario study (Tables 4.8-4.10)")
     parser.add_argument("--n", type=int, default=None, help="study: number of sea states (200; 4 with --quick)")
     parser.add_argument("--horizons", default=None, help="study: comma-separated horizons in s (1,3,4,5,6,7)")
+    parser.add_argument("--sensitivity", action="store_true", help="section 3.5.4's ordering vs arm mass, roll sign")
+    parser.add_argument("--scales", default="0.5,1,2,4", help="sensitivity: arm mass scales")
     parser.add_argument("--quick", action="store_true", help="small CPU smoke run")
     parser.add_argument("--hs", type=float, default=3.0)
     parser.add_argument("--tp", type=float, default=11.0)
@@ -262,7 +366,7 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="plan_results")
     args = parser.parse_args(argv)
-    study(args) if args.study else single(args)
+    study(args) if args.study else sensitivity(args) if args.sensitivity else single(args)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ def _box(mass, x, y, z):
     return mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
 
-def ship_4dof(dtype=jnp.float32) -> Model:
+def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0) -> Model:
     """The 4-DoF ship manipulator of section 3.5.4: a carriage on a deck rail (prismatic), then a
     slewing turret and a two-link boom (three revolute joints).
 
@@ -39,17 +39,32 @@ def ship_4dof(dtype=jnp.float32) -> Model:
     At q = 0 the boom points straight up; at the goal ``SHIP4DOF_Q1`` joints 3 and 4 hold the
     boom out horizontally with the forearm hanging down. The base body is a nominal ship
     (its inertia never enters the forced-base dynamics, eq. 3.16); the base group is SE3 so that
-    any 6-DoF ship motion can be prescribed.
+    any 6-DoF ship motion can be prescribed. ``arm_scale`` multiplies the turret, boom and
+    forearm masses and inertias (the carriage stays 200 kg): the sensitivity sweep of
+    ``python -m training.plan --sensitivity``.
+
+    The seed's ordering of section 3.5.4 (windows optimised for a static base *worse* than the
+    full-duration baseline on the rolling deck, 21 vs 19) is not reproduced with these masses nor
+    with any other realistic set we tried: over arm scales 0.5-4, the boom swinging in the roll
+    or the pitch plane, a planar three-link arm instead of the slewing one, carriages of 30-300 kg
+    and both roll signs, the static-base plan costs 0.64-0.96 of the baseline. The reason is
+    physical: at 23 degrees of roll the inertial forces are mostly a tilted gravity, and the
+    static plan's main saving, delaying the boom lift to shorten the time spent holding the
+    links out against gravity, saves almost as much on the rolling deck; the rail force
+    (total mass x g sin phi), which dominates the cost, is the same for both plans because both
+    keep the rail's window near the full duration. We keep the masses chosen for the torque
+    magnitudes and report the measured ordering instead of tuning parameters towards the seed's.
     """
+    m = arm_scale
     links = [
         Link("carriage", None, "prismatic", axis=(0, 1, 0), pos=(0, 0, 0.2), mass=200.0,
              com=(0, 0, 0.2), inertia=_box(200.0, 1.0, 1.0, 0.4)),
-        Link("turret", "carriage", "revolute", axis=(0, 0, 1), pos=(0, 0, 0.4), mass=80.0,
-             com=(0, 0, 0.25), inertia=_box(80.0, 0.6, 0.6, 0.5)),
-        Link("boom", "turret", "revolute", axis=(1, 0, 0), pos=(0, 0, 0.5), mass=50.0,
-             com=(0, 0, 0.6), inertia=_box(50.0, 0.15, 0.15, 1.2)),
-        Link("forearm", "boom", "revolute", axis=(1, 0, 0), pos=(0, 0, 1.2), mass=30.0,
-             com=(0, 0, 0.5), inertia=_box(30.0, 0.12, 0.12, 1.0)),
+        Link("turret", "carriage", "revolute", axis=(0, 0, 1), pos=(0, 0, 0.4), mass=80.0 * m,
+             com=(0, 0, 0.25), inertia=_box(80.0 * m, 0.6, 0.6, 0.5)),
+        Link("boom", "turret", "revolute", axis=(1, 0, 0), pos=(0, 0, 0.5), mass=50.0 * m,
+             com=(0, 0, 0.6), inertia=_box(50.0 * m, 0.15, 0.15, 1.2)),
+        Link("forearm", "boom", "revolute", axis=(1, 0, 0), pos=(0, 0, 1.2), mass=30.0 * m,
+             com=(0, 0, 0.5), inertia=_box(30.0 * m, 0.12, 0.12, 1.0)),
     ]
     ship = BaseBody("ship", 96.0e3, _box(96.0e3, 20.4, 6.0, 3.0))  # the seed's "Erik Bye": 20.4 m, 96 t
     return build_model("SE3", links, base_body=ship, sites=[Site("end_effector", "forearm", pos=(0, 0, 1.0))],
