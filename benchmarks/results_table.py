@@ -57,14 +57,22 @@ def table(path):
     return "\n".join(lines)
 
 
+MARKER = "<!-- tables below are written by benchmarks/results_table.py -->"
+
+
 def main(paths):
-    out = ["# Benchmarks", "",
-           "Produced by `benchmarks/core.py` (method in `benchmarks/README.md`); written by "
-           "`benchmarks/results_table.py`. Ratios are jaxvm RK4 env-steps/s over MJX RK4 env-steps/s "
-           "at the same batch size, and best over best.", ""]
-    out += [table(p) + "\n" for p in paths]
-    text = "\n".join(out)
-    with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "RESULTS.md"), "w") as f:
+    """Rewrite the tables of RESULTS.md, keeping the hand-written text above MARKER."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "RESULTS.md")
+    head = ["# Benchmarks", "",
+            "Produced by `benchmarks/core.py` (method in `benchmarks/README.md`); written by "
+            "`benchmarks/results_table.py`. Ratios are jaxvm RK4 env-steps/s over MJX RK4 env-steps/s "
+            "at the same batch size, and best over best.", ""]
+    if os.path.exists(path):
+        old = open(path).read()
+        if MARKER in old:
+            head = [old.split(MARKER)[0].rstrip("\n"), ""]
+    text = "\n".join(head + [MARKER, ""] + [table(p) + "\n" for p in paths])
+    with open(path, "w") as f:
         f.write(text)
     print(text)
 
