@@ -265,7 +265,7 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     qdd = jax.vmap(accel, (None, 0))(s, actions)
     np.testing.assert_allclose(qdd, 16.0 * 0.5 * actions, atol=1e-9)
     assert ref.observation_size == env.observation_size
-    assert ppo.make_env("ShipArm", "{}", "torque", 0.25).scale == 0.25
+    assert np.all(ppo.make_env("ShipArm", "{}", "torque", (0.1, 0.25, 0.25, 0.25)).scale == [0.1, 0.25, 0.25, 0.25])
     with pytest.raises(ValueError, match="residual"):
         ppo.PPOConfig(residual="bogus")
     with pytest.raises(ValueError, match="ShipArm"):

@@ -54,7 +54,8 @@ class PPOConfig:
     env: str = "SpaceArm"
     env_kwargs: str = "{}"  # JSON dict of task constructor arguments, e.g. '{"prediction": "oracle"}'
     residual: str = "none"  # "torque" / "reference": correct ShipArm's compensating controller (training.residual)
-    residual_scale: float = 0.5  # residual per unit action (normalised torque, or m and rad of the reference)
+    residual_scale: tuple[float, ...] = (0.5,)  # residual per unit action, one or per channel (normalised
+    # torque, or m and rad of the reference)
     total_steps: int = 2_000_000
     num_envs: int = 256
     num_steps: int = 64  # rollout length per env and iteration
@@ -89,12 +90,15 @@ class PPOConfig:
 
         if self.residual not in KINDS:
             raise ValueError(f"PPOConfig.residual must be one of {KINDS}, got {self.residual!r}")
-        for name in ("learning_rate", "gamma", "gae_lambda", "clip_eps", "max_grad_norm", "reward_scale",
-                     "residual_scale"):
+        for name in ("learning_rate", "gamma", "gae_lambda", "clip_eps", "max_grad_norm", "reward_scale"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"PPOConfig.{name} must be positive and finite, got {v}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        scale = np.atleast_1d(np.asarray(self.residual_scale, float))
+        if scale.ndim != 1 or not np.all(np.isfinite(scale) & (scale > 0)):
+            raise ValueError(f"PPOConfig.residual_scale must be positive and finite, got {self.residual_scale}")
+        object.__setattr__(self, "residual_scale", tuple(float(x) for x in scale))
 
     @property
     def batch_size(self) -> int:
@@ -107,7 +111,7 @@ class PPOConfig:
         return -(-n // k) * k
 
 
-def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", residual_scale: float = 0.5):
+def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", residual_scale=0.5):
     """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)
     built with ``env_kwargs`` (a dict or its JSON); ``residual`` wraps it in
     :class:`training.residual.ResidualEnv` (the action corrects the baseline controller)."""
@@ -732,8 +736,8 @@ def add_config_args(parser: argparse.ArgumentParser):
         if f.type in ("bool", bool):
             parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=f.default,
                                 metavar="BOOL")
-        elif f.name == "hidden":
-            parser.add_argument(flag, type=int, nargs="+", default=list(f.default))
+        elif isinstance(f.default, tuple):  # hidden, residual_scale
+            parser.add_argument(flag, type=type(f.default[0]), nargs="+", default=list(f.default))
         else:
             parser.add_argument(flag, type=type(f.default), default=f.default)
     parser.add_argument("--out", default="runs/ppo", help="directory for log.csv, training.png, checkpoints/")

@@ -4,6 +4,9 @@
 compensating computed-torque controller of ``jaxvm.control.ship_arm_policy`` (eqs. 3.19-3.21, a
 minimum-jerk path that arrives when the goal window opens):
 
+``scale`` is a number or one per action channel (e.g. a small rail shift: the carriage's mass
+turns reference noise into large forces).
+
 * ``kind="torque"``: the task's action is ``clip(baseline(s) + scale a)`` (normalised torques);
 * ``kind="reference"``: the controller tracks its path shifted by ``scale a`` (m, rad per unit
   action), ``q_d(t) + scale a``, at the path's velocity and acceleration: the policy bends the
@@ -17,6 +20,7 @@ Observations, rewards, parameters and episode length are the task's own.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from envs.core import EnvState, FunctionalEnv, sanitize_action
 
@@ -26,16 +30,18 @@ KINDS = ("none", "torque", "reference")
 class ResidualEnv(FunctionalEnv):
     """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller."""
 
-    def __init__(self, env, kind: str = "reference", scale: float = 0.5):
+    def __init__(self, env, kind: str = "reference", scale=0.5):
         if kind not in KINDS[1:]:
             raise ValueError(f"residual kind must be one of {KINDS[1:]}, got {kind!r}")
         if not hasattr(env, "episode_time") or not hasattr(env, "_model"):
             raise ValueError(f"residual policies need the ShipArm task, got {type(env).__name__}")
-        if not scale > 0:
-            raise ValueError(f"residual scale must be positive, got {scale}")
-        self.env, self.kind, self.scale = env, kind, float(scale)
         for name in ("observation_size", "action_size", "max_episode_steps", "dt", "dtype"):
             setattr(self, name, getattr(env, name))
+        arr = np.asarray(scale, float).reshape(-1)
+        if arr.size not in (1, self.action_size) or not np.all(arr > 0):
+            raise ValueError(f"residual scale must be positive, one value or {self.action_size}; got {scale}")
+        self.env, self.kind = env, kind
+        self.scale = np.broadcast_to(arr, (self.action_size,)).copy()
 
     def default_params(self):
         return self.env.default_params()
@@ -51,9 +57,10 @@ class ResidualEnv(FunctionalEnv):
         from jaxvm import control
 
         a, _ = sanitize_action(action, self.action_size, self.dtype)
+        scale = jnp.asarray(self.scale, self.dtype)
         if self.kind == "torque":
-            return jnp.clip(control.ship_arm_policy(self.env, True)(state) + self.scale * a, -1.0, 1.0)
-        shift = self.scale * a
+            return jnp.clip(control.ship_arm_policy(self.env, True)(state) + scale * a, -1.0, 1.0)
+        shift = scale * a
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
 
         def path(params):
@@ -71,7 +78,7 @@ class ResidualEnv(FunctionalEnv):
         return self.env.step(state, self.task_action(state, action))
 
 
-def wrap(env, kind: str = "none", scale: float = 0.5):
+def wrap(env, kind: str = "none", scale=0.5):
     """``env`` itself for ``kind="none"``, else :class:`ResidualEnv`."""
     if kind not in KINDS:
         raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
