@@ -239,7 +239,9 @@ def study(args):
 
         return jax.vmap(one)(fine, t0, t1)
 
-    known = jax.jit(jax.vmap(lambda b: plan.optimise_windows(model, b, q0, q1, D, key, **opt)[:2]))
+    # Alg. 2 also starts from every predicted plan (as in run_algorithms): the known-motion optimum
+    # is then at least as good as each of them on the planning grid
+    known = jax.jit(jax.vmap(lambda b, a, c: plan.optimise_windows(model, b, q0, q1, D, key, init=(a, c), **opt)[:2]))
     rh = dict(kappa=10.0, var_stride=cfg["var_stride"], n_history=cfg["n_history"])
     predicted = jax.jit(jax.vmap(
         lambda m, e, h, iv: plan.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, **rh, **opt),
@@ -261,9 +263,6 @@ def study(args):
         motions, truth, fine, err_std = setup(jnp.asarray(Hs[idx]), jnp.asarray(Tp[idx]), jnp.asarray(heading[idx]),
                                               keys[idx])
         plans = {"baseline": (jnp.zeros((chunk, 4)), jnp.full((chunk, 4), T1))}
-        _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} known")
-        plans["known"] = jax.block_until_ready(known(truth))
-        done += 1
         for name, h, iv, var in rh_stages:  # each Alg. 4 stage follows its Alg. 3 stage (warm start)
             _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} {name}")
             h, iv = jnp.asarray(h), jnp.asarray(iv)
@@ -271,6 +270,11 @@ def study(args):
             plans[name] = jax.block_until_ready(variance(motions, err_std, h, iv, *warm) if var else
                                                 predicted(motions, err_std, h, iv))
             done += 1
+        _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} known")
+        others = [plans[name] for name, *_ in rh_stages]
+        plans["known"] = jax.block_until_ready(known(truth, jnp.stack([a for a, _ in others], 1),
+                                                     jnp.stack([b for _, b in others], 1)))
+        done += 1
         for name, (t0, t1) in plans.items():
             for k, v in zip(("cost", "max_tau", "sq_tau"), evaluate(fine, t0, t1), strict=True):
                 results[name][k].append(np.asarray(v)[keep])
