@@ -8,6 +8,7 @@ resume (bit-identical continuation), GAE against a direct sum, running statistic
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -245,7 +246,8 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     """training.residual on ShipArm (float64, the seed's roll): from rest at the start, a reference
     shift of ``scale a`` makes the compensating computed-torque law command the joint acceleration
     ``omega^2 scale a`` (omega = 4), which the forced-base forward dynamics (eq. 3.16, Cholesky of
-    M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship."""
+    M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship;
+    in the goal window the shift has faded out (the action changes nothing)."""
     import envs
     from jaxvm import forced, waves
     from training import residual
@@ -264,6 +266,9 @@ def test_residual_ship_env_corrects_the_compensating_controller():
 
     qdd = jax.vmap(accel, (None, 0))(s, actions)
     np.testing.assert_allclose(qdd, 16.0 * 0.5 * actions, atol=1e-9)
+    late = dataclasses.replace(s, sim=dict(s.sim, t=jnp.asarray(8.5, jnp.float64)))  # same shapes: no recompile
+    qdd_late = np.asarray(jax.vmap(accel, (None, 0))(late, actions))
+    np.testing.assert_array_equal(qdd_late[0], qdd_late[1])
     assert ref.observation_size == env.observation_size
     assert np.all(ppo.make_env("ShipArm", "{}", "torque", (0.1, 0.25, 0.25, 0.25)).scale == [0.1, 0.25, 0.25, 0.25])
     with pytest.raises(ValueError, match="residual"):

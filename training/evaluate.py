@@ -128,7 +128,7 @@ PLAN_NAMES = {"path": "trajopt (planned path + compensation)", "residual": "traj
 def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, plan=None, trajopt_config=None,
              tol: float = 0.05, log=print, mode: str = "residual") -> dict:
     """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``.
-    ``policy(obs)`` or ``(policy, residual_kind, scale)``; ``plan`` per-step values (B, T, A), or path
+    ``policy(obs)`` or ``(policy, PPOConfig)`` (a residual policy); ``plan`` per-step values (B, T, A), or path
     parameters (B, n, 2 + K) with ``mode="path"``."""
     if mode not in PLAN_NAMES:
         raise ValueError(f"mode must be one of {sorted(PLAN_NAMES)}, got {mode!r}")
@@ -173,16 +173,17 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
 
 
 def policy_actor(env, policy):
-    """``act(env_state) -> action`` of ``policy(obs)``, or of ``(policy, kind, scale)``: a residual
-    policy (training.residual) acting through the baseline controller as in its training."""
+    """``act(env_state) -> action`` of ``policy(obs)``, or of ``(policy, PPOConfig)``: with
+    ``config.residual`` a residual policy (training.residual) acting through the baseline
+    controller as in its training."""
     if not isinstance(policy, tuple):
         return lambda s: policy(s.obs)
     from training import residual
 
-    fn, kind, scale = policy
-    wrapped = residual.wrap(env, kind, scale)
-    if kind == "none":
+    fn, cfg = policy
+    if cfg.residual == "none":
         return lambda s: fn(s.obs)
+    wrapped = residual.wrap(env, cfg.residual, cfg.residual_scale, cfg.residual_fade)
     return lambda s: wrapped.task_action(s, fn(s.obs))
 
 
@@ -251,7 +252,7 @@ def main(argv=None):
         cfg = load_config(args.policy)
         if trajopt.ALIASES.get(cfg.env, cfg.env) != args.env:
             raise ValueError(f"{args.policy} was trained on {cfg.env}, not {args.env}")
-        policy = (load_policy(args.policy), cfg.residual, cfg.residual_scale)
+        policy = (load_policy(args.policy), cfg)
     plan, config = None, None
     if args.plan:
         data = np.load(args.plan)

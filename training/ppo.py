@@ -56,6 +56,7 @@ class PPOConfig:
     residual: str = "none"  # "torque" / "reference": correct ShipArm's compensating controller (training.residual)
     residual_scale: tuple[float, ...] = (0.5,)  # residual per unit action, one or per channel (normalised
     # torque, or m and rad of the reference)
+    residual_fade: float = 1.0  # reference residual: fades to 0 over these seconds before the goal window
     total_steps: int = 2_000_000
     num_envs: int = 256
     num_steps: int = 64  # rollout length per env and iteration
@@ -111,7 +112,8 @@ class PPOConfig:
         return -(-n // k) * k
 
 
-def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", residual_scale=0.5):
+def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", residual_scale=0.5,
+             residual_fade: float = 1.0):
     """The functional env of task ``name`` (``SpaceArm``, ``ShipArm``, ``AUVArm``: ``envs.TASKS``)
     built with ``env_kwargs`` (a dict or its JSON); ``residual`` wraps it in
     :class:`training.residual.ResidualEnv` (the action corrects the baseline controller)."""
@@ -121,12 +123,12 @@ def make_env(name: str, env_kwargs: str | dict = "{}", residual: str = "none", r
     kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
     if not isinstance(kwargs, dict):
         raise ValueError(f"env_kwargs must be a JSON object, got {env_kwargs!r}")
-    return residual_lib.wrap(envs.make_functional(name, **kwargs), residual, residual_scale)
+    return residual_lib.wrap(envs.make_functional(name, **kwargs), residual, residual_scale, residual_fade)
 
 
 def config_env(config: PPOConfig):
     """The (possibly residual) env a PPOConfig trains on."""
-    return make_env(config.env, config.env_kwargs, config.residual, config.residual_scale)
+    return make_env(config.env, config.env_kwargs, config.residual, config.residual_scale, config.residual_fade)
 
 
 # ----------------------------------------------------------------------------- networks

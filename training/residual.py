@@ -8,10 +8,12 @@ minimum-jerk path that arrives when the goal window opens):
 turns reference noise into large forces).
 
 * ``kind="torque"``: the task's action is ``clip(baseline(s) + scale a)`` (normalised torques);
-* ``kind="reference"``: the controller tracks its path shifted by ``scale a`` (m, rad per unit
-  action), ``q_d(t) + scale a``, at the path's velocity and acceleration: the policy bends the
+* ``kind="reference"``: the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
+  action), ``q_d(t) + f(t) scale a``, at the path's velocity and acceleration: the policy bends the
   motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
-  stabilised and compensates the ship's motion.
+  stabilised and compensates the ship's motion. ``f(t) = clip((t_w - t) / fade, 0, 1)`` fades the
+  shift out over the ``fade`` seconds before the goal window opens at ``t_w`` (``fade=0``: no
+  fade), so the policy can bend the path but not move its goal.
 
 A zero action is the baseline itself, so PPO starts from a policy that reaches the goal.
 Observations, rewards, parameters and episode length are the task's own.
@@ -30,7 +32,7 @@ KINDS = ("none", "torque", "reference")
 class ResidualEnv(FunctionalEnv):
     """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller."""
 
-    def __init__(self, env, kind: str = "reference", scale=0.5):
+    def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
         if kind not in KINDS[1:]:
             raise ValueError(f"residual kind must be one of {KINDS[1:]}, got {kind!r}")
         if not hasattr(env, "episode_time") or not hasattr(env, "_model"):
@@ -40,7 +42,9 @@ class ResidualEnv(FunctionalEnv):
         arr = np.asarray(scale, float).reshape(-1)
         if arr.size not in (1, self.action_size) or not np.all(arr > 0):
             raise ValueError(f"residual scale must be positive, one value or {self.action_size}; got {scale}")
-        self.env, self.kind = env, kind
+        if not fade >= 0:
+            raise ValueError(f"residual fade must be >= 0 s, got {fade}")
+        self.env, self.kind, self.fade = env, kind, float(fade)
         self.scale = np.broadcast_to(arr, (self.action_size,)).copy()
 
     def default_params(self):
@@ -60,8 +64,9 @@ class ResidualEnv(FunctionalEnv):
         scale = jnp.asarray(self.scale, self.dtype)
         if self.kind == "torque":
             return jnp.clip(control.ship_arm_policy(self.env, True)(state) + scale * a, -1.0, 1.0)
-        shift = scale * a
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
+        f = jnp.clip((t_arrive - state.sim["t"]) / self.fade, 0.0, 1.0) if self.fade > 0 else 1.0
+        shift = f * scale * a
 
         def path(params):
             base = control.MinimumJerk(params["q_start"], params["q_goal"], t_arrive)
@@ -78,8 +83,8 @@ class ResidualEnv(FunctionalEnv):
         return self.env.step(state, self.task_action(state, action))
 
 
-def wrap(env, kind: str = "none", scale=0.5):
+def wrap(env, kind: str = "none", scale=0.5, fade: float = 1.0):
     """``env`` itself for ``kind="none"``, else :class:`ResidualEnv`."""
     if kind not in KINDS:
         raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
-    return env if kind == "none" else ResidualEnv(env, kind, scale)
+    return env if kind == "none" else ResidualEnv(env, kind, scale, fade)
