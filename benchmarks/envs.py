@@ -3,7 +3,11 @@
 Series (same task object, uniform random actions in [-1, 1], float32):
 
 - ``loop``: our on-device loop, ``jit(lax.scan(K x AutoReset.step))`` with the actions drawn on
-  device and autoreset (NEXT_STEP) inside: no host round trip in K steps.
+  device and autoreset (NEXT_STEP) inside: no host round trip in K steps. The episodes start
+  staggered (each env's step counter uniform in ``[0, max_episode_steps)``, the steady state of a
+  long run: about ``num_envs / max_episode_steps`` truncations per step, plus the terminations);
+  ``--synchronized`` starts them all at step 0. ``loop_ends_per_step`` reports the measured mean
+  number of episode ends per step, ``--reset-chunk`` sets ``AutoReset``'s gathered-reset size.
 - ``vector_env``: ``gymnasium.utils.performance.benchmark_vector_step`` on
   ``envs.vector_env.JaxvmVectorEnv`` (numpy actions sampled on the host, numpy results: one host
   round trip per step).
@@ -27,6 +31,7 @@ Gymnasium-utility series (they warm up with one step, as Gymnasium's benchmark d
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -48,18 +53,24 @@ QUICK_TASK_KWARGS = dict(integrator="euler", substeps=1)  # --quick: a cheap-to-
 
 # -- our on-device loop ----------------------------------------------------------------------------
 def scan_loop(wrapper: AutoReset, steps: int):
-    """``(VecState, key) -> (VecState, summed rewards)``: K autoresetting steps on device."""
+    """``(VecState, key) -> (VecState, summed rewards, episode ends)``: K autoresetting steps on device."""
     def loop(vs, key):
         n, a = vs.autoreset.shape[0], wrapper.env.action_size
 
         def body(vs, k):
             vs, tr = wrapper.step(vs, jax.random.uniform(k, (n, a), jnp.float32, -1.0, 1.0))
-            return vs, tr.reward.sum()
+            return vs, (tr.reward.sum(), jnp.sum(tr.terminated | tr.truncated))
 
-        vs, rewards = jax.lax.scan(body, vs, jax.random.split(key, steps))
-        return vs, rewards.sum()
+        vs, (rewards, ends) = jax.lax.scan(body, vs, jax.random.split(key, steps))
+        return vs, rewards.sum(), ends.sum()
 
     return loop
+
+
+def staggered(vs, max_episode_steps: int, key):
+    """``vs`` with each env's step counter (and episode length) uniform in [0, max_episode_steps)."""
+    steps = jax.random.randint(key, vs.episode_length.shape, 0, max_episode_steps, jnp.int32)
+    return dataclasses.replace(vs, env=dataclasses.replace(vs.env, steps=steps), episode_length=steps)
 
 
 # -- Gymnasium's FunctionalJaxVectorEnv on the same task ---------------------------------------------
@@ -164,17 +175,20 @@ def bench_mjx(task, states, steps, reps, min_rep_s):
 
 
 # -- driver ------------------------------------------------------------------------------------------
-def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series):
+def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series, synchronized=False,
+        reset_chunk=None):
     task = envs.make_functional(task_name, **task_kwargs)
     rows = []
     for n in sizes:
         row = dict(num_envs=n)
-        wrapper = AutoReset(task)
+        wrapper = AutoReset(task, reset_chunk=reset_chunk)
         vs, _ = jax.jit(wrapper.init, static_argnums=1)(jax.random.PRNGKey(0), n)
         if "loop" in series:
-            fn, row["loop_compile_s"] = compile_fn(scan_loop(wrapper, steps), vs, jax.random.PRNGKey(1))
-            sec, row["loop_times"], _ = time_compiled(fn, [(vs, jax.random.PRNGKey(1))], reps, min_rep_s)
+            vs_loop = vs if synchronized else staggered(vs, task.max_episode_steps, jax.random.PRNGKey(2))
+            fn, row["loop_compile_s"] = compile_fn(scan_loop(wrapper, steps), vs_loop, jax.random.PRNGKey(1))
+            sec, row["loop_times"], _ = time_compiled(fn, [(vs_loop, jax.random.PRNGKey(1))], reps, min_rep_s)
             row["loop"] = n * steps / sec
+            row["loop_ends_per_step"] = float(fn(vs_loop, jax.random.PRNGKey(1))[2]) / steps
         if "vector_env" in series:
             vec = JaxvmVectorEnv(task, n)
             row["vector_env"] = benchmark_vector_step(vec, target_duration=duration, seed=0)
@@ -224,6 +238,8 @@ def main(argv=None):
     ap.add_argument("--min-rep-s", type=float, default=0.05)
     ap.add_argument("--duration", type=float, default=None, help="seconds per Gymnasium benchmark (default 5)")
     ap.add_argument("--series", default="loop,vector_env,gymnasium_functional,mjx")
+    ap.add_argument("--synchronized", action="store_true", help="loop: all episodes start at step 0")
+    ap.add_argument("--reset-chunk", type=int, default=None, help="AutoReset reset_chunk (default: automatic)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
     args = ap.parse_args(argv)
     max_log2 = args.max_log2 if args.max_log2 is not None else (4 if args.quick else 16)
@@ -238,12 +254,15 @@ def main(argv=None):
     print(f"task={args.task} device={device} sizes={sizes} steps={steps}", flush=True)
     t0 = time.time()
     task_kwargs = QUICK_TASK_KWARGS if args.quick else {}
-    rows = run(args.task, task_kwargs, sizes, steps, reps, args.min_rep_s, duration, series)
+    rows = run(args.task, task_kwargs, sizes, steps, reps, args.min_rep_s, duration, series, args.synchronized,
+               args.reset_chunk)
     result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(), jax=jax.__version__,
-                  steps_per_call=steps, series=series, rows=rows, wall_s=time.time() - t0)
+                  steps_per_call=steps, series=series, synchronized=args.synchronized,
+                  reset_chunk=args.reset_chunk, rows=rows, wall_s=time.time() - t0)
     os.makedirs(args.out, exist_ok=True)
-    tag = f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "") + (
-        "" if args.series == ap.get_default("series") else "_" + args.series.replace(",", "_"))
+    subset = "" if args.series == ap.get_default("series") else "_" + args.series.replace(",", "_")
+    tag = (f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "")
+           + ("_sync" if args.synchronized else "") + subset)
     with open(os.path.join(args.out, tag + ".json"), "w") as f:
         json.dump(result, f, indent=1)
     plot(result, os.path.join(args.out, tag + ".png"))

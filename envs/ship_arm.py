@@ -220,9 +220,9 @@ class ShipArmEnv(tc.ArmTask):
         e, speed = tc.safe_norm(err), tc.safe_norm(qdot)
         effort_rate = jnp.sum(jnp.asarray(self.effort_weights, self.dtype) * tau**2)
         in_window = (t >= self.episode_time - self.window - 1e-6 * self.dt).astype(self.dtype)
-        obs = jnp.concatenate([tc.joint_features(self.model, q), qdot, err,
-                               jnp.atleast_1d(1 - t / self.episode_time), tc.rotation_6d(R), p, V, Vdot,
-                               self._predicted_eta(sim)])
+        time_left = jnp.clip(1 - t / self.episode_time, 0.0, 1.0)  # t passes episode_time by round-off
+        obs = jnp.concatenate([tc.joint_features(self.model, q), qdot, err, jnp.atleast_1d(time_left),
+                               tc.rotation_6d(R), p, V, Vdot, self._predicted_eta(sim)])
         terms = dict(effort=-self.w_effort * self.dt * effort_rate, goal=-self.w_goal * self.dt * e * in_window,
                      rest=-self.w_rest * self.dt * speed * in_window, shaping=-self.w_shaping * self.dt * e)
         failure = (jnp.abs(q[0]) > self.rail_limit) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)

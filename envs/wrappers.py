@@ -26,17 +26,18 @@ A reset draws the episode's parameters with ``env.sample_params(key, base)`` aro
 ``base`` parameters held (batched) in the state, or uses ``base`` exactly where ``randomize`` is
 False; :func:`params_from_options` maps Gymnasium ``reset(options=...)`` onto them.
 
-Resets are computed only where needed, on device (:meth:`AutoReset.reset_masked`): a
-``lax.switch`` at batch level on the number ``m`` of envs to reset (outside any per-env vmap,
-so not a select of both branches) keeps the stepped batch when ``m = 0``, resets a gathered
-chunk of ``reset_chunk`` envs and scatters it back when ``0 < m <= reset_chunk``, and resets the
-whole batch and selects leafwise otherwise. A step without an ended episode so costs one batched
-step, one with a few ends a step plus a chunk's reset (not a whole batch's), and either way every
-env's state is wholly its stepped or wholly its fresh state (never half reset), with one compiled
-shape (no host round trip, no retrace). The per-env reset keys advance every step exactly as if
-every env drew a reset, so the episodes do not depend on ``reset_chunk``. Under an outer
-``jax.vmap`` of ``step`` the switch becomes a select and all branches run (no saving, same
-results).
+Resets are computed only where needed, on device (:meth:`AutoReset.reset_masked`), with
+control flow at batch level (outside the per-env vmap, so not a select of both branches): the
+whole batch is reset under ``lax.cond(any(mask))`` when ``reset_chunk >= num_envs`` (the default
+below 64 envs), else a ``lax.while_loop`` resets the envs to reset in gathered chunks of
+``reset_chunk`` envs scattered back, ``ceil(m / reset_chunk)`` chunks for ``m`` envs (none when
+``m = 0``). A step without an ended episode so costs one batched step, one with a few ends a step
+plus one chunk's reset; every env's state is wholly its stepped or wholly its fresh state (never
+half reset), with one compiled reset and shape (no host round trip, no retrace). The per-env
+reset keys advance every step exactly as if every env drew a reset, so the episodes do not depend
+on ``reset_chunk``. Under an outer ``jax.vmap`` of ``step`` the branches become selects (no
+saving, same results); the chunked loop is not reverse-differentiable (``jax.grad`` through the
+autoreset needs ``reset_chunk >= num_envs``; the tasks' own ``step`` differentiates).
 """
 
 from __future__ import annotations
@@ -132,8 +133,8 @@ def params_from_options(env: FunctionalEnv, options: dict | None, num_envs: int 
 
 
 def default_reset_chunk(num_envs: int) -> int:
-    """Envs reset by the gathered path of :meth:`AutoReset.reset_masked`: ``num_envs // 8`` from 64
-    envs on (steady-state RL has about ``num_envs / episode_length`` ends per step), else all."""
+    """Envs per gathered reset of :meth:`AutoReset.reset_masked`: ``num_envs // 8`` from 64 envs on
+    (steady-state RL has about ``num_envs / episode_length`` ends per step), else all of them."""
     return num_envs // 8 if num_envs >= 64 else num_envs
 
 
@@ -153,11 +154,23 @@ def tree_put(tree, idx, rows):
     return jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y, mode="drop"), tree, rows)
 
 
+def check_same_types(fresh, stepped, name: str):
+    """ValueError naming the first leaf where the reset and the stepped states differ in shape or dtype."""
+    if jax.tree_util.tree_structure(fresh) != jax.tree_util.tree_structure(stepped):
+        raise ValueError(f"{name}.reset and {name}.step return states of different structure: "
+                         f"{jax.tree_util.tree_structure(fresh)} vs {jax.tree_util.tree_structure(stepped)}")
+    for (path, x), y in zip(jax.tree_util.tree_flatten_with_path(fresh)[0], jax.tree_util.tree_leaves(stepped),
+                            strict=True):
+        if (x.shape, x.dtype) != (jnp.shape(y), jnp.result_type(y)):
+            raise ValueError(f"{name}.reset and {name}.step disagree on state{jax.tree_util.keystr(path)}: "
+                             f"reset gives {x.dtype}{list(x.shape)}, step {jnp.result_type(y)}{list(jnp.shape(y))}")
+
+
 class AutoReset:
     """Batched autoreset over a FunctionalEnv (see the module docstring). A static, hashable object.
 
     ``reset_chunk`` (None: :func:`default_reset_chunk` of the batch size) is the number of envs
-    the gathered reset path handles; more ended envs in one step reset the whole batch."""
+    one gathered reset handles (see :meth:`reset_masked`)."""
 
     def __init__(self, env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP,
                  reset_chunk: int | None = None):
@@ -193,22 +206,18 @@ class AutoReset:
         n = mask.shape[0]
         chunk = min(n, self.reset_chunk or default_reset_chunk(n))
         inputs = (draws, base_params, randomize)
-        count = jnp.sum(mask, dtype=jnp.int32)
+        check_same_types(jax.eval_shape(jax.vmap(self._reset_drawn), *inputs), env, type(self.env).__name__)
+        if chunk >= n:  # the whole batch, only when some env needs it
+            return jax.lax.cond(jnp.any(mask), lambda e: tree_where(mask, jax.vmap(self._reset_drawn)(*inputs), e),
+                                lambda e: e, env)
 
-        def keep(_):
-            return env
+        def reset_chunk(carry):  # the first `chunk` envs still to reset (then index n: dropped)
+            env, todo = carry
+            idx = jnp.nonzero(todo, size=chunk, fill_value=n)[0]
+            env = tree_put(env, idx, jax.vmap(self._reset_drawn)(*tree_take(inputs, idx)))
+            return env, todo.at[idx].set(False, mode="drop")
 
-        def whole(_):
-            return tree_where(mask, jax.vmap(self._reset_drawn)(*inputs), env)
-
-        def gathered(_):
-            idx = jnp.nonzero(mask, size=chunk, fill_value=n)[0]  # the ended envs, then n (dropped)
-            return tree_put(env, idx, jax.vmap(self._reset_drawn)(*tree_take(inputs, idx)))
-
-        if chunk >= n:
-            return jax.lax.cond(count > 0, whole, keep, None)
-        return jax.lax.switch(jnp.where(count == 0, 0, jnp.where(count <= chunk, 1, 2)), [keep, gathered, whole],
-                              None)
+        return jax.lax.while_loop(lambda carry: jnp.any(carry[1]), reset_chunk, (env, mask))[0]
 
     def init(self, key, num_envs: int, base_params=None, randomize=True):
         """Fresh batch: ``(VecState, Transition)`` with the reset observations and info.
@@ -303,8 +312,10 @@ def compiled(env: FunctionalEnv, mode: AutoresetMode = AutoresetMode.NEXT_STEP,
         base = AutoReset(env)
         shared = _COMPILED[id(env)] = Compiled(env, jax.jit(base.init, static_argnums=1), None, None,
                                                jax.jit(base._reset_one), jax.jit(env.step))
+    chunk_key = (id(env), reset_chunk)  # reset_where does not depend on the mode
+    if chunk_key not in _COMPILED or _COMPILED[chunk_key].env is not env:
+        _COMPILED[chunk_key] = shared._replace(reset_where=jax.jit(AutoReset(env, reset_chunk=reset_chunk).reset_where))
     key = (id(env), mode, reset_chunk)
     if key not in _COMPILED or _COMPILED[key].env is not env:
-        wrapper = AutoReset(env, mode, reset_chunk)
-        _COMPILED[key] = shared._replace(step=jax.jit(wrapper.step), reset_where=jax.jit(wrapper.reset_where))
+        _COMPILED[key] = _COMPILED[chunk_key]._replace(step=jax.jit(AutoReset(env, mode, reset_chunk).step))
     return _COMPILED[key]

@@ -20,7 +20,7 @@ from envs.auv_arm import AUVArmEnv
 from envs.core import EnvState
 from envs.ship_arm import ShipArmEnv
 from envs.space_arm import SpaceArmEnv
-from jaxvm import waves
+from jaxvm import lie, waves
 
 # Small, fast configurations for the interface tests (float32, the default dtype).
 ENVS = {
@@ -191,6 +191,77 @@ def test_domain_randomisation_changes_every_parameter(name):
     key = jax.random.PRNGKey(8)
     s = make(name)[1](key)
     assert_trees_equal(s.params, env.sample_params(jax.random.split(key)[1]), rtol=1e-6)
+
+
+def documented_layout(name, env):
+    """The observation blocks of the module docstrings: (name, size, low, high), written out here."""
+    inf, n = np.inf, env.model.n
+    unit = [("rot6d", 6, -1.0, 1.0)]
+    if name == "space":
+        return unit + [("twist", 6, -inf, inf), ("sincos", 2 * n, -1.0, 1.0),
+                       ("qdot", n, -env.max_joint_speed, env.max_joint_speed), ("positions", 6, -inf, inf),
+                       ("attitude", 3, -min(np.pi, env.max_attitude_error), min(np.pi, env.max_attitude_error))]
+    if name == "auv":
+        return unit + [("twist", 6, -inf, inf), ("sincos", 2 * n, -1.0, 1.0),
+                       ("qdot", n, -env.max_joint_speed, env.max_joint_speed), ("positions", 6, -inf, inf),
+                       ("station", 3, -env.max_station_error, env.max_station_error), ("current", 3, -inf, inf)]
+    return [("sincos", 6, -1.0, 1.0), ("rail", 1, -env.rail_limit, env.rail_limit),
+            ("qdot", n, -env.max_joint_speed, env.max_joint_speed), ("goal_error", n, -inf, inf),
+            ("time_left", 1, 0.0, 1.0), ("rot6d", 6, -1.0, 1.0), ("ship", 15 + 6 * env.horizon, -inf, inf)]
+
+
+def block(layout, name):
+    start = 0
+    for k, size, _, _ in layout:
+        if k == name:
+            return slice(start, start + size)
+        start += size
+    raise KeyError(name)
+
+
+def beyond_limits(name, env, s):
+    """Copies of state s each pushed past one termination limit: {block: state}."""
+    def physics(**kw):
+        return dataclasses.replace(s, sim=dict(s.sim, physics=dataclasses.replace(s.sim["physics"], **kw)))
+    fast = 2.0 * env.max_joint_speed
+    if name == "ship":
+        return {"qdot": dataclasses.replace(s, sim=dict(s.sim, qdot=s.sim["qdot"].at[1].set(fast))),
+                "rail": dataclasses.replace(s, sim=dict(s.sim, q=s.sim["q"].at[0].set(1.5 * env.rail_limit)))}
+    out = {"qdot": physics(v=s.sim["physics"].v.at[6].set(fast))}
+    if name == "space":
+        turn = jnp.array([0.0, 0.0, 1.5 * env.max_attitude_error], jnp.float32)
+        out["attitude"] = physics(R=s.sim["R0"] @ lie.so3_exp(turn))
+    else:
+        out["station"] = physics(p=jnp.array([1.5 * env.max_station_error, 0.0, 0.0], jnp.float32))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_observation_bounds_follow_the_task_and_hold(name):
+    """observation_bounds() is the documented box (unit-norm entries, termination limits, inf where
+    there is none); every observation of running episodes at random full-scale torques lies in it;
+    a state past a termination limit terminates (so the limit bounds every running observation)."""
+    env, reset, step = make(name)
+    layout = documented_layout(name, env)
+    low, high = env.observation_bounds()
+    np.testing.assert_array_equal(low, np.concatenate([np.full(n, lo) for _, n, lo, _ in layout]))
+    np.testing.assert_array_equal(high, np.concatenate([np.full(n, hi) for _, n, _, hi in layout]))
+    B = 3
+    keys = jax.random.split(jax.random.PRNGKey(20), B)
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[reset(k) for k in keys])
+    signs = np.sign(np.random.default_rng(0).standard_normal((env.max_episode_steps, B, env.action_size)))
+    running = [np.asarray(batch.obs)]
+    for a in signs:
+        batch = batched_step(name)(batch, a)
+        running.append(np.asarray(batch.obs)[~np.asarray(batch.terminated)])
+    running = np.concatenate(running)
+    assert np.all((running >= low) & (running <= high))
+    s = reset(jax.random.PRNGKey(21))
+    for what, pushed in beyond_limits(name, env, s).items():
+        out = step(pushed, jnp.zeros(env.action_size))
+        assert bool(out.terminated) and bool(out.info["failure"]), what
+        obs = np.asarray(out.obs)[block(layout, what)]
+        assert np.any((obs < low[block(layout, what)]) | (obs > high[block(layout, what)])), what
 
 
 # -- SpaceArm: reward terms and physics ---------------------------------------------------------

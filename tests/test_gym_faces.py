@@ -22,7 +22,10 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import envs
+from envs.core import EnvState, FunctionalEnv
 from envs.vector_env import JaxvmVectorEnv
+from envs.wrappers import AutoReset, compiled
+from tests.test_env_tasks import fast_compiles  # noqa: F401 (autouse: most XLA optimisations off here too)
 
 # Cheap configurations; every face made with the same kwargs shares one task object and its
 # compiled functions (envs.make_functional), which keeps this file's compile time small.
@@ -36,12 +39,15 @@ REF_KW = dict(FAST, max_episode_steps=5, max_joint_speed=0.12, randomization=ZER
 N = 4
 
 
+SHIP_KW = dict(substeps=1, episode_time=0.6, window=0.2)  # 6 steps, as SPACE_KW
+
+
 def tasks_kwargs():
     """(task, kwargs) of every registered task in its cheap configuration (the kwargs it accepts)."""
     out = []
     for name in envs.available_tasks():
         accepted = inspect.signature(envs.task_class(name)).parameters
-        out.append((name, {k: v for k, v in SPACE_KW.items() if k in accepted}))
+        out.append((name, {k: v for k, v in {**SPACE_KW, **SHIP_KW}.items() if k in accepted}))
     return out
 
 
@@ -169,6 +175,135 @@ def test_autoreset_matches_gymnasium_sync_vector_env(mode):
         assert reset_steps >= 3
     ours.close()
     ref.close()
+
+
+def assert_same_env(got, want, what):
+    """Two unbatched EnvStates equal: integers, flags and keys exactly, floats to float32 round-off
+    on each array's scale (a vmapped step vs a single one)."""
+    flat_got, flat_want = jax.tree_util.tree_flatten_with_path(got)[0], jax.tree_util.tree_leaves(want)
+    for (path, x), y in zip(flat_got, flat_want, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        name = f"{what}{jax.tree_util.keystr(path)}"
+        if np.issubdtype(y.dtype, np.floating):
+            scale = float(np.max(np.abs(y))) if y.size else 0.0
+            np.testing.assert_allclose(x, y, rtol=2e-5, atol=2e-5 * scale + 1e-6, err_msg=name)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=name)
+
+
+# the configurations whose single-env step and reset (and SpaceArm's batch init) other tests compile
+HALF_RESET_CASES = [("SpaceArm", REF_KW)] + [(t, kw) for t, kw in tasks_kwargs() if t != "SpaceArm"]
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
+@pytest.mark.parametrize("task,kwargs", HALF_RESET_CASES, ids=lambda x: x if isinstance(x, str) else "")
+def test_vector_step_resets_whole_envs_and_survives_bad_actions(task, kwargs, mode):
+    """After every step each env is wholly its own stepped state or wholly a fresh reset, as the
+    single env's step and reset compute them from the previous batch (never half reset), for every
+    task in both modes, with NaN, inf and out-of-range actions in three of the four envs: no crash,
+    finite observations in the space, the bad actions flagged (the chunked reset is checked on a
+    toy env in test_chunked_resets_equal_whole_batch_resets)."""
+    vec = JaxvmVectorEnv(task, num_envs=N, autoreset_mode=mode, **kwargs)
+    fns = compiled(vec.task)  # the single env's jitted step and reset
+    vec.reset(seed=0)
+    rng = np.random.default_rng(1)
+    size = vec.single_action_space.shape[0]
+    resets_per_step = []
+    for t in range(vec.task.max_episode_steps + 2):
+        actions = rng.uniform(-1, 1, (N, size)).astype(np.float32)
+        actions[1, 0] = np.nan
+        actions[2, :2] = [np.inf, -np.inf][:size]
+        actions[3] = 5.0 * np.sign(actions[3])
+        before = jax.device_get(vec.state)
+        obs, reward, terminated, truncated, info = vec.step(actions)
+        after = vec.state
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward)) and obs in vec.observation_space
+        reset_now = []
+        for i in range(N):
+            prev = jax.tree_util.tree_map(lambda x, i=i: x[i], before)
+            stepped = fns.step_one(prev.env, actions[i])
+            fresh, key = fns.reset_one(prev.reset_key, prev.base_params, prev.randomize)
+            ended = bool(stepped.terminated | stepped.truncated)
+            reset = bool(prev.autoreset) if mode == AutoresetMode.NEXT_STEP else ended
+            got = jax.tree_util.tree_map(lambda x, i=i: x[i], after.env)
+            assert_same_env(got, fresh if reset else stepped, f"step {t} env {i} ({'reset' if reset else 'stepped'})")
+            np.testing.assert_array_equal(np.asarray(after.reset_key[i]), np.asarray(key))
+            assert not bool(stepped.info["nonfinite"])
+            if mode == AutoresetMode.SAME_STEP:  # the step's own flag (final_info where it ended)
+                flag = info["final_info"]["bad_action"][i] if ended else info["bad_action"][i]
+                assert info["_final_obs"][i] == ended and terminated[i] == bool(stepped.terminated)
+                assert bool(flag) == (i > 0), (t, i)
+            else:  # a reset step ignores the action and reports the reset info
+                assert bool(info["bad_action"][i]) == (i > 0 and not reset), (t, i)
+            reset_now.append(reset)
+        np.testing.assert_array_equal(np.asarray(after.env.steps), np.asarray(after.episode_length))
+        resets_per_step.append(sum(reset_now))
+    # steps that reset several envs and steps that kept some
+    assert max(resets_per_step) > 1 and min(resets_per_step) < N, resets_per_step
+    vec.close()
+
+
+class Countdown(FunctionalEnv):
+    """Toy task for the autoreset's bookkeeping: an episode lasts a random 1..8 steps (drawn at
+    reset; terminated for even lengths, else truncated), reward = step count + action, obs =
+    (steps, length, a random number of the reset) + the episode's random offset parameter."""
+
+    observation_size, action_size, max_episode_steps, dt = 3, 1, 8, 1.0
+    reward_dtype = jnp.float32
+
+    def default_params(self):
+        return {"offset": jnp.zeros((), jnp.float32)}
+
+    def sample_params(self, key, params=None):
+        return {"offset": params["offset"] + jax.random.uniform(key, (), jnp.float32)}
+
+    def reset(self, key, params=None):
+        k_len, k_obs = jax.random.split(key)
+        sim = {"length": jax.random.randint(k_len, (), 1, 9, jnp.int32),
+               "draw": jax.random.uniform(k_obs, (), jnp.float32)}
+        return self._state(sim, jnp.zeros((), jnp.int32), jnp.zeros((), self.reward_dtype), False, key, params)
+
+    def _state(self, sim, steps, reward, ended, key, params):
+        obs = jnp.stack([steps.astype(jnp.float32), sim["length"].astype(jnp.float32), sim["draw"]])
+        terminated = ended & (sim["length"] % 2 == 0)
+        return EnvState(sim, obs + params["offset"], reward, terminated, ended & ~terminated, steps, key, params,
+                        {"bad_action": jnp.asarray(False)})
+
+    def step(self, state, action):
+        steps = state.steps + 1
+        return self._state(state.sim, steps, steps + action[0], steps >= state.sim["length"], state.key, state.params)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
+def test_chunked_resets_equal_whole_batch_resets(mode):
+    """AutoReset with reset_chunk 1 and 2 (a while loop of gathered resets) gives exactly the states
+    and transitions of the whole-batch reset (reset_chunk >= num_envs, the path the SyncVectorEnv
+    comparison checks), over steps that reset none, one, several and more than a chunk of envs."""
+    toy, n = Countdown(), 8
+    wrappers = [AutoReset(toy, mode, chunk) for chunk in (None, 1, 2)]
+    steps = [jax.jit(w.step) for w in wrappers]
+    vs, _ = wrappers[0].init(jax.random.PRNGKey(0), n)
+    states = [vs] * 3
+    counts = []
+    for t in range(24):
+        a = jnp.full((n, 1), 0.5 * t, jnp.float32)
+        outs = [step(s, a) for step, s in zip(steps, states, strict=True)]
+        states = [o[0] for o in outs]
+        for o in outs[1:]:
+            for x, y in zip(jax.tree_util.tree_leaves(o), jax.tree_util.tree_leaves(outs[0]), strict=True):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        ended = outs[0][1].terminated | outs[0][1].truncated
+        counts.append(int(np.sum(ended)))
+        np.testing.assert_array_equal(np.asarray(states[0].env.steps), np.asarray(states[0].episode_length))
+    assert {0, 1} <= set(counts) and max(counts) > 2, counts  # none, one, more than a chunk of 2
+    assert AutoReset(toy, mode, 2) != AutoReset(toy, mode) and AutoReset(toy, mode, 2) == AutoReset(toy, mode, 2)
+    with pytest.raises(ValueError, match="reset_chunk"):
+        AutoReset(toy, mode, 0)
+    wrong = Countdown()
+    wrong.reward_dtype = jnp.float64  # a reset whose reward dtype differs from the step's
+    vs, _ = AutoReset(wrong, mode).init(jax.random.PRNGKey(0), n)
+    with pytest.raises(ValueError, match=r"disagree on state.*reward.*float64"):
+        AutoReset(wrong, mode).step(vs, jnp.zeros((n, 1), jnp.float32))
 
 
 def test_vector_env_shapes_dtypes_masks_and_jax_arrays():
