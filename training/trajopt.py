@@ -10,11 +10,15 @@ eqs. 3.22-3.24 solved on the exact dynamics instead of the seed's start/stop-tim
 
 ``u`` are ``--knots`` values per action channel (0: one per step), ``W`` (T x K) a fixed
 piecewise-linear interpolation matrix (smooth plans, fewer unknowns), ``tanh`` keeps the actions
-inside [-1, 1] with non-zero gradients. ``--mode residual`` (default) optimises instead a plan added
+inside [-1, 1] with non-zero gradients. ``--mode residual`` (space, auv default) optimises a plan added
 to the task's first baseline controller, ``a_t = clip(controller(s_t) + (W u)_t)``: it starts as
 the controller (u = 0) and stays stabilised, where a pure open-loop plan of an unstable arm over a
 long horizon is ill-conditioned (single shooting); the gradient flows through the controller too.
-The rollout is a ``lax.scan`` whose body is rematerialised
+``--mode path`` (ShipArm's default) optimises instead the joint path that the compensating
+controller tracks: per joint a motion window and ``--shape-terms`` smooth shape coefficients
+(:func:`path_from`, ``jaxvm.control.WindowedPath``), a path that starts at rest and is at the goal
+when the goal window opens; ``--exclude`` drops reward terms from the cost (ShipArm: its shaping
+term, which pays for arriving early). The rollout is a ``lax.scan`` whose body is rematerialised
 (``jax.checkpoint``) so the backward pass stores one env state per step, not every intermediate.
 Every scenario has its own optimiser state: the update is ``vmap``-ed over the batch (one compile
 for all). Optimisers: ``adam`` (optax, with per-scenario ``clip_by_global_norm``) or ``lbfgs``
@@ -23,7 +27,7 @@ step).
 
 CLI (progress bar, CSV log, plot)::
 
-    python -m training.trajopt --env ship --scenarios 128 --iters 300 --out runs/trajopt_ship
+    python -m training.trajopt --env ship --scenarios 128 --iters 60 --lr 0.1 --out runs/trajopt_ship
     python -m training.trajopt --env space --method lbfgs --iters 100 --quick
 
 writes ``trajopt.csv`` (iteration, wall time, best/mean/median/worst cost, mean gradient norm),
