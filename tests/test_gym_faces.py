@@ -191,16 +191,20 @@ def assert_same_env(got, want, what):
             np.testing.assert_array_equal(x, y, err_msg=name)
 
 
-# the configurations whose single-env step and reset (and SpaceArm's batch init) other tests compile
-HALF_RESET_CASES = [("SpaceArm", REF_KW)] + [(t, kw) for t, kw in tasks_kwargs() if t != "SpaceArm"]
+# Configurations whose single-env step and reset (and SpaceArm's batch init and steps) other tests
+# compile. SpaceArm in both modes, AUVArm and ShipArm in one each: the mode logic does not depend on
+# the task (and is checked on a toy env below), and each compiled vector step costs ~10-20 s here.
+HALF_RESET_CASES = [("SpaceArm", REF_KW, m) for m in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)] + [
+    (t, kw, AutoresetMode.NEXT_STEP if t == "AUVArm" else AutoresetMode.SAME_STEP)
+    for t, kw in tasks_kwargs() if t != "SpaceArm"]
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
-@pytest.mark.parametrize("task,kwargs", HALF_RESET_CASES, ids=lambda x: x if isinstance(x, str) else "")
+@pytest.mark.parametrize("task,kwargs,mode", HALF_RESET_CASES,
+                         ids=lambda x: x.value if isinstance(x, AutoresetMode) else x if isinstance(x, str) else "")
 def test_vector_step_resets_whole_envs_and_survives_bad_actions(task, kwargs, mode):
     """After every step each env is wholly its own stepped state or wholly a fresh reset, as the
     single env's step and reset compute them from the previous batch (never half reset), for every
-    task in both modes, with NaN, inf and out-of-range actions in three of the four envs: no crash,
+    task, with NaN, inf and out-of-range actions in three of the four envs: no crash,
     finite observations in the space, the bad actions flagged (the chunked reset is checked on a
     toy env in test_chunked_resets_equal_whole_batch_resets)."""
     vec = JaxvmVectorEnv(task, num_envs=N, autoreset_mode=mode, **kwargs)
