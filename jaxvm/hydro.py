@@ -298,10 +298,6 @@ def _bodies(model: Model, state: State):
     return jnp.stack(R0), jnp.stack(V)
 
 
-def _mv(A, x):
-    return lie.small_matvec(A, x)
-
-
 def _mtv(A, x):
     """``A^T x`` row-wise (a vector into every body frame)."""
     return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
@@ -350,7 +346,7 @@ def _restoring(model, hydro, R0i):
 
 def _damping(hydro, Vr):
     Vd = _at_point(Vr, hydro.drag_center)
-    F = -(_mv(hydro.drag_linear, Vd) + _mv(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
+    F = -(lie.small_matvec(hydro.drag_linear, Vd) + lie.small_matvec(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
     return _wrench_to_origin(F, hydro.drag_center)
 
 
@@ -366,8 +362,8 @@ def _inertia_box(hydro, R0i, Vr):
     arm = jnp.stack([b0 * (b1 ** 4 + b2 ** 4), b1 * (b0 ** 4 + b2 ** 4), b2 * (b0 ** 4 + b1 ** 4)], -1)
     f = -3.0 * jnp.pi * diam * mu * lin - 0.5 * rho * area * jnp.abs(lin) * lin
     t = -jnp.pi * diam ** 3 * mu * ang - rho * arm * jnp.abs(ang) * ang / 64.0
-    f_b = _mv(Q, f)
-    return _wrench_to_origin(jnp.concatenate([f_b, _mv(Q, t)], -1), c)
+    f_b = lie.small_matvec(Q, f)
+    return _wrench_to_origin(jnp.concatenate([f_b, lie.small_matvec(Q, t)], -1), c)
 
 
 def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, current_rate=None):
@@ -395,7 +391,8 @@ def _wrenches(model, hydro, R0i, V, current, current_rate):
         if current_rate is not None:
             Udot_lin = Udot_lin + _mtv(R0i, jnp.asarray(current_rate, R0i.dtype))
         Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
-        w = w + _mv(A, Udot) - _coad_neg(Vr, _mv(A, Vr)) + _coad_neg(V, _mv(A, V))
+        Av = lambda x: lie.small_matvec(A, x)  # noqa: E731
+        w = w + Av(Udot) - _coad_neg(Vr, Av(Vr)) + _coad_neg(V, Av(V))
     return w
 
 
@@ -433,9 +430,9 @@ def potential_energy(model: Model, hydro: Hydro, state: State):
     R, p = kinematics.world_link_poses(model, state)
     I = model.inertia
     mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)
-    first = I[:, 0, 0][:, None] * p + _mv(R, mc)
+    first = I[:, 0, 0][:, None] * p + lie.small_matvec(R, mc)
     disp = hydro.density * hydro.volume
-    first = first - disp[:, None] * p - _mv(R, disp[:, None] * hydro.cob)
+    first = first - disp[:, None] * p - lie.small_matvec(R, disp[:, None] * hydro.cob)
     return -jnp.sum(first @ model.gravity)
 
 
@@ -444,7 +441,7 @@ def thruster_wrench(B, u, lower=None, upper=None):
     u = jnp.asarray(u)
     if lower is not None or upper is not None:
         u = jnp.clip(u, lower, upper)
-    return _mv(jnp.asarray(B, u.dtype), u)
+    return lie.small_matvec(jnp.asarray(B, u.dtype), u)
 
 
 def actuation(model: Model, hydro: Hydro, u, tau_q=None):

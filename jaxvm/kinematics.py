@@ -68,12 +68,7 @@ def joint_frame_constants(model: Model):
     eye = jnp.eye(3, dtype=a.dtype)
     A2 = a[..., :, None] * a[..., None, :] - jnp.sum(a * a, -1)[..., None, None] * eye  # (a^)^2
 
-    def mm(X, Y):
-        return jnp.sum(X[..., :, :, None] * Y[..., None, :, :], -2)
-
-    def mv(X, y):
-        return jnp.sum(X * y[..., None, :], -1)
-
+    mm, mv = lie.small_matmul, lie.small_matvec
     G1, G2 = mm(GR, A), mm(GR, A2)
     flat = lambda X: X.reshape(X.shape[:-2] + (9,))
     return jnp.concatenate([flat(GR), model.offset_pos, flat(G1), flat(G2), mv(G1, r), mv(G2, r),
