@@ -601,13 +601,15 @@ CSV_FIELDS = ("iteration", "env_steps", "wall_s", "env_steps_per_s", "episodes",
 
 def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoint_every: int = 0,
           progress: bool = True, runner: RunnerState | None = None, chunk_fn=None, place=None,
-          log=print):
+          log=print, max_wall_s: float | None = None):
     """Run PPO for ``config.num_iterations`` iterations; returns (runner, history of metric dicts).
 
     ``out``: directory for ``log.csv``, ``checkpoints/`` and ``training.png``. ``resume`` restores the
     latest checkpoint in ``out`` and continues from its iteration. ``checkpoint_every`` (iterations,
     0 = only at the end). ``chunk_fn(n)`` / ``place(runner)`` let ``training.distributed`` substitute
-    a sharded chunk and placement; by default a jitted single-device chunk.
+    a sharded chunk and placement; by default a jitted single-device chunk. ``max_wall_s`` stops
+    after the first jitted call that ends past that many seconds (a wall-clock budget; the learning
+    rate schedule still follows ``config.total_steps``).
     """
     env = config_env(config) if env is None else env
     if runner is None:
@@ -660,6 +662,10 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, checkpoin
             bar.update(n * config.batch_size, f"return {last['episode_return']:.3g} sps {last['env_steps_per_s']:.3g}")
             if ckpt_dir is not None and checkpoint_every and (start + done) % checkpoint_every == 0:
                 save_checkpoint(ckpt_dir, runner, config, env)
+            if max_wall_s is not None and now - t0 > max_wall_s and done < todo:
+                log(f"stopping at iteration {start + done} of {config.num_iterations}: wall-clock budget "
+                    f"{max_wall_s:g} s spent")
+                todo = done
         if ckpt_dir is not None and done and not (checkpoint_every and (start + done) % checkpoint_every == 0):
             save_checkpoint(ckpt_dir, runner, config, env)
     finally:
@@ -748,6 +754,8 @@ def add_config_args(parser: argparse.ArgumentParser):
     parser.add_argument("--eval-episodes", type=int, default=32)
     parser.add_argument("--video", action="store_true", help="render an evaluation episode (envs.render)")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--max-wall-s", type=float, default=None,
+                        help="stop training after this many seconds (checkpoint and evaluation still run)")
     return parser
 
 
@@ -792,7 +800,7 @@ def main(argv=None):
     print(f"PPO on {config.env}: {config.num_iterations} iterations x {config.batch_size} env steps "
           f"({config.num_envs} envs x {config.num_steps} steps) on {jax.devices()[0].device_kind}")
     runner, history = train(config, env, out=args.out, resume=args.resume, checkpoint_every=args.checkpoint_every,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, max_wall_s=args.max_wall_s)
     summary = finish(config, env, runner, history, args)
     print(f"total wall-clock (setup, compile, training, evaluation): {time.perf_counter() - t_start:.1f} s")
     return summary
