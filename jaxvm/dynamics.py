@@ -299,7 +299,7 @@ def _leaf_constants(model: Model):
     return jnp.concatenate([U, invD[..., None], Ia.reshape(Ia.shape[:-2] + (36,))], -1)
 
 
-def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
+def aba_scalars(model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vectors=()):
     """Articulated-body algorithm (Featherstone) on unrolled scalars, floating base included.
 
     Solves the same equations as ``M vdot = tau - C v - n + sum P_i^T f_ext_i`` (the RNEA of
@@ -307,6 +307,12 @@ def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
     Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
     ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, solved by an unrolled Cholesky.
     R (3x3), q, v, tau are arrays or tuples of scalars (:mod:`jaxvm.linalg`); returns nv scalars.
+
+    ``body_wrench(i, V_i, vectors_i) -> 6 scalars`` adds a state-dependent wrench on body i (body
+    frame, about its origin) from the body twist V_i of the first pass and ``vectors_i``, the
+    inertial-frame 3-vectors ``world_vectors`` (e.g. gravity, an ocean current) expressed in body
+    i's frame by the same recursion (``x_i = R_pi^T x_p``); :mod:`jaxvm.hydro` uses it so that its
+    forces reuse the algorithm's kinematics instead of recomputing them.
     """
     m, n = model.m, model.n
     cols = BASE_GROUPS[model.base]
@@ -324,12 +330,19 @@ def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
         Vk = la.vadd(kinematics.ad_inv_apply(frames[k], V[par + 1]), Xqd)
         V.append(Vk)
         c.append(kinematics.ad_apply(Vk, Xqd))
+    if body_wrench is not None:
+        Rs = la.unpack_matrix(R)
+        vecs = [[la.matTvec(Rs, la.unpack_vector(x, 3)) for x in world_vectors]]
+        for k, par in enumerate(model.parent):
+            vecs.append([la.matTvec(frames[k][0], x) for x in vecs[par + 1]])
     IA = [[list(r) for r in I] for I in inertias]
     pA = []
     for i in range(n + 1):
         pi = kinematics.coad_neg_apply(V[i], la.matvec(inertias[i], V[i]))
         if f_ext is not None:
             pi = la.vsub(pi, la.unpack_vector(f_ext[..., i, :], 6))
+        if body_wrench is not None:
+            pi = la.vsub(pi, body_wrench(i, V[i], vecs[i]))
         pA.append(list(pi))
     # pass 2: articulated inertias, leaves to base
     U, invD, u = [None] * n, [None] * n, [None] * n
@@ -398,7 +411,15 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None):
         M = _mass_matrix_dense(model, state.q)
         rhs = tau - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
         return la.spd_solve(M, rhs)
-    return la.pack_vector(aba_scalars(model, state.R, state.q, state.v, tau, f_ext), _out_like(model, state, tau))
+    return forward_dynamics_unrolled(model, state, tau, f_ext)
+
+
+def forward_dynamics_unrolled(model: Model, state: State, tau, f_ext=None, body_wrench=None, world_vectors=()):
+    """:func:`forward_dynamics` by :func:`aba_scalars` (the accelerator path), with its
+    ``body_wrench`` hook for state-dependent body wrenches."""
+    tau = jnp.asarray(tau)
+    vdot = aba_scalars(model, state.R, state.q, state.v, tau, f_ext, body_wrench, world_vectors)
+    return la.pack_vector(vdot, _out_like(model, state, tau))
 
 
 def kinetic_energy(model: Model, state: State):

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvm import dynamics, integrate, kinematics, lie
+from jaxvm import linalg as la
 from jaxvm.model import Model, State, inertia_parameters
 
 
@@ -396,6 +397,95 @@ def _wrenches(model, hydro, R0i, V, current, current_rate):
     return w
 
 
+# -- the same wrenches on unrolled scalars (the accelerator path, see jaxvm.linalg) ----------------
+def _abs_times(x):
+    """``|x| x`` of a scalar or a structural constant."""
+    return abs(x) * x if la.is_const(x) else jnp.abs(x) * x
+
+
+def _to_origin(F, d):
+    """:func:`_wrench_to_origin` on scalars."""
+    return tuple(F[:3]) + la.vadd(F[3:], la.cross(d, F[:3]))
+
+
+def _body_constants(model, hydro, i):
+    """Body i's hydrodynamic numbers as scalars: Python floats where the parameters are concrete
+    (their structural zeros then drop out of the program), array slices where they are traced."""
+    def scalar(x):
+        return la.unpack_vector(jnp.reshape(x, (1,)))[0]
+
+    with jax.ensure_compile_time_eval(), la.baked_constants():
+        I = model.inertia[i]
+        c = dict(mass=scalar(I[0, 0]), mc=la.unpack_vector(jnp.stack([I[5, 1], I[3, 2], I[4, 0]])),
+                 disp=scalar(hydro.density * hydro.volume[i]),
+                 cob=la.unpack_vector(hydro.cob[i]), added_mass=la.unpack_matrix(hydro.added_mass[i]),
+                 drag_linear=la.unpack_matrix(hydro.drag_linear[i]),
+                 drag_quadratic=la.unpack_matrix(hydro.drag_quadratic[i]),
+                 drag_center=la.unpack_vector(hydro.drag_center[i]))
+        if hydro.inertia_box:
+            b = hydro.box[i]
+            diam = jnp.mean(b)
+            area = jnp.stack([b[1] * b[2], b[0] * b[2], b[0] * b[1]])
+            arm = jnp.stack([b[0] * (b[1] ** 4 + b[2] ** 4), b[1] * (b[0] ** 4 + b[2] ** 4),
+                             b[2] * (b[0] ** 4 + b[1] ** 4)])
+            c.update(box_rot=la.unpack_matrix(hydro.box_rot[i]), box_com=la.unpack_vector(hydro.box_com[i]),
+                     box_lin=scalar(-3.0 * jnp.pi * diam * hydro.viscosity),
+                     box_quad=la.unpack_vector(-0.5 * hydro.density * area),
+                     box_ang=scalar(-jnp.pi * diam ** 3 * hydro.viscosity),
+                     box_ang_quad=la.unpack_vector(-hydro.density * arm / 64.0))
+    return c
+
+
+def _body_wrench_scalars(c, V, vectors, has_current, has_rate, inertia_box):
+    """:func:`_wrenches` of one body on scalars, for :func:`jaxvm.dynamics.aba_scalars`'s hook:
+    ``vectors`` are gravity, the current and its rate (when given) in the body frame."""
+    g = vectors[0]
+    v, w = tuple(V[:3]), tuple(V[3:])
+    u = vectors[1] if has_current else (0.0, 0.0, 0.0)
+    vr = la.vsub(v, u)
+    Vr = vr + w
+    # weight at the centre of gravity, buoyancy at the centre of buoyancy
+    fb = la.vscale(la.neg(c["disp"]), g)
+    F = la.vadd(la.vscale(c["mass"], g), fb) + la.vadd(la.cross(c["mc"], g), la.cross(c["cob"], fb))
+    # linear + quadratic damping at the drag centre
+    d = c["drag_center"]
+    Vd = la.vadd(vr, la.cross(w, d)) + w
+    Fd = la.vneg(la.vadd(la.matvec(c["drag_linear"], Vd),
+                         la.matvec(c["drag_quadratic"], tuple(_abs_times(x) for x in Vd))))
+    F = la.vadd(F, _to_origin(Fd, d))
+    if inertia_box:
+        Q, cc = c["box_rot"], c["box_com"]
+        lin = la.matTvec(Q, la.vadd(vr, la.cross(w, cc)))
+        ang = la.matTvec(Q, w)
+        f = tuple(la.add(la.mul(c["box_lin"], x), la.mul(k, _abs_times(x)))
+                  for x, k in zip(lin, c["box_quad"], strict=True))
+        t = tuple(la.add(la.mul(c["box_ang"], x), la.mul(k, _abs_times(x)))
+                  for x, k in zip(ang, c["box_ang_quad"], strict=True))
+        F = la.vadd(F, _to_origin(la.matvec(Q, f) + la.matvec(Q, t), cc))
+    if has_current:
+        A = c["added_mass"]
+        udot = la.vneg(la.cross(w, u))
+        if has_rate:
+            udot = la.vadd(udot, vectors[2])
+        AV, Au = la.matvec(A, V), la.matvec(A, u + (0.0, 0.0, 0.0))  # A V_r = A V - A (u, 0)
+        F = la.vadd(F, la.matvec(A, udot + (0.0, 0.0, 0.0)))
+        F = la.vsub(F, kinematics.coad_neg_apply(Vr, la.vsub(AV, Au)))
+        F = la.vadd(F, kinematics.coad_neg_apply(V, AV))
+    return F
+
+
+def _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext):
+    consts = [_body_constants(model, hydro, i) for i in range(model.n + 1)]
+    vectors = [model.gravity] + [jnp.asarray(x, state.v.dtype) for x in (current, current_rate) if x is not None]
+    has_current, has_rate = current is not None, current is not None and current_rate is not None
+
+    def body_wrench(i, V, vecs):
+        return _body_wrench_scalars(consts[i], V, vecs, has_current, has_rate, hydro.inertia_box)
+
+    return dynamics.forward_dynamics_unrolled(augmented_model(model, hydro), state, tau, f_ext, body_wrench,
+                                              vectors if has_current else vectors[:1])
+
+
 def generalized_forces(model: Model, state: State, wrenches):
     """``sum_i P_i^T w_i``: per-body wrenches (nb, 6) as generalised forces (m+n,)."""
     P = kinematics.link_jacobians(model, state.q)
@@ -463,6 +553,8 @@ def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None
     ``current`` the inertial-frame current (3,) or ``None``, ``current_rate`` its derivative
     (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches.
     """
+    if la.use_unrolled() and model.nv:
+        return _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext)
     R0i, V = _bodies(model, state)
     w = _wrenches(model, hydro, R0i, V, current, current_rate)
     if f_ext is not None:
