@@ -495,20 +495,32 @@ def test_batched_jitted_step_and_gradient():
 
 
 def test_unrolled_formulation_handles_full_added_mass(monkeypatch):
-    """The accelerator ("unrolled") path reads full 6x6 inertias: RexROV's full added mass in a
-    current gives the same accelerations as the dense path. (Checked once by hand for the
-    BlueROV2 + arm as well: 2.7e-12 of 1.8e4; too slow to compile on a CPU for the suite.)"""
+    """The accelerator ("unrolled") path computes the hydrodynamic wrenches on scalars inside the
+    articulated-body algorithm: the same accelerations as the dense path, for RexROV's full added
+    mass in a current (jitted, its parameters traced) and for the BlueROV2 + arm with the
+    inertia box and an accelerating current (eager: the CPU compiler is slow on the unrolled arm)."""
     from jaxvm import linalg
 
-    model, h = marine.rexrov(F64)
     rng = np.random.default_rng(12)
+    cur, rate = jnp.array([0.3, 0.1, -0.2]), jnp.array([0.05, -0.02, 0.01])
+    model, h = marine.rexrov(F64)
     s = jaxvm.State.make(model, R=random_rotation(rng), v=rng.normal(size=6), dtype=F64)
     tau = jnp.asarray(rng.normal(size=6) * 100)
-    cur = jnp.array([0.3, 0.1, -0.2])
-    monkeypatch.setattr(linalg, "IMPLEMENTATION", "dense")
-    dense = jax.jit(lambda s, t: hydro.forward_dynamics(model, h, s, t, cur))(s, tau)
-    monkeypatch.setattr(linalg, "IMPLEMENTATION", "unrolled")
-    unrolled = jax.jit(lambda s, t: hydro.forward_dynamics(model, h, s, t, cur))(s, tau)
-    err = float(jnp.abs(unrolled - dense).max() / jnp.abs(dense).max())
-    report("unrolled", rel=err)
-    assert err < 1e-13
+    cases = [("rexrov, jit", model, h, s, tau, dict(current=cur), True)]
+    arm, h_arm = marine.bluerov2_alpha5(F64)
+    h_arm = dataclasses.replace(h_arm, viscosity=jnp.asarray(1e-3), inertia_box=True)
+    s_arm = jaxvm.State.make(arm, R=random_rotation(rng), q=rng.normal(size=arm.n), v=rng.normal(size=arm.nv),
+                             dtype=F64)
+    tau_arm = jnp.asarray(rng.normal(size=arm.nv) * 50)
+    for kw in (dict(), dict(current=cur), dict(current=cur, current_rate=rate)):
+        cases.append((f"bluerov2_alpha5 box {sorted(kw)}", arm, h_arm, s_arm, tau_arm, kw, False))
+    for name, m, hh, st, t, kw, jit in cases:
+        def fd(m, hh, st, t, kw=kw):
+            return hydro.forward_dynamics(m, hh, st, t, **kw)
+        monkeypatch.setattr(linalg, "IMPLEMENTATION", "dense")
+        dense = fd(m, hh, st, t)
+        monkeypatch.setattr(linalg, "IMPLEMENTATION", "unrolled")
+        unrolled = (jax.jit(fd) if jit else fd)(m, hh, st, t)
+        err = float(jnp.abs(unrolled - dense).max() / jnp.abs(dense).max())
+        report(name, rel=err)
+        assert err < 1e-13, name
