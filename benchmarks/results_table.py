@@ -34,7 +34,11 @@ def table(path):
             f"| {row['batch']} | {row['steps_per_call']} | {_f(row['fd_evals_per_s'])} | "
             f"{_f(row.get('baseline_fd_evals_per_s'))} | {_f(row['rk4_steps_per_s'])} | "
             f"{_f(row.get('mjx_steps_per_s'))} | {'-' if ratio is None else f'{ratio:.1f}x'} |")
-    b = r["best"]
+    b = r.get("best")
+    if b is None:  # a run cut off before it wrote its summary
+        lines += ["", "No best-of-series summary: the run was cut off after the batches above."]
+        b = {"fd_evals_per_s": max(row["fd_evals_per_s"] for row in rows),
+             "rk4_steps_per_s": max(row["rk4_steps_per_s"] for row in rows)}
     lines += ["", f"Best of each series: forward dynamics {_f(b['fd_evals_per_s'])} evals/s"]
     if "baseline_fd_evals_per_s" in b:
         lines[-1] += (f" (before this optimisation {_f(b['baseline_fd_evals_per_s'])}, "
