@@ -201,7 +201,8 @@ def _rnea(model: Model, R0, frames, inertias, v, vdot, f_ext, with_gravity: bool
     return tau_b + tuple(la.dot(X[k], F[k + 1]) for k in range(n))
 
 
-def _inverse_dynamics_dense(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True):
+def _inverse_dynamics_dense(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True,
+                            body_wrench=None, world_vectors=()):
     m = model.m
     dtype = state.v.dtype
     H = jnp.asarray(model.H, dtype)
@@ -218,12 +219,19 @@ def _inverse_dynamics_dense(model: Model, state: State, vdot, f_ext=None, with_g
         ak = _mv(Ad_ip[k], a[par + 1]) + X[k] * qdd[k] + _mv(lie.ad(Vk), X[k] * qd[k])
         V.append(Vk)
         a.append(ak)
+    if body_wrench is not None:  # the hook of aba_scalars, on arrays: (nb, 6) twists, (nb, 3) vectors
+        vecs = [[lie.small_matvec(state.R.T, jnp.asarray(x, dtype)) for x in world_vectors]]
+        for k, par in enumerate(model.parent):
+            vecs.append([lie.small_matvec(Rj[k].T, x) for x in vecs[par + 1]])
+        W = body_wrench(jnp.stack(V), [jnp.stack([b[j] for b in vecs]) for j in range(len(world_vectors))])
     F = []
     for i in range(model.n + 1):
         I = model.inertia[i]
         Fi = _mv(I, a[i]) - _mtv(lie.ad(V[i]), _mv(I, V[i]))
         if f_ext is not None:
             Fi = Fi - f_ext[i]
+        if body_wrench is not None:
+            Fi = Fi - W[i]
         F.append(Fi)
     for k in reversed(range(model.n)):
         par = model.parent[k] + 1
@@ -408,10 +416,18 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None):
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
     if not la.use_unrolled():
-        M = _mass_matrix_dense(model, state.q)
-        rhs = tau - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
-        return la.spd_solve(M, rhs)
+        return forward_dynamics_dense(model, state, tau, f_ext)
     return forward_dynamics_unrolled(model, state, tau, f_ext)
+
+
+def forward_dynamics_dense(model: Model, state: State, tau, f_ext=None, body_wrench=None, world_vectors=()):
+    """:func:`forward_dynamics` by M, RNEA and a Cholesky solve (the CPU path). ``body_wrench(V,
+    vectors) -> (nb, 6)`` is :func:`aba_scalars`'s hook on arrays: the stacked body twists (nb, 6) and
+    the ``world_vectors`` in every body frame, each (nb, 3)."""
+    M = _mass_matrix_dense(model, state.q)
+    rhs = jnp.asarray(tau) - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext,
+                                                     body_wrench=body_wrench, world_vectors=world_vectors)
+    return la.spd_solve(M, rhs)
 
 
 def forward_dynamics_unrolled(model: Model, state: State, tau, f_ext=None, body_wrench=None, world_vectors=()):

@@ -23,7 +23,12 @@ per-body weight wrench). With zero current their ``-ad_V^T (I + A) V`` bias is e
 terms, ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` with ``Vdot_c = d/dt (R_0i^T v_c, 0)``, is
 passed as an external wrench. Nothing here relies on the rigid-body structure of an inertia
 (mass, centre of mass, 3x3 tensor): :mod:`jaxvm.dynamics` reads the full 6x6 matrices on both of
-its paths (dense and unrolled, see :mod:`jaxvm.linalg`), so added mass works on either.
+its paths (dense and unrolled, see :mod:`jaxvm.linalg`), so added mass works on either. On the
+unrolled (accelerator) path the wrenches themselves are computed on scalars inside the
+articulated-body algorithm (:func:`jaxvm.dynamics.aba_scalars`'s ``body_wrench`` hook), reusing its
+body twists and carrying gravity and the current down the tree as body-frame vectors: array code
+between its scalar passes would split XLA's fused GPU kernels (measured: +200-320 % step time on an
+H200 that way, +20-24 % this way on an H100, ``benchmarks/hydro.py``).
 
 Conventions: twists (v, w), wrenches (force, torque) in each body's frame about its origin;
 ``Hydro`` holds per-body arrays indexed like ``Model.inertia`` (0 = vehicle).
@@ -320,11 +325,19 @@ def _wrench_to_origin(F, d):
     return jnp.concatenate([F[..., :3], F[..., 3:] + jnp.cross(d, F[..., :3])], -1)
 
 
-def _current_twists(R0i, current):
-    """Twist of the fluid (uniform current, inertial-frame velocity) in every body frame."""
-    c = jnp.zeros(3, R0i.dtype) if current is None else jnp.asarray(current, R0i.dtype)
-    u = _mtv(R0i, c)
-    return jnp.concatenate([u, jnp.zeros_like(u)], -1)
+def _body_vectors(model, R0i, current, current_rate):
+    """Gravity, the current and its rate (those given) in every body frame, each (nb, 3)."""
+    return [_mtv(R0i, jnp.asarray(x, R0i.dtype)) for x in _world_vectors(model, current, current_rate, R0i.dtype)]
+
+
+def _world_vectors(model, current, current_rate, dtype):
+    """The inertial-frame vectors the wrenches read: gravity, then the current and its rate."""
+    out = [model.gravity]
+    if current is not None:
+        out.append(jnp.asarray(current, dtype))
+        if current_rate is not None:
+            out.append(jnp.asarray(current_rate, dtype))
+    return out
 
 
 # -- forces -------------------------------------------------------------------------------------
@@ -332,14 +345,14 @@ def restoring_wrenches(model: Model, hydro: Hydro, state: State):
     """Weight at the centre of gravity and buoyancy at the centre of buoyancy of every body,
     from the rotation matrices alone (no Euler angles; eq. 2.18 plus buoyancy): (nb, 6)."""
     R0i, _ = _bodies(model, state)
-    return _restoring(model, hydro, R0i)
+    return _restoring(model, hydro, _mtv(R0i, model.gravity))
 
 
-def _restoring(model, hydro, R0i):
+def _restoring(model, hydro, g_b):
+    """Weight and buoyancy from ``g_b``, gravity in every body frame (nb, 3)."""
     I = model.inertia
     mass = I[:, 0, 0]
     mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)  # m c from the m c^ block
-    g_b = _mtv(R0i, model.gravity)  # gravity in every body frame
     fw = mass[:, None] * g_b
     fb = -(hydro.density * hydro.volume)[:, None] * g_b
     return jnp.concatenate([fw + fb, jnp.cross(mc, g_b) + jnp.cross(hydro.cob, fb)], -1)
@@ -351,7 +364,7 @@ def _damping(hydro, Vr):
     return _wrench_to_origin(F, hydro.drag_center)
 
 
-def _inertia_box(hydro, R0i, Vr):
+def _inertia_box(hydro, Vr):
     """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
     Q, c, box = hydro.box_rot, hydro.box_com, hydro.box
     rho, mu = hydro.density, hydro.viscosity
@@ -376,21 +389,25 @@ def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, curre
     ``current`` is the inertial-frame fluid velocity (3,), ``current_rate`` its time derivative.
     """
     R0i, V = _bodies(model, state)
-    return _wrenches(model, hydro, R0i, V, current, current_rate)
+    return _wrenches(model, hydro, V, _body_vectors(model, R0i, current, current_rate))
 
 
-def _wrenches(model, hydro, R0i, V, current, current_rate):
-    U = _current_twists(R0i, current)
+def _wrenches(model, hydro, V, vectors):
+    """The wrenches of :func:`hydro_wrenches` from the body twists V (nb, 6) and
+    :func:`_body_vectors` (gravity, current, current rate in every body frame)."""
+    g_b = vectors[0]
+    u = vectors[1] if len(vectors) > 1 else jnp.zeros_like(g_b)
+    U = jnp.concatenate([u, jnp.zeros_like(u)], -1)
     Vr = V - U
-    w = _restoring(model, hydro, R0i) + _damping(hydro, Vr)
+    w = _restoring(model, hydro, g_b) + _damping(hydro, Vr)
     if hydro.inertia_box:
-        w = w + _inertia_box(hydro, R0i, Vr)
-    if current is not None:
+        w = w + _inertia_box(hydro, Vr)
+    if len(vectors) > 1:
         A = hydro.added_mass
         # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
         Udot_lin = -jnp.cross(V[:, 3:], U[:, :3])
-        if current_rate is not None:
-            Udot_lin = Udot_lin + _mtv(R0i, jnp.asarray(current_rate, R0i.dtype))
+        if len(vectors) > 2:
+            Udot_lin = Udot_lin + vectors[2]
         Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
         Av = lambda x: lie.small_matvec(A, x)  # noqa: E731
         w = w + Av(Udot) - _coad_neg(Vr, Av(Vr)) + _coad_neg(V, Av(V))
@@ -476,14 +493,14 @@ def _body_wrench_scalars(c, V, vectors, has_current, has_rate, inertia_box):
 
 def _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext):
     consts = [_body_constants(model, hydro, i) for i in range(model.n + 1)]
-    vectors = [model.gravity] + [jnp.asarray(x, state.v.dtype) for x in (current, current_rate) if x is not None]
-    has_current, has_rate = current is not None, current is not None and current_rate is not None
+    vectors = _world_vectors(model, current, current_rate, state.v.dtype)
+    has_current, has_rate = len(vectors) > 1, len(vectors) > 2
 
     def body_wrench(i, V, vecs):
         return _body_wrench_scalars(consts[i], V, vecs, has_current, has_rate, hydro.inertia_box)
 
     return dynamics.forward_dynamics_unrolled(augmented_model(model, hydro), state, tau, f_ext, body_wrench,
-                                              vectors if has_current else vectors[:1])
+                                              vectors)
 
 
 def generalized_forces(model: Model, state: State, wrenches):
@@ -553,19 +570,22 @@ def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None
     ``current`` the inertial-frame current (3,) or ``None``, ``current_rate`` its derivative
     (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches.
     """
-    if la.use_unrolled() and model.nv:
+    if model.nv == 0:
+        return jnp.zeros((0,), state.v.dtype)
+    if la.use_unrolled():
         return _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext)
-    R0i, V = _bodies(model, state)
-    w = _wrenches(model, hydro, R0i, V, current, current_rate)
-    if f_ext is not None:
-        w = w + f_ext
-    return dynamics.forward_dynamics(augmented_model(model, hydro), state, tau, w)
+
+    def body_wrench(V, vectors):  # inside the RNEA pass: its twists, no second kinematics pass
+        w = _wrenches(model, hydro, V, vectors)
+        return w if f_ext is None else w + f_ext
+
+    return dynamics.forward_dynamics_dense(augmented_model(model, hydro), state, tau, None, body_wrench,
+                                           _world_vectors(model, current, current_rate, state.v.dtype))
 
 
 def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=None, current_rate=None):
     """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`)."""
-    R0i, V = _bodies(model, state)
-    w = _wrenches(model, hydro, R0i, V, current, current_rate)
+    w = hydro_wrenches(model, hydro, state, current, current_rate)
     return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, w, with_gravity=False)
 
 
