@@ -309,6 +309,17 @@ def _mtv(A, x):
     return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
 
 
+def _matvec6(A, x):
+    """``A x`` row-wise for per-body matrices A (nb, 6, 6); a concrete diagonal A (drag and added
+    mass usually are) becomes an elementwise product, so its zeros cost nothing on the CPU path."""
+    if not isinstance(A, jax.core.Tracer):
+        An = np.asarray(A)
+        diag = np.einsum("...ii->...i", An)
+        if not np.any(An - diag[..., None] * np.eye(An.shape[-1])):
+            return jnp.asarray(diag, x.dtype) * x
+    return lie.small_matvec(A, x)
+
+
 def _coad_neg(V, h):
     """``-ad_V^T h`` row-wise (the Kirchhoff term, ``C_A(V) V = -ad_V^T M_A V``)."""
     v, w = V[..., :3], V[..., 3:]
@@ -360,7 +371,7 @@ def _restoring(model, hydro, g_b):
 
 def _damping(hydro, Vr):
     Vd = _at_point(Vr, hydro.drag_center)
-    F = -(lie.small_matvec(hydro.drag_linear, Vd) + lie.small_matvec(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
+    F = -(_matvec6(hydro.drag_linear, Vd) + _matvec6(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
     return _wrench_to_origin(F, hydro.drag_center)
 
 
@@ -409,7 +420,7 @@ def _wrenches(model, hydro, V, vectors):
         if len(vectors) > 2:
             Udot_lin = Udot_lin + vectors[2]
         Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
-        Av = lambda x: lie.small_matvec(A, x)  # noqa: E731
+        Av = lambda x: _matvec6(A, x)  # noqa: E731
         w = w + Av(Udot) - _coad_neg(Vr, Av(Vr)) + _coad_neg(V, Av(V))
     return w
 
