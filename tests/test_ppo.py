@@ -189,6 +189,16 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
         assert len(f.readlines()) == 11  # header + 10 resumed iterations
 
 
+def test_wall_clock_budget_stops_after_the_call_that_spends_it(tmp_path):
+    """``max_wall_s=0`` stops after the first jitted call (10 of 20 iterations), checkpointed there."""
+    messages = []
+    runner, hist = ppo.train(CONFIG, ENV, out=tmp_path, progress=False, runner=initial(), chunk_fn=chunk,
+                             log=messages.append, max_wall_s=0.0)
+    assert int(runner.iteration) == 10 and len(hist) == 10
+    assert any("wall-clock budget" in m for m in messages)
+    assert ppo.latest_step(tmp_path / "checkpoints") == 10
+
+
 def test_nan_observations_do_not_crash():
     """A non-finite observation (an env that blew up) yields a finite action and value."""
     runner, _ = trained()
