@@ -243,9 +243,8 @@ def main(argv=None):
         args.episodes = 4
         args.trajopt_iters = min(args.trajopt_iters, 5) if args.trajopt_iters else 5
     args.env = trajopt.ALIASES.get(args.env, args.env)
-    env = trajopt.make_env(args.env)
     mode = args.trajopt_mode or ("path" if args.env == "ship" else "residual")
-    policy = None
+    policy, task_kwargs = None, {}
     if args.policy:
         from training.ppo import load_config, load_policy
 
@@ -253,6 +252,10 @@ def main(argv=None):
         if trajopt.ALIASES.get(cfg.env, cfg.env) != args.env:
             raise ValueError(f"{args.policy} was trained on {cfg.env}, not {args.env}")
         policy = (load_policy(args.policy), cfg)
+        # the policy's task arguments (e.g. its observation's motion prediction); the seeded
+        # scenarios and the metrics do not depend on them
+        task_kwargs = json.loads(cfg.env_kwargs)
+    env = trajopt.make_env(args.env, **task_kwargs)
     plan, config = None, None
     if args.plan:
         data = np.load(args.plan)
