@@ -375,18 +375,25 @@ def _damping(hydro, Vr):
     return _wrench_to_origin(F, hydro.drag_center)
 
 
-def _inertia_box(hydro, Vr):
-    """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
-    Q, c, box = hydro.box_rot, hydro.box_com, hydro.box
-    rho, mu = hydro.density, hydro.viscosity
-    lin = _mtv(Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
-    ang = _mtv(Q, Vr[:, 3:])
+def _box_coefficients(hydro):
+    """MuJoCo's inertia-box drag coefficients per body, in the box's principal frame: force
+    ``k_lin v + k_quad |v| v`` and torque ``k_ang w + k_ang_quad |w| w``; (nb, 1), (nb, 3), (nb, 1), (nb, 3)."""
+    box, rho, mu = hydro.box, hydro.density, hydro.viscosity
     diam = jnp.mean(box, -1, keepdims=True)
     b0, b1, b2 = box[:, 0], box[:, 1], box[:, 2]
     area = jnp.stack([b1 * b2, b0 * b2, b0 * b1], -1)
     arm = jnp.stack([b0 * (b1 ** 4 + b2 ** 4), b1 * (b0 ** 4 + b2 ** 4), b2 * (b0 ** 4 + b1 ** 4)], -1)
-    f = -3.0 * jnp.pi * diam * mu * lin - 0.5 * rho * area * jnp.abs(lin) * lin
-    t = -jnp.pi * diam ** 3 * mu * ang - rho * arm * jnp.abs(ang) * ang / 64.0
+    return -3.0 * jnp.pi * diam * mu, -0.5 * rho * area, -jnp.pi * diam ** 3 * mu, -rho * arm / 64.0
+
+
+def _inertia_box(hydro, Vr):
+    """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
+    Q, c = hydro.box_rot, hydro.box_com
+    lin = _mtv(Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
+    ang = _mtv(Q, Vr[:, 3:])
+    k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
+    f = k_lin * lin + k_quad * jnp.abs(lin) * lin
+    t = k_ang * ang + k_ang_quad * jnp.abs(ang) * ang
     f_b = lie.small_matvec(Q, f)
     return _wrench_to_origin(jnp.concatenate([f_b, lie.small_matvec(Q, t)], -1), c)
 
@@ -451,16 +458,10 @@ def _body_constants(model, hydro, i):
                  drag_quadratic=la.unpack_matrix(hydro.drag_quadratic[i]),
                  drag_center=la.unpack_vector(hydro.drag_center[i]))
         if hydro.inertia_box:
-            b = hydro.box[i]
-            diam = jnp.mean(b)
-            area = jnp.stack([b[1] * b[2], b[0] * b[2], b[0] * b[1]])
-            arm = jnp.stack([b[0] * (b[1] ** 4 + b[2] ** 4), b[1] * (b[0] ** 4 + b[2] ** 4),
-                             b[2] * (b[0] ** 4 + b[1] ** 4)])
+            k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
             c.update(box_rot=la.unpack_matrix(hydro.box_rot[i]), box_com=la.unpack_vector(hydro.box_com[i]),
-                     box_lin=scalar(-3.0 * jnp.pi * diam * hydro.viscosity),
-                     box_quad=la.unpack_vector(-0.5 * hydro.density * area),
-                     box_ang=scalar(-jnp.pi * diam ** 3 * hydro.viscosity),
-                     box_ang_quad=la.unpack_vector(-hydro.density * arm / 64.0))
+                     box_lin=scalar(k_lin[i, 0]), box_quad=la.unpack_vector(k_quad[i]),
+                     box_ang=scalar(k_ang[i, 0]), box_ang_quad=la.unpack_vector(k_ang_quad[i]))
     return c
 
 
