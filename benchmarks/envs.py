@@ -176,7 +176,9 @@ def bench_mjx(task, states, steps, reps, min_rep_s):
 
 # -- driver ------------------------------------------------------------------------------------------
 def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series, synchronized=False,
-        reset_chunk=None):
+        reset_chunk=None, on_row=None):
+    """One row of env-steps/s per num_envs in ``sizes``; ``on_row(rows)`` after each series (partial results)."""
+    report = on_row or (lambda rows: None)
     task = envs.make_functional(task_name, **task_kwargs)
     rows = []
     for n in sizes:
@@ -189,16 +191,20 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
             sec, row["loop_times"], _ = time_compiled(fn, [(vs_loop, jax.random.PRNGKey(1))], reps, min_rep_s)
             row["loop"] = n * steps / sec
             row["loop_ends_per_step"] = float(fn(vs_loop, jax.random.PRNGKey(1))[2]) / steps
+        report(rows + [row])
         if "vector_env" in series:
             vec = JaxvmVectorEnv(task, n)
             row["vector_env"] = benchmark_vector_step(vec, target_duration=duration, seed=0)
+        report(rows + [row])
         if "gymnasium_functional" in series:
             row["gymnasium_functional"] = benchmark_vector_step(gymnasium_functional_env(task, n),
                                                                 target_duration=duration, seed=0)
+        report(rows + [row])
         if "mjx" in series and task_name == "SpaceArm":
             m = bench_mjx(task, vs.env, steps, reps, min_rep_s)
             row.update(mjx=m["steps_per_s"], mjx_compile_s=m["compile_s"], mjx_times=m["times"])
         rows.append(row)
+        report(rows)
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
                        if not k.endswith("_times")), flush=True)
     return rows
@@ -254,17 +260,22 @@ def main(argv=None):
     print(f"task={args.task} device={device} sizes={sizes} steps={steps}", flush=True)
     t0 = time.time()
     task_kwargs = QUICK_TASK_KWARGS if args.quick else {}
-    rows = run(args.task, task_kwargs, sizes, steps, reps, args.min_rep_s, duration, series, args.synchronized,
-               args.reset_chunk)
-    result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(), jax=jax.__version__,
-                  steps_per_call=steps, series=series, synchronized=args.synchronized,
-                  reset_chunk=args.reset_chunk, rows=rows, wall_s=time.time() - t0)
     os.makedirs(args.out, exist_ok=True)
     subset = "" if args.series == ap.get_default("series") else "_" + args.series.replace(",", "_")
     tag = (f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "")
            + ("_sync" if args.synchronized else "") + subset)
-    with open(os.path.join(args.out, tag + ".json"), "w") as f:
-        json.dump(result, f, indent=1)
+
+    def write(rows):  # after every row: a run cut off by a time limit keeps what it measured
+        result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(),
+                      jax=jax.__version__, steps_per_call=steps, series=series, synchronized=args.synchronized,
+                      reset_chunk=args.reset_chunk, rows=rows, wall_s=time.time() - t0)
+        with open(os.path.join(args.out, tag + ".json"), "w") as f:
+            json.dump(result, f, indent=1)
+        return result
+
+    rows = run(args.task, task_kwargs, sizes, steps, reps, args.min_rep_s, duration, series, args.synchronized,
+               args.reset_chunk, on_row=write)
+    result = write(rows)
     plot(result, os.path.join(args.out, tag + ".png"))
     print(f"wrote {os.path.join(args.out, tag)}.json/.png in {result['wall_s']:.0f} s")
 

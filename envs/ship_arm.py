@@ -35,10 +35,11 @@ Reward per step (the sum of these terms, each in ``info["reward_<name>"]``), wit
 control step: ``effort = -w_effort * dt * tau^T D tau`` (eq. 3.25, ``D = diag(effort_weights)``,
 the seed's 1e-6 I by default; with tau held over the step this is the step's exact integral);
 ``goal = -w_goal * dt * e * in_window``; ``rest = -w_rest * dt * |qdot| * in_window``;
-``shaping = -w_shaping * dt * e``. Termination: a non-finite state (``info["nonfinite"]``) or
-task failure (``info["failure"]``): the carriage beyond ``rail_limit`` m or a joint rate above
-``max_joint_speed``. Truncation at ``max_episode_steps = round(episode_time / dt)``. ``info``
-also reports ``goal_error`` (e), ``effort_rate`` (tau^T D tau) and ``time``.
+``shaping = -w_shaping * dt * e``; ``failure = -w_failure`` on the step that fails (every other
+term is a cost, so without it ending the episode early would pay). Termination: a non-finite
+state (``info["nonfinite"]``) or task failure (``info["failure"]``): the carriage beyond
+``rail_limit`` m or a joint rate above ``max_joint_speed``. Truncation at ``max_episode_steps =
+round(episode_time / dt)``. ``info`` also reports ``goal_error`` (e), ``effort_rate`` (tau^T D tau) and ``time``.
 
 Parameters (``default_params()``; ``sample_params(key, params)`` draws each uniformly around the
 given value with the half-width of ``env.randomization`` (relative where marked), and a fresh
@@ -83,6 +84,7 @@ class ShipArmEnv(tc.ArmTask):
                  torque_limit=(3000.0, 300.0, 1500.0, 300.0), effort_weights=1e-6, horizon: int = 10,
                  horizon_dt: float = 0.5, ar_order: int = 10, ar_history: int = 120, n_components: int = 64,
                  w_effort: float = 1.0, w_goal: float = 1.0, w_rest: float = 0.5, w_shaping: float = 0.1,
+                 w_failure: float = 10.0,
                  rail_limit: float = 4.0, max_joint_speed: float = 5.0, randomization=None):
         if motion not in MOTIONS:
             raise ValueError(f"motion must be one of {MOTIONS}, got {motion!r}")
@@ -116,6 +118,7 @@ class ShipArmEnv(tc.ArmTask):
         self.horizon_dt, self.ar_order, self.ar_history = horizon_dt, ar_order, ar_history
         self.n_components = n_components
         self.w_effort, self.w_goal, self.w_rest, self.w_shaping = w_effort, w_goal, w_rest, w_shaping
+        self.w_failure = w_failure
         self.rail_limit, self.max_joint_speed = rail_limit, max_joint_speed
         self.rao = waves.supply_vessel_rao() if motion == "sea_state" else None
         defaults = dict(q_start=0.3, q_goal=0.3, torque_limit=0.2, payload_scale=0.3)
@@ -223,9 +226,10 @@ class ShipArmEnv(tc.ArmTask):
         time_left = jnp.clip(1 - t / self.episode_time, 0.0, 1.0)  # t passes episode_time by round-off
         obs = jnp.concatenate([tc.joint_features(self.model, q), qdot, err, jnp.atleast_1d(time_left),
                                tc.rotation_6d(R), p, V, Vdot, self._predicted_eta(sim)])
-        terms = dict(effort=-self.w_effort * self.dt * effort_rate, goal=-self.w_goal * self.dt * e * in_window,
-                     rest=-self.w_rest * self.dt * speed * in_window, shaping=-self.w_shaping * self.dt * e)
         failure = (jnp.abs(q[0]) > self.rail_limit) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
+        terms = dict(effort=-self.w_effort * self.dt * effort_rate, goal=-self.w_goal * self.dt * e * in_window,
+                     rest=-self.w_rest * self.dt * speed * in_window, shaping=-self.w_shaping * self.dt * e,
+                     failure=-self.w_failure * failure.astype(self.dtype))
         return obs, terms, dict(goal_error=e, effort_rate=effort_rate, time=t), failure
 
     # -- the functional interface ----------------------------------------------------------------

@@ -260,6 +260,8 @@ def test_observation_bounds_follow_the_task_and_hold(name):
     for what, pushed in beyond_limits(name, env, s).items():
         out = step(pushed, jnp.zeros(env.action_size))
         assert bool(out.terminated) and bool(out.info["failure"]), what
+        if name == "ship":  # failing is penalised (every other term is a cost, so ending early would pay)
+            assert float(out.info["reward_failure"]) == -env.w_failure, what
         obs = np.asarray(out.obs)[block(layout, what)]
         assert np.any((obs < low[block(layout, what)]) | (obs > high[block(layout, what)])), what
 
@@ -465,8 +467,10 @@ def test_ship_arm_reward_terms_and_ship_observation():
     tau = np.asarray(a) * np.asarray(s.params["torque_limit"], float)
     q, qdot = np.asarray(s.sim["q"], float), np.asarray(s.sim["qdot"], float)
     e = np.linalg.norm(np.asarray(s.params["q_goal"], float) - q)
+    failed = abs(q[0]) > env.rail_limit or np.any(np.abs(qdot) > env.max_joint_speed)
     expected = dict(effort=-env.w_effort * env.dt * np.sum(1e-6 * tau**2), goal=-env.w_goal * env.dt * e,
-                    rest=-env.w_rest * env.dt * np.linalg.norm(qdot), shaping=-env.w_shaping * env.dt * e)
+                    rest=-env.w_rest * env.dt * np.linalg.norm(qdot), shaping=-env.w_shaping * env.dt * e,
+                    failure=-env.w_failure * float(failed))
     for k, v in expected.items():
         np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, err_msg=k)
     # the ship block of the observation: pose from eta with scipy's zyx Euler angles

@@ -285,3 +285,65 @@ def test_residual_ship_env_corrects_the_compensating_controller():
         ppo.PPOConfig(residual="bogus")
     with pytest.raises(ValueError, match="ShipArm"):
         residual.ResidualEnv(ENV, "torque")
+
+
+def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
+    """``kind="rate"`` (float64, the seed's roll): the action is the rate of the reference shift, so
+    after k steps of a constant action the shift is ``k dt scale a`` and ends the observation; from
+    rest at the start with a shift sigma the compensating computed torque commands the joint
+    acceleration ``omega^2 sigma + 2 omega scale a`` (omega = 4), which the forced-base forward
+    dynamics reproduces; a zero action with zero shift is the baseline controller; reset clears the
+    shift; in the goal window the shift has faded out."""
+    import envs
+    from jaxvm import control, forced, waves
+    from training import residual
+
+    env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
+    scale = np.array([0.2, 1.0, 1.0, 2.0])
+    rate = residual.ResidualEnv(env, "rate", scale)
+    assert rate.observation_size == env.observation_size + 4
+    s0 = rate.reset(jax.random.PRNGKey(0), dict(env.default_params(), roll_phase=jnp.asarray(0.7, jnp.float64)))
+    np.testing.assert_array_equal(s0.sim["shift"], 0.0)
+    np.testing.assert_array_equal(s0.obs[:-4], env.reset(jax.random.PRNGKey(0), s0.params).obs)
+    np.testing.assert_allclose(rate.task_action(s0, jnp.zeros(4)), control.ship_arm_policy(env, True)(s0), atol=1e-12)
+    a = jnp.array([0.5, -0.3, 0.8, -0.6])
+    step = jax.jit(rate.step, compiler_options=JIT_OPTIONS)
+    s = s0
+    for _ in range(3):
+        s = step(s, a)
+    np.testing.assert_allclose(s.sim["shift"], 3 * env.dt * scale * np.asarray(a), rtol=1e-12)
+    np.testing.assert_array_equal(s.obs[-4:], s.sim["shift"])
+    sigma = jnp.array([0.1, 0.2, -0.3, 0.4])
+
+    @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
+    def accel(state, a):
+        sim, params = state.sim, state.params
+        tau = params["torque_limit"] * rate.task_action(state, a)
+        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
+                                       sim["q"], sim["qdot"], tau)
+
+    shifted = dataclasses.replace(s0, sim=dict(s0.sim, shift=sigma))
+    np.testing.assert_allclose(accel(shifted, a), 16.0 * sigma + 8.0 * scale * np.asarray(a), atol=1e-9)
+    late = dataclasses.replace(shifted, sim=dict(shifted.sim, t=jnp.asarray(8.5, jnp.float64)))
+    np.testing.assert_array_equal(accel(late, a), accel(late, jnp.zeros(4)))
+    np.testing.assert_array_equal(rate.reset(jax.random.PRNGKey(1)).sim["shift"], 0.0)
+    with pytest.raises(ValueError, match="residual"):
+        residual.ResidualEnv(env, "bogus")
+
+
+def test_evaluate_runs_a_rate_residual_policy_on_the_same_scenarios():
+    """training.evaluate.policy_runner: a rate-residual policy runs in its residual env from the
+    baselines' scenario states (augmented with a zero shift); a zero policy is the compensating
+    controller itself, step for step."""
+    from training import evaluate, trajopt
+
+    env = trajopt.make_env("ship", episode_time=1.0, window=0.5)
+    _, states0 = trajopt.scenarios(env, 2, 0)
+    cfg = ppo.PPOConfig(env="ShipArm", residual="rate", residual_scale=(0.2, 1.0, 1.0, 2.0))
+    policy_env, policy_states0, act = evaluate.policy_runner(env, states0, (lambda obs: jnp.zeros(4), cfg))
+    assert policy_env.observation_size == env.observation_size + 4
+    info, _, _ = evaluate.run_episodes(policy_env, policy_states0, lambda s, k: act(s.obs))
+    baseline = trajopt.baselines("ship", env)["compensating CT"]
+    info_ct, _, _ = evaluate.run_episodes(env, states0, lambda s, k: baseline(s))
+    np.testing.assert_allclose(info["effort_rate"], info_ct["effort_rate"], rtol=1e-5)  # float32
+    np.testing.assert_allclose(info["goal_error"], info_ct["goal_error"], rtol=1e-5, atol=1e-6)

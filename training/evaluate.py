@@ -142,9 +142,9 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
                                         tol=tol)
     if policy is not None:
         log("running PPO policy ...")
-        act = policy_actor(env, policy)
-        results["PPO"] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k: act(s)),
-                                         tol=tol)
+        policy_env, policy_states0, act = policy_runner(env, states0, policy)
+        results["PPO"] = episode_metrics(system, env, states0,
+                                         *run_episodes(policy_env, policy_states0, lambda s, k: act(s.obs)), tol=tol)
     feedback = next(iter(trajopt.baselines(system, env).values())) if mode == "residual" else None
     min_duration = trajopt_config.min_duration if trajopt_config is not None else trajopt.TrajoptConfig.min_duration
     if plan is None and trajopt_config is not None:
@@ -172,19 +172,19 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
     return results
 
 
-def policy_actor(env, policy):
-    """``act(env_state) -> action`` of ``policy(obs)``, or of ``(policy, PPOConfig)``: with
-    ``config.residual`` a residual policy (training.residual) acting through the baseline
-    controller as in its training."""
+def policy_runner(env, states0, policy):
+    """``(env, states0, policy(obs))`` to roll out ``policy(obs)`` or ``(policy, PPOConfig)``: with
+    ``config.residual`` the residual env of its training (training.residual: the action corrects the
+    baseline controller) on the same scenarios; its info (effort, goal error) is the task's own."""
     if not isinstance(policy, tuple):
-        return lambda s: policy(s.obs)
+        return env, states0, policy
     from training import residual
 
     fn, cfg = policy
     if cfg.residual == "none":
-        return lambda s: fn(s.obs)
+        return env, states0, fn
     wrapped = residual.wrap(env, cfg.residual, cfg.residual_scale, cfg.residual_fade)
-    return lambda s: wrapped.task_action(s, fn(s.obs))
+    return wrapped, jax.vmap(wrapped.augment)(states0), fn
 
 
 def run_plan(env, s0, plan, feedback=None):

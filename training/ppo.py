@@ -53,9 +53,10 @@ class PPOConfig:
 
     env: str = "SpaceArm"
     env_kwargs: str = "{}"  # JSON dict of task constructor arguments, e.g. '{"prediction": "oracle"}'
-    residual: str = "none"  # "torque" / "reference": correct ShipArm's compensating controller (training.residual)
+    residual: str = "none"  # "torque" / "reference" / "rate": correct ShipArm's compensating controller
+    # (training.residual)
     residual_scale: tuple[float, ...] = (0.5,)  # residual per unit action, one or per channel (normalised
-    # torque, or m and rad of the reference)
+    # torque, m and rad of the reference, or m/s and rad/s of its shift)
     residual_fade: float = 1.0  # reference residual: fades to 0 over these seconds before the goal window
     total_steps: int = 2_000_000
     num_envs: int = 256

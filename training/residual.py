@@ -14,19 +14,29 @@ turns reference noise into large forces).
   stabilised and compensates the ship's motion. ``f(t) = clip((t_w - t) / fade, 0, 1)`` fades the
   shift out over the ``fade`` seconds before the goal window opens at ``t_w`` (``fade=0``: no
   fade), so the policy can bend the path but not move its goal.
+* ``kind="rate"``: the action is the *rate* of the reference shift (m/s, rad/s per unit action):
+  ``sigma_{k+1} = sigma_k + dt scale a_k``, tracked as ``q_d + f sigma``, ``qd_d + f scale a + f' sigma``.
+  The shift is a state of the env (``state.sim["shift"]``, appended to the observation, so the
+  task stays Markov): exploration noise is integrated into a smooth random walk instead of a
+  white-noise reference, and the policy can bend the path by radians (the trajopt paths of
+  ``training.trajopt`` deviate from the minimum-jerk path by up to 2.2 rad) at the cost of a few
+  per-step rate changes. The same fade keeps the goal.
 
 A zero action is the baseline itself, so PPO starts from a policy that reaches the goal.
-Observations, rewards, parameters and episode length are the task's own.
+Rewards, parameters and episode length are the task's own, and so are the observations (``"rate"``
+appends the shift ``sigma``). ``augment(state)`` turns a state of the task into one of this env.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
 
 from envs.core import EnvState, FunctionalEnv, sanitize_action
 
-KINDS = ("none", "torque", "reference")
+KINDS = ("none", "torque", "reference", "rate")
 
 
 class ResidualEnv(FunctionalEnv):
@@ -46,6 +56,9 @@ class ResidualEnv(FunctionalEnv):
             raise ValueError(f"residual fade must be >= 0 s, got {fade}")
         self.env, self.kind, self.fade = env, kind, float(fade)
         self.scale = np.broadcast_to(arr, (self.action_size,)).copy()
+        self.stateful = kind == "rate"
+        if self.stateful:
+            self.observation_size = env.observation_size + self.action_size
 
     def default_params(self):
         return self.env.default_params()
@@ -53,8 +66,23 @@ class ResidualEnv(FunctionalEnv):
     def sample_params(self, key, params=None):
         return self.env.sample_params(key, params)
 
+    def augment(self, state: EnvState) -> EnvState:
+        """A state of the inner task as this env's state (``kind="rate"``: zero shift, observed)."""
+        if not self.stateful:
+            return state
+        shift = jnp.zeros(self.action_size, self.dtype)
+        return dataclasses.replace(state, sim=dict(state.sim, shift=shift), obs=jnp.concatenate([state.obs, shift]))
+
     def reset(self, key, params=None) -> EnvState:
-        return self.env.reset(key, params)
+        return self.augment(self.env.reset(key, params))
+
+    def _fade(self, t, t_arrive):
+        """``(f(t), f'(t))`` of the fade, 1 until ``fade`` s before the window, then linear to 0."""
+        if self.fade <= 0:
+            return 1.0, 0.0
+        u = (t_arrive - t) / self.fade
+        inside = (u > 0) & (u < 1)
+        return jnp.clip(u, 0.0, 1.0), jnp.where(inside, -1.0 / self.fade, 0.0)
 
     def task_action(self, state: EnvState, action):
         """The inner task's action in [-1, 1] for the residual ``action`` in ``state``."""
@@ -65,22 +93,31 @@ class ResidualEnv(FunctionalEnv):
         if self.kind == "torque":
             return jnp.clip(control.ship_arm_policy(self.env, True)(state) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
-        f = jnp.clip((t_arrive - state.sim["t"]) / self.fade, 0.0, 1.0) if self.fade > 0 else 1.0
-        shift = f * scale * a
+        f, df = self._fade(state.sim["t"], t_arrive)
+        if self.kind == "reference":
+            shift, shift_rate = f * scale * a, 0.0
+        else:
+            sigma = state.sim["shift"]
+            shift, shift_rate = f * sigma, f * scale * a + df * sigma
 
         def path(params):
             base = control.MinimumJerk(params["q_start"], params["q_goal"], t_arrive)
 
             def ref(t):
                 q, qd, qdd = base(t)
-                return q + shift, qd, qdd
+                return q + shift, qd + shift_rate, qdd
 
             return ref
 
         return control.ship_arm_policy(self.env, True, path=path)(state)
 
     def step(self, state: EnvState, action) -> EnvState:
-        return self.env.step(state, self.task_action(state, action))
+        nxt = self.env.step(state, self.task_action(state, action))
+        if not self.stateful:
+            return nxt
+        a, _ = sanitize_action(action, self.action_size, self.dtype)
+        shift = state.sim["shift"] + self.dt * jnp.asarray(self.scale, self.dtype) * a
+        return dataclasses.replace(nxt, sim=dict(nxt.sim, shift=shift), obs=jnp.concatenate([nxt.obs, shift]))
 
 
 def wrap(env, kind: str = "none", scale=0.5, fade: float = 1.0):
