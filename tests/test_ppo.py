@@ -347,3 +347,29 @@ def test_evaluate_runs_a_rate_residual_policy_on_the_same_scenarios():
     info_ct, _, _ = evaluate.run_episodes(env, states0, lambda s, k: baseline(s))
     np.testing.assert_allclose(info["effort_rate"], info_ct["effort_rate"], rtol=1e-5)  # float32
     np.testing.assert_allclose(info["goal_error"], info_ct["goal_error"], rtol=1e-5, atol=1e-6)
+
+
+def test_rate_residual_env_is_a_checked_gymnasium_env_and_records_video(tmp_path):
+    """The residual env behind Gymnasium's single-env face: ``check_env`` passes with no warning
+    (the shift's observation entries unbounded), and ``training.ppo.record_video`` renders an
+    evaluation episode of a residual policy through MuJoCo's renderer (the task's own hooks)."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    import envs
+    from envs.gym_env import JaxvmEnv
+    from training import residual
+
+    task = envs.make_functional("ShipArm", episode_time=4.0, window=1.0, dt=0.2, substeps=1)
+    wrapped = residual.ResidualEnv(task, "rate", (0.2, 1.0, 1.0, 2.0))
+    env = JaxvmEnv(wrapped)
+    assert env.observation_space.shape == (task.observation_size + 4,)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+    result = ppo.record_video(wrapped, lambda obs: jnp.zeros(4), tmp_path / "eval.gif")
+    assert result is not None, "rendering failed"
+    total, frames = result
+    assert frames == task.max_episode_steps + 1 and np.isfinite(total)
+    assert (tmp_path / "eval.gif").stat().st_size > 1000

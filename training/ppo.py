@@ -714,18 +714,23 @@ def plot_history(history, path, title=""):
     plt.close(fig)
 
 
-def record_video(task: str, policy, path, seed: int = 0, env_kwargs: str | dict = "{}"):
-    """Render one evaluation episode of ``policy`` in ``jaxvm/<task>-v0`` to ``path`` (.gif/.mp4) with
-    ``envs.render`` (MuJoCo's headless renderer); returns (return, frames), or None (with the reason
-    printed) when no OpenGL backend is available."""
+def record_video(task, policy, path, seed: int = 0, env_kwargs: str | dict = "{}"):
+    """Render one evaluation episode of ``policy`` to ``path`` (.gif/.mp4) with ``envs.render``
+    (MuJoCo's headless renderer) in ``jaxvm/<task>-v0``, or in a functional env instance such as a
+    residual env (``envs.gym_env.JaxvmEnv(task)``); returns (return, frames), or None (with the
+    reason printed) when no OpenGL backend is available."""
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers jaxvm/*
+    from envs.gym_env import JaxvmEnv
     from envs.render import record_episode
 
     try:
-        kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
-        env = gym.make(f"jaxvm/{task}-v0", render_mode="rgb_array", **kwargs)
+        if isinstance(task, str):
+            kwargs = json.loads(env_kwargs) if isinstance(env_kwargs, str) else dict(env_kwargs)
+            env = gym.make(f"jaxvm/{task}-v0", render_mode="rgb_array", **kwargs)
+        else:
+            env = JaxvmEnv(task, render_mode="rgb_array")
     except Exception as e:  # noqa: BLE001 - rendering is optional
         print(f"no video: {e}")
         return None
@@ -778,10 +783,9 @@ def finish(config, env, runner, history, args):
                    wall_s=history[-1]["wall_s"] if history else None,
                    env_steps_per_s=steady_rate(history, config.iterations_per_call),
                    device=str(jax.devices()[0].device_kind), devices=jax.device_count())
-    if args.video and config.residual != "none":
-        print("no video: the residual policy needs the env state (record it with envs.render and task_action)")
-    elif args.video:
-        video = record_video(config.env, policy, os.path.join(out, "eval.gif"), config.seed, config.env_kwargs)
+    if args.video:  # a residual policy acts in its residual env (the task's own renderer)
+        task = config.env if config.residual == "none" else env
+        video = record_video(task, policy, os.path.join(out, "eval.gif"), config.seed, config.env_kwargs)
         summary["video"] = None if video is None else dict(path=os.path.join(out, "eval.gif"), episode_return=video[0],
                                                            frames=video[1])
     with open(os.path.join(out, "summary.json"), "w") as f:

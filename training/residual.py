@@ -63,6 +63,23 @@ class ResidualEnv(FunctionalEnv):
     def default_params(self):
         return self.env.default_params()
 
+    # the inner task's Gymnasium and rendering hooks (envs.gym_env, envs.render), for the same state
+    def observation_bounds(self):
+        low, high = self.env.observation_bounds()
+        if self.stateful:  # the shift: unbounded
+            unbounded = np.full(self.action_size, np.inf)
+            low, high = np.append(low, -unbounded), np.append(high, unbounded)
+        return low, high
+
+    def mjcf_model(self) -> str:
+        return self.env.mjcf_model()
+
+    def render_qpos(self, state: EnvState):
+        return self.env.render_qpos(state)
+
+    def markers(self, state: EnvState) -> dict:
+        return self.env.markers(state)
+
     def sample_params(self, key, params=None):
         return self.env.sample_params(key, params)
 
