@@ -176,8 +176,10 @@ def bench_mjx(task, states, steps, reps, min_rep_s):
 
 # -- driver ------------------------------------------------------------------------------------------
 def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series, synchronized=False,
-        reset_chunk=None, on_row=None):
-    """One row of env-steps/s per num_envs in ``sizes``; ``on_row(rows)`` after each series (partial results)."""
+        reset_chunk=None, on_row=None, functional_max_envs=4096):
+    """One row of env-steps/s per num_envs in ``sizes``; ``on_row(rows)`` after each series (partial
+    results). ``gymnasium_functional`` runs up to ``functional_max_envs`` envs: its autoreset
+    compiles a reset for every distinct number of ended envs, which grows with the batch."""
     report = on_row or (lambda rows: None)
     task = envs.make_functional(task_name, **task_kwargs)
     rows = []
@@ -196,7 +198,7 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
             vec = JaxvmVectorEnv(task, n)
             row["vector_env"] = benchmark_vector_step(vec, target_duration=duration, seed=0)
         report(rows + [row])
-        if "gymnasium_functional" in series:
+        if "gymnasium_functional" in series and n <= functional_max_envs:
             row["gymnasium_functional"] = benchmark_vector_step(gymnasium_functional_env(task, n),
                                                                 target_duration=duration, seed=0)
         report(rows + [row])
@@ -246,6 +248,8 @@ def main(argv=None):
     ap.add_argument("--series", default="loop,vector_env,gymnasium_functional,mjx")
     ap.add_argument("--synchronized", action="store_true", help="loop: all episodes start at step 0")
     ap.add_argument("--reset-chunk", type=int, default=None, help="AutoReset reset_chunk (default: automatic)")
+    ap.add_argument("--functional-max-envs", type=int, default=4096,
+                    help="largest num_envs for gymnasium_functional (it compiles a reset per number of ended envs)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
     args = ap.parse_args(argv)
     max_log2 = args.max_log2 if args.max_log2 is not None else (4 if args.quick else 16)
@@ -274,7 +278,7 @@ def main(argv=None):
         return result
 
     rows = run(args.task, task_kwargs, sizes, steps, reps, args.min_rep_s, duration, series, args.synchronized,
-               args.reset_chunk, on_row=write)
+               args.reset_chunk, on_row=write, functional_max_envs=args.functional_max_envs)
     result = write(rows)
     plot(result, os.path.join(args.out, tag + ".png"))
     print(f"wrote {os.path.join(args.out, tag)}.json/.png in {result['wall_s']:.0f} s")
