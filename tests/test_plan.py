@@ -194,3 +194,19 @@ def test_plan_errors(arm):
         plan.window_cost(fixed, plan.static_base(jnp.linspace(0, 1, 5)), Q0[:1], Q1[:1], jnp.zeros(1),
                          jnp.ones(1), D[:1])
     assert forced.check_model(arm) is None
+
+
+def test_static_local_optima_cli_reports_every_optimum_against_the_baseline(tmp_path):
+    """``training.plan --static-local``: local optima of the static-base plan (section 3.5.4),
+    each evaluated on the true roll against the full-window baseline; the optimised static cost is
+    below the baseline's static cost (the optimiser works) and the report is written."""
+    import re
+
+    from training import plan as plan_cli
+
+    plan_cli.main(["--static-local", "--quick", "--starts", "3", "--out", str(tmp_path)])
+    text = (tmp_path / "ship4dof_static_local_optima.md").read_text()
+    base = float(re.search(r"static-base cost ([\d.]+)", text).group(1))
+    best = float(re.search(r"static cost ([\d.]+) to", text).group(1))
+    assert best < base
+    assert re.search(r"worse than the baseline on the true roll: \d+ of 3", text)

@@ -7,7 +7,8 @@ the full-duration baseline (Alg. 1), windows optimised for a static base, for th
 (Alg. 2), on AR predictions re-planned after 5 s (Alg. 3), the same with the variance term of
 eq. 4.25 (Alg. 4, kappa = 10), and the full-shape optimiser; saves joint and torque plots.
 ``--scenario seastate`` does the same on an irregular sea state (supply-vessel RAOs, JONSWAP).
-``--sensitivity`` measures that example's ordering against the arm's mass and the roll's sign.
+``--sensitivity`` measures that example's ordering against the arm's mass and the roll's sign,
+``--static-local`` every local optimum of its static-base plan on the true roll.
 ``--study`` runs the 200-scenario study of Tables 4.8-4.10 (random sea states, horizon sweep)
 and writes a table, JSON and plots. ``--quick`` shrinks everything for a CPU smoke run.
 """
@@ -174,6 +175,40 @@ def sensitivity(args):
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "ship4dof_sensitivity.md"), "w") as f:
         f.write(f"# Section 3.5.4 ordering vs arm mass ({opt})\n\n" + text + "\n")
+
+
+def static_local_optima(args):
+    """Is section 3.5.4's static-base result an optimiser artefact? Adam from ``--starts`` random
+    windows (the baseline's among them) on the static base; every local optimum's cost on the
+    static base and on the true roll, relative to the baseline's (the seed's static plan: 21 / 19)."""
+    model = presets.ship_4dof(jnp.float64)
+    q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
+    D, times, n, T1, min_duration = 1e-6 * jnp.ones(4), jnp.linspace(0.0, 10.0, 101), 4, 10.0, 1.0
+    true, static, lo = plan.sample_ship(roll_scenario(), times), plan.static_base(times), jnp.zeros(n)
+    windows = lambda u: plan.windows_from_params(u, lo, T1, min_duration)  # noqa: E731
+    cost = jax.jit(jax.vmap(lambda base, u: plan.window_cost(model, base, q0, q1, *windows(u), D), (None, 0)))
+    k0, k1 = jax.random.split(jax.random.PRNGKey(args.seed))
+    start = jax.random.uniform(k0, (args.starts, n), minval=0.0, maxval=T1 - min_duration)
+    dur = min_duration + (T1 - start - min_duration) * jax.random.uniform(k1, (args.starts, n))
+    u0 = jax.vmap(lambda a, b: plan.params_from_windows(a, a + b, lo, T1, min_duration))(start, dur)
+    u0 = u0.at[0].set(plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration))
+    steps = 60 if args.quick else 300
+    u, _ = jax.jit(lambda x: plan._adam(lambda v: cost(static, v[None])[0], x, steps, 0.1))(u0)
+    full = plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration, clip=30.0)[None]
+    base_static, base_true = float(cost(static, full)[0]), float(cost(true, full)[0])
+    f_static, f_true = np.asarray(cost(static, u)), np.asarray(cost(true, u)) / base_true
+    near = f_static <= 1.05 * f_static.min()
+    text = (f"# Section 3.5.4: local optima of the static-base problem ({args.starts} Adam starts, {steps} steps)\n\n"
+            f"Baseline (full windows): static-base cost {base_static:.3f}, on the true roll {base_true:.2f}.\n"
+            f"Static-base local optima: static cost {f_static.min():.3f} to {f_static.max():.3f}; on the true roll "
+            f"{f_true.min():.3f} to {f_true.max():.3f} of the baseline (those within 5 % of the best static cost: "
+            f"{f_true[near].min():.3f} to {f_true[near].max():.3f}, {int(near.sum())} of {args.starts}); "
+            f"worse than the baseline on the true roll: {int(np.sum(f_true > 1))} of {args.starts} "
+            f"(the seed: 21 / 19 = 1.11).\n")
+    print(text)
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "ship4dof_static_local_optima.md"), "w") as f:
+        f.write(text)
 
 
 # -- the study of Tables 4.8-4.10 ---------------------------------------------------------------
@@ -363,6 +398,9 @@ def main(argv=None):
     parser.add_argument("--horizons", default=None, help="study: comma-separated horizons in s (1,3,4,5,6,7)")
     parser.add_argument("--sensitivity", action="store_true", help="section 3.5.4's ordering vs arm mass, roll sign")
     parser.add_argument("--scales", default="0.5,1,2,4", help="sensitivity: arm mass scales")
+    parser.add_argument("--static-local", action="store_true",
+                        help="3.5.4: every local optimum of the static-base plan on the true roll")
+    parser.add_argument("--starts", type=int, default=96, help="static-local: random starts")
     parser.add_argument("--quick", action="store_true", help="small CPU smoke run")
     parser.add_argument("--hs", type=float, default=3.0)
     parser.add_argument("--tp", type=float, default=11.0)
@@ -370,6 +408,8 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="plan_results")
     args = parser.parse_args(argv)
+    if args.static_local:
+        return static_local_optima(args)
     study(args) if args.study else sensitivity(args) if args.sensitivity else single(args)
 
 
