@@ -327,6 +327,9 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     late = dataclasses.replace(shifted, sim=dict(shifted.sim, t=jnp.asarray(8.5, jnp.float64)))
     np.testing.assert_array_equal(accel(late, a), accel(late, jnp.zeros(4)))
     np.testing.assert_array_equal(rate.reset(jax.random.PRNGKey(1)).sim["shift"], 0.0)
+    bad = step(s, jnp.array([jnp.nan, 0.0, 3.0, 0.0]))  # NaN -> 0, 3 -> 1, flagged; the shift stays finite
+    assert bool(bad.info["bad_action"]) and not bool(s.info["bad_action"])
+    np.testing.assert_allclose(bad.sim["shift"], s.sim["shift"] + env.dt * scale * np.array([0, 0, 1, 0]), rtol=1e-12)
     with pytest.raises(ValueError, match="residual"):
         residual.ResidualEnv(env, "bogus")
 

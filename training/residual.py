@@ -129,10 +129,13 @@ class ResidualEnv(FunctionalEnv):
         return control.ship_arm_policy(self.env, True, path=path)(state)
 
     def step(self, state: EnvState, action) -> EnvState:
-        nxt = self.env.step(state, self.task_action(state, action))
+        """The task's step under the corrected controller; a non-finite or out-of-range residual
+        action is zeroed or clipped and flagged in ``info["bad_action"]``, as the task's own."""
+        a, bad = sanitize_action(action, self.action_size, self.dtype)
+        nxt = self.env.step(state, self.task_action(state, a))
+        nxt = dataclasses.replace(nxt, info=dict(nxt.info, bad_action=nxt.info["bad_action"] | bad))
         if not self.stateful:
             return nxt
-        a, _ = sanitize_action(action, self.action_size, self.dtype)
         shift = state.sim["shift"] + self.dt * jnp.asarray(self.scale, self.dtype) * a
         return dataclasses.replace(nxt, sim=dict(nxt.sim, shift=shift), obs=jnp.concatenate([nxt.obs, shift]))
 
