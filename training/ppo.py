@@ -57,7 +57,7 @@ class PPOConfig:
     # (training.residual)
     residual_scale: tuple[float, ...] = (0.5,)  # residual per unit action, one or per channel (normalised
     # torque, m and rad of the reference, or m/s and rad/s of its shift)
-    residual_fade: float = 1.0  # reference residual: fades to 0 over these seconds before the goal window
+    residual_fade: float = 1.0  # reference and rate residuals: the shift fades out over these seconds before the window
     total_steps: int = 2_000_000
     num_envs: int = 256
     num_steps: int = 64  # rollout length per env and iteration
