@@ -252,6 +252,21 @@ def test_cli_flags_and_config_errors():
         ppo.make_env("Submarine")
 
 
+def residual_acceleration(env, wrapped):
+    """``jit((state, residual action) -> qddot)``: the forced-base forward dynamics (eq. 3.16) under
+    the torques the residual env commands."""
+    from jaxvm import forced, waves
+
+    @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
+    def accel(state, a):
+        sim, params = state.sim, state.params
+        tau = params["torque_limit"] * wrapped.task_action(state, a)
+        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
+                                       sim["q"], sim["qdot"], tau)
+
+    return accel
+
+
 def test_residual_ship_env_corrects_the_compensating_controller():
     """training.residual on ShipArm (float64, the seed's roll): from rest at the start, a reference
     shift of ``scale a`` makes the compensating computed-torque law command the joint acceleration
@@ -259,7 +274,6 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship;
     in the goal window the shift has faded out (the action changes nothing)."""
     import envs
-    from jaxvm import forced, waves
     from training import residual
 
     env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
@@ -267,13 +281,7 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     s = env.reset(jax.random.PRNGKey(0), dict(env.default_params(), roll_phase=jnp.asarray(0.7, jnp.float64)))
     actions = jnp.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.2, 0.3, -0.1]])
 
-    @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
-    def accel(s, a):
-        sim, params = s.sim, s.params
-        tau = params["torque_limit"] * ref.task_action(s, a)
-        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
-                                       sim["q"], sim["qdot"], tau)
-
+    accel = residual_acceleration(env, ref)
     qdd = jax.vmap(accel, (None, 0))(s, actions)
     np.testing.assert_allclose(qdd, 16.0 * 0.5 * actions, atol=1e-9)
     late = dataclasses.replace(s, sim=dict(s.sim, t=jnp.asarray(8.5, jnp.float64)))  # same shapes: no recompile
@@ -295,7 +303,7 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     dynamics reproduces; a zero action with zero shift is the baseline controller; reset clears the
     shift; in the goal window the shift has faded out."""
     import envs
-    from jaxvm import control, forced, waves
+    from jaxvm import control
     from training import residual
 
     env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
@@ -315,13 +323,7 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     np.testing.assert_array_equal(s.obs[-4:], s.sim["shift"])
     sigma = jnp.array([0.1, 0.2, -0.3, 0.4])
 
-    @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
-    def accel(state, a):
-        sim, params = state.sim, state.params
-        tau = params["torque_limit"] * rate.task_action(state, a)
-        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
-                                       sim["q"], sim["qdot"], tau)
-
+    accel = residual_acceleration(env, rate)
     shifted = dataclasses.replace(s0, sim=dict(s0.sim, shift=sigma))
     np.testing.assert_allclose(accel(shifted, a), 16.0 * sigma + 8.0 * scale * np.asarray(a), atol=1e-9)
     late = dataclasses.replace(shifted, sim=dict(shifted.sim, t=jnp.asarray(8.5, jnp.float64)))
