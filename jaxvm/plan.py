@@ -282,6 +282,17 @@ def params_from_windows(t0, t1, lo, T1, min_duration, clip=4.0):
     return jnp.concatenate([logit(f0), logit(f1)])
 
 
+def initial_window_params(key, n_starts: int, lo, T1, min_duration):
+    """(n_starts, 2n) window parameters: random windows in ``[lo, T1]`` of at least ``min_duration``,
+    the first one the baseline's (every window from ``lo`` to ``T1``)."""
+    n = lo.shape[0]
+    k0, k1 = jax.random.split(key)
+    start = jax.random.uniform(k0, (n_starts, n), minval=lo, maxval=T1 - min_duration)
+    dur = min_duration + (T1 - start - min_duration) * jax.random.uniform(k1, (n_starts, n))
+    u0 = jax.vmap(lambda a, b: params_from_windows(a, a + b, lo, T1, min_duration))(start, dur)
+    return u0.at[0].set(params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration))  # baseline guess
+
+
 @functools.partial(jax.jit, static_argnames=("n_starts", "steps", "var_stride"))
 def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=None, kappa=0.0,
                      T0=None, T1=None, t_from=None, fixed_t0=None, fixed_t1=None, free=None,
@@ -311,11 +322,7 @@ def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=
     def loss(u):
         return window_cost(model, base, q0, q1, *windows(u), D, std, kappa, t_from, var_stride)
 
-    k0, k1 = jax.random.split(key)
-    start = jax.random.uniform(k0, (n_starts, n), minval=lo, maxval=T1 - min_duration)
-    dur = min_duration + (T1 - start - min_duration) * jax.random.uniform(k1, (n_starts, n))
-    u0 = jax.vmap(lambda a, b: params_from_windows(a, a + b, lo, T1, min_duration))(start, dur)
-    u0 = u0.at[0].set(params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration))  # baseline guess
+    u0 = initial_window_params(key, n_starts, lo, T1, min_duration)
     if init is not None:
         extra = jax.vmap(lambda a, b: params_from_windows(a, b, lo, T1, min_duration, clip=30.0))(*init)
         u0 = jnp.concatenate([u0, extra])

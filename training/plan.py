@@ -187,11 +187,7 @@ def static_local_optima(args):
     true, static, lo = plan.sample_ship(roll_scenario(), times), plan.static_base(times), jnp.zeros(n)
     windows = lambda u: plan.windows_from_params(u, lo, T1, min_duration)  # noqa: E731
     cost = jax.jit(jax.vmap(lambda base, u: plan.window_cost(model, base, q0, q1, *windows(u), D), (None, 0)))
-    k0, k1 = jax.random.split(jax.random.PRNGKey(args.seed))
-    start = jax.random.uniform(k0, (args.starts, n), minval=0.0, maxval=T1 - min_duration)
-    dur = min_duration + (T1 - start - min_duration) * jax.random.uniform(k1, (args.starts, n))
-    u0 = jax.vmap(lambda a, b: plan.params_from_windows(a, a + b, lo, T1, min_duration))(start, dur)
-    u0 = u0.at[0].set(plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration))
+    u0 = plan.initial_window_params(jax.random.PRNGKey(args.seed), args.starts, lo, T1, min_duration)
     steps = 60 if args.quick else 300
     u, _ = jax.jit(lambda x: plan._adam(lambda v: cost(static, v[None])[0], x, steps, 0.1))(u0)
     full = plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration, clip=30.0)[None]
