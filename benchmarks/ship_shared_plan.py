@@ -21,8 +21,9 @@ from training import evaluate, trajopt
 
 
 def effort_and_error(env, states0, act):
-    info, _, _ = evaluate.run_episodes(env, states0, act)
-    return np.asarray(info["effort_rate"]).sum(1) * env.dt, np.asarray(info["goal_error"])[:, -1]
+    """Per-episode effort and final goal error, as ``training.evaluate`` reports them."""
+    m = evaluate.episode_metrics("ship", env, states0, *evaluate.run_episodes(env, states0, act))
+    return np.asarray(m["effort"]), np.asarray(m["goal_error"])
 
 
 def main(argv=None):
