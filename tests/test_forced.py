@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import jaxvm
-from jaxvm import forced, lie
+from jaxvm import forced, lie, presets
 from tests.helpers import random_inertia, random_model
 
 F64 = jnp.float64
@@ -230,3 +230,21 @@ def test_errors(model):
         forced.SampledBaseMotion.make(tg, jnp.tile(jnp.eye(3), (5, 1, 1)), jnp.full((5, 3), jnp.nan))
     with pytest.raises(ValueError, match=r"p \(5, 3\)"):
         forced.SampledBaseMotion.make(tg, jnp.tile(jnp.eye(3), (5, 1, 1)), jnp.zeros((4, 3)))
+
+
+def test_ship_4dof_layouts_are_one_arm_offset_by_a_quarter_turn():
+    """``boom_zero="horizontal"`` is the upright arm with joint 3 offset by -pi/2: the same torques
+    under the section-3.5.4 roll, and the boom along +y at q = 0."""
+    up, flat = (presets.ship_4dof(jnp.float64, boom_zero=b) for b in ("up", "horizontal"))
+    roll = forced.roll_motion(5 / (4 * np.pi), 2 * np.pi / 5)
+    q, qd, qdd = jnp.array([0.7, 0.4, 0.3, -0.8]), jnp.array([0.2, -0.3, 0.5, 0.1]), jnp.array([1.0, 0.5, -0.7, 0.3])
+    offset = jnp.array([0.0, 0.0, -np.pi / 2, 0.0])
+    for t in (0.0, 1.3):
+        np.testing.assert_allclose(forced.required_torque(flat, roll, t, q, qd, qdd).total,
+                                   forced.required_torque(up, roll, t, q + offset, qd, qdd).total, rtol=1e-10,
+                                   atol=1e-8)
+    R, p = jaxvm.kinematics.link_poses(flat, jnp.zeros(4))
+    i = flat.site_body[flat.site_id("end_effector")]
+    np.testing.assert_allclose(R[i] @ flat.site_pos[0] + p[i], [0.0, 2.2, 1.1], atol=1e-12)
+    with pytest.raises(ValueError, match="boom_zero"):
+        presets.ship_4dof(boom_zero="down")

@@ -7,7 +7,7 @@ the full-duration baseline (Alg. 1), windows optimised for a static base, for th
 (Alg. 2), on AR predictions re-planned after 5 s (Alg. 3), the same with the variance term of
 eq. 4.25 (Alg. 4, kappa = 10), and the full-shape optimiser; saves joint and torque plots.
 ``--scenario seastate`` does the same on an irregular sea state (supply-vessel RAOs, JONSWAP).
-``--sensitivity`` measures that example's ordering against the arm's mass and the roll's sign,
+``--sensitivity`` measures that example's ordering against the arm's mass, layout and the roll's sign,
 ``--static-local`` every local optimum of its static-base plan on the true roll.
 ``--study`` runs the 200-scenario study of Tables 4.8-4.10 (random sea states, horizon sweep)
 and writes a table, JSON and plots. ``--quick`` shrinks everything for a CPU smoke run.
@@ -144,37 +144,38 @@ def single(args):
 
 
 def sensitivity(args):
-    """Section 3.5.4's ordering against the arm's mass (``presets.ship_4dof(arm_scale=...)``) and the
-    roll's sign: baseline, static-base plan and known-motion plan on the true roll, one jit(vmap)
-    over the arm variants."""
-    scales = [float(x) for x in args.scales.split(",")]
-    models = [presets.ship_4dof(jnp.float64, arm_scale=m) for m in scales]
+    """Section 3.5.4's ordering against the arm's mass (``presets.ship_4dof(arm_scale=...)``), its
+    layout at q = 0 (``boom_zero``: upright, or horizontal as in a DH reading of the seed's angles)
+    and the roll's sign: baseline, static-base plan and known-motion plan on the true roll, one
+    jit(vmap) over the arm variants."""
+    variants = [(layout, float(x)) for layout in args.layouts.split(",") for x in args.scales.split(",")]
+    models = [presets.ship_4dof(jnp.float64, arm_scale=m, boom_zero=layout) for layout, m in variants]
     models = jax.tree.map(lambda *x: jnp.stack(x), *models)
     q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
     D, times, key = 1e-6 * jnp.ones(4), jnp.linspace(0.0, 10.0, 101), jax.random.PRNGKey(args.seed)
     opt = dict(n_starts=4 if args.quick else 8, steps=40 if args.quick else 100)
-    n = len(scales)
+    n = len(variants)
     static = jax.vmap(lambda m: plan.optimise_windows(m, plan.static_base(times), q0, q1, D, key, **opt)[:2])(models)
     cost = jax.jit(jax.vmap(lambda m, b, a, c: plan.evaluate(m, b, *plan.window_profiles(times, q0, q1, a, c),
                                                              D)["cost"], in_axes=(0, None, 0, 0)))
     known = jax.jit(jax.vmap(lambda m, b, a, c: plan.optimise_windows(m, b, q0, q1, D, key, init=(a[None], c[None]),
                                                                       **opt)[2], in_axes=(0, None, 0, 0)))
-    lines = ["| arm mass scale | roll | baseline | static-base plan / baseline | known-motion plan / baseline |",
-             "| ---: | --- | ---: | ---: | ---: |"]
+    lines = ["| boom at q = 0 | arm mass scale | roll | baseline | static-base plan / baseline | "
+             "known-motion plan / baseline |", "| --- | ---: | --- | ---: | ---: | ---: |"]
     for sign in (1.0, -1.0):
         A, B = sign * 5 / (4 * np.pi), 2 * np.pi / 5
         true = plan.sample_ship(waves.sinusoidal_motion(jnp.array([0, 0, 0, A, 0, 0.0]),
                                                         jnp.array([1, 1, 1, B, 1, 1.0])), times)
         base = cost(models, true, jnp.zeros((n, 4)), jnp.full((n, 4), 10.0))
         st, kn = cost(models, true, *static), known(models, true, *static)
-        for i, m in enumerate(scales):
-            lines.append(f"| {m:g} | {'+' if sign > 0 else '-'}A sin(Bt) | {float(base[i]):.2f} | "
+        for i, (layout, m) in enumerate(variants):
+            lines.append(f"| {layout} | {m:g} | {'+' if sign > 0 else '-'}A sin(Bt) | {float(base[i]):.2f} | "
                          f"{float(st[i] / base[i]):.3f} | {float(kn[i] / base[i]):.3f} |")
     text = "\n".join(lines)
     print(text)
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "ship4dof_sensitivity.md"), "w") as f:
-        f.write(f"# Section 3.5.4 ordering vs arm mass ({opt})\n\n" + text + "\n")
+        f.write(f"# Section 3.5.4 ordering vs arm mass and layout ({opt})\n\n" + text + "\n")
 
 
 def static_local_optima(args):
@@ -394,6 +395,7 @@ def main(argv=None):
     parser.add_argument("--horizons", default=None, help="study: comma-separated horizons in s (1,3,4,5,6,7)")
     parser.add_argument("--sensitivity", action="store_true", help="section 3.5.4's ordering vs arm mass, roll sign")
     parser.add_argument("--scales", default="0.5,1,2,4", help="sensitivity: arm mass scales")
+    parser.add_argument("--layouts", default="up,horizontal", help="sensitivity: boom_zero layouts of ship_4dof")
     parser.add_argument("--static-local", action="store_true",
                         help="3.5.4: every local optimum of the static-base plan on the true roll")
     parser.add_argument("--starts", type=int, default=96, help="static-local: random starts")

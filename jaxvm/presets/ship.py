@@ -18,7 +18,7 @@ def _box(mass, x, y, z):
     return mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
 
-def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0) -> Model:
+def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0, boom_zero: str = "up") -> Model:
     """The 4-DoF ship manipulator of section 3.5.4: a carriage on a deck rail (prismatic), then a
     slewing turret and a two-link boom (three revolute joints).
 
@@ -41,14 +41,17 @@ def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0) -> Model:
     (its inertia never enters the forced-base dynamics, eq. 3.16); the base group is SE3 so that
     any 6-DoF ship motion can be prescribed. ``arm_scale`` multiplies the turret, boom and
     forearm masses and inertias (the carriage stays 200 kg): the sensitivity sweep of
-    ``python -m training.plan --sensitivity``.
+    ``python -m training.plan --sensitivity``. ``boom_zero="horizontal"`` is the DH-style reading
+    of the seed's joint angles: at q = 0 the boom and the forearm lie along +y (athwartships, in
+    the roll plane), so the goal lifts the boom upright and folds the forearm back over it; it is
+    the ``"up"`` arm with joint 3 offset by -pi/2.
 
     The seed's ordering of section 3.5.4 (windows optimised for a static base *worse* than the
     full-duration baseline on the rolling deck, 21 vs 19) is not reproduced with these masses nor
     with any other realistic set we tried: over arm scales 0.5-4, the boom swinging in the roll
     or the pitch plane, the boom horizontal at q = 0 (a DH convention), a planar three-link arm
     instead of the slewing one, carriages of 30-300 kg and both roll signs, the static-base plan
-    costs 0.64-0.96 of the baseline. The reason is physical: at 23 degrees of roll the inertial
+    costs 0.64-0.99 of the baseline. The reason is physical: at 23 degrees of roll the inertial
     forces are mostly a tilted gravity, and the static plan's main saving, delaying the boom lift
     to shorten the time spent holding the links out against gravity, saves almost as much on the
     rolling deck; the rail force
@@ -56,17 +59,23 @@ def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0) -> Model:
     keep the rail's window near the full duration. We keep the masses chosen for the torque
     magnitudes and report the measured ordering instead of tuning parameters towards the seed's.
     """
+    if boom_zero not in ("up", "horizontal"):
+        raise ValueError(f"boom_zero must be 'up' or 'horizontal', got {boom_zero!r}")
     m = arm_scale
+    # the boom's and the forearm's long axis at q = 0, and their box inertias about their centres
+    (u, boom_box, fore_box) = (((0, 0, 1), (0.15, 0.15, 1.2), (0.12, 0.12, 1.0)) if boom_zero == "up" else
+                               ((0, 1, 0), (0.15, 1.2, 0.15), (0.12, 1.0, 0.12)))
+    u = np.array(u, float)
     links = [
         Link("carriage", None, "prismatic", axis=(0, 1, 0), pos=(0, 0, 0.2), mass=200.0,
              com=(0, 0, 0.2), inertia=_box(200.0, 1.0, 1.0, 0.4)),
         Link("turret", "carriage", "revolute", axis=(0, 0, 1), pos=(0, 0, 0.4), mass=80.0 * m,
              com=(0, 0, 0.25), inertia=_box(80.0 * m, 0.6, 0.6, 0.5)),
         Link("boom", "turret", "revolute", axis=(1, 0, 0), pos=(0, 0, 0.5), mass=50.0 * m,
-             com=(0, 0, 0.6), inertia=_box(50.0 * m, 0.15, 0.15, 1.2)),
-        Link("forearm", "boom", "revolute", axis=(1, 0, 0), pos=(0, 0, 1.2), mass=30.0 * m,
-             com=(0, 0, 0.5), inertia=_box(30.0 * m, 0.12, 0.12, 1.0)),
+             com=tuple(0.6 * u), inertia=_box(50.0 * m, *boom_box)),
+        Link("forearm", "boom", "revolute", axis=(1, 0, 0), pos=tuple(1.2 * u), mass=30.0 * m,
+             com=tuple(0.5 * u), inertia=_box(30.0 * m, *fore_box)),
     ]
     ship = BaseBody("ship", 96.0e3, _box(96.0e3, 20.4, 6.0, 3.0))  # the seed's "Erik Bye": 20.4 m, 96 t
-    return build_model("SE3", links, base_body=ship, sites=[Site("end_effector", "forearm", pos=(0, 0, 1.0))],
+    return build_model("SE3", links, base_body=ship, sites=[Site("end_effector", "forearm", pos=tuple(1.0 * u))],
                        dtype=dtype)
