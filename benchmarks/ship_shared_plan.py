@@ -51,6 +51,5 @@ def main(argv=None):
               f"saving {100 * (1 - effort.mean() / base):.1f} %")
 
 
-
 if __name__ == "__main__":
     main()

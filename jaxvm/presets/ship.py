@@ -62,10 +62,8 @@ def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0, boom_zero: str = "up") 
     if boom_zero not in ("up", "horizontal"):
         raise ValueError(f"boom_zero must be 'up' or 'horizontal', got {boom_zero!r}")
     m = arm_scale
-    # the boom's and the forearm's long axis at q = 0, and their box inertias about their centres
-    (u, boom_box, fore_box) = (((0, 0, 1), (0.15, 0.15, 1.2), (0.12, 0.12, 1.0)) if boom_zero == "up" else
-                               ((0, 1, 0), (0.15, 1.2, 0.15), (0.12, 1.0, 0.12)))
-    u = np.array(u, float)
+    u = np.array((0.0, 0.0, 1.0) if boom_zero == "up" else (0.0, 1.0, 0.0))  # boom and forearm axis at q = 0
+    boom_box, fore_box = np.where(u > 0, 1.2, 0.15), np.where(u > 0, 1.0, 0.12)  # box sizes, long along u
     links = [
         Link("carriage", None, "prismatic", axis=(0, 1, 0), pos=(0, 0, 0.2), mass=200.0,
              com=(0, 0, 0.2), inertia=_box(200.0, 1.0, 1.0, 0.4)),
