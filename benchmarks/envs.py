@@ -51,6 +51,11 @@ from envs.wrappers import AutoReset
 QUICK_TASK_KWARGS = dict(integrator="euler", substeps=1)  # --quick: a cheap-to-compile smoke configuration
 
 
+def _mujoco_version():
+    import mujoco  # imported by the mjx series anyway; here only for the record
+    return mujoco.__version__
+
+
 # -- our on-device loop ----------------------------------------------------------------------------
 def scan_loop(wrapper: AutoReset, steps: int):
     """``(VecState, key) -> (VecState, summed rewards, episode ends)``: K autoresetting steps on device."""
@@ -271,8 +276,8 @@ def main(argv=None):
 
     def write(rows):  # after every row: a run cut off by a time limit keeps what it measured
         result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(),
-                      jax=jax.__version__, steps_per_call=steps, series=series, synchronized=args.synchronized,
-                      reset_chunk=args.reset_chunk, rows=rows, wall_s=time.time() - t0)
+                      jax=jax.__version__, mujoco=_mujoco_version(), steps_per_call=steps, series=series,
+                      synchronized=args.synchronized, reset_chunk=args.reset_chunk, rows=rows, wall_s=time.time() - t0)
         with open(os.path.join(args.out, tag + ".json"), "w") as f:
             json.dump(result, f, indent=1)
         return result

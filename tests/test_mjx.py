@@ -4,10 +4,11 @@ The MJX model comes from ``mujoco.mjx.put_model`` of the MjModel of ``jaxvm.to_m
 ``jax_enable_x64`` (tests/conftest.py) MJX runs in float64. MJX's step loop is jitted once, with
 the number of steps and the step size (``mx.opt.timestep`` is an array) as arguments.
 
-MJX's RK4 (``mjx._src.forward.rungekutta4``) moves the free joint's quaternion by the
-stage-averaged angular velocity through one exponential, which is 2nd-order accurate in
-attitude: its distance to jaxvm's RKMK4 falls 4x when the step is halved, while jaxvm and the
-MuJoCo C library (``mj_step``, RK4) agree to round-off on the same model.
+jaxvm and the MuJoCo C library (``mj_step``, RK4) agree to round-off on the same model. MJX 4.1
+does too. MJX up to 3.x (``mjx._src.forward.rungekutta4``) moved the free joint's quaternion by
+the stage-averaged angular velocity through one exponential, 2nd-order accurate in attitude: its
+distance to jaxvm's RKMK4 fell 4x when the step was halved. The test accepts either, and checks
+the convergence order only where the distance is above round-off.
 """
 
 from __future__ import annotations
@@ -73,6 +74,9 @@ def test_step_matches_mjx_rk4():
 
     assert float(np.abs(np.asarray(ours.q - state0.q)).max()) > 1e-2  # it moved
     assert err["q"] < 1e-12 and err["p"] < 1e-10, err  # joints and position: round-off
-    assert err["R"] < 1e-7 and err["v"] < 1e-7, err  # attitude: MJX's 2nd-order quaternion update
-    assert 3.0 < ratio < 5.0, (err, err_half)
+    assert err["R"] < 1e-7 and err["v"] < 1e-7, err  # attitude: at most MJX 3.x's 2nd-order update
+    if max(err["R"], err["v"]) > 1e-10:  # MJX 3.x: the distance is its 2nd-order attitude error
+        assert 3.0 < ratio < 5.0, (err, err_half)
+    else:  # MJX 4.1+: round-off at both steps, like the C library
+        assert max(err_half.values()) < 1e-10, err_half
     assert max(err_c.values()) < 1e-11, err_c
