@@ -236,7 +236,8 @@ def test_free_floating_model_matches_mjx_with_gravity_off():
     assert float(jnp.abs(ours.q - state.q).max()) > 1e-3  # it moved
     np.testing.assert_allclose(theirs.q, ours.q, atol=1e-9)
     np.testing.assert_allclose(theirs.p, ours.p, atol=1e-9)
-    # attitude and velocities: MJX's RK4 moves the quaternion by one averaged exponential (2nd order)
+    # attitude and velocities: MJX 3.x's RK4 moved the quaternion by one averaged exponential (2nd
+    # order, up to 1e-7 here); MJX 4.1 agrees to round-off (tests/test_mjx.py)
     np.testing.assert_allclose(theirs.R, ours.R, atol=1e-7)
     np.testing.assert_allclose(theirs.v, ours.v, atol=1e-7)
     assert float(jnp.abs(jaxvm.spatial_momentum(model, theirs)[:3]).max()) < 1e-9
