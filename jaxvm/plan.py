@@ -244,7 +244,7 @@ def evaluate(model: Model, base: SampledBaseMotion, q, qd, qdd, D):
 
 
 # -- optimisers ------------------------------------------------------------------------------------
-def _adam(loss, x0, steps: int, lr: float):
+def adam_best(loss, x0, steps: int, lr: float):
     """Adam from each row of x0 (vmap); returns the best point seen and its loss, per row."""
     opt = optax.adam(lr)
     vg = jax.value_and_grad(loss)
@@ -326,7 +326,7 @@ def optimise_windows(model: Model, base: SampledBaseMotion, q0, q1, D, key, std=
     if init is not None:
         extra = jax.vmap(lambda a, b: params_from_windows(a, b, lo, T1, min_duration, clip=30.0))(*init)
         u0 = jnp.concatenate([u0, extra])
-    u, f = _adam(loss, u0, steps, lr)
+    u, f = adam_best(loss, u0, steps, lr)
     best = jnp.argmin(f)
     t0, t1 = windows(u[best])
     return t0, t1, f[best]
@@ -364,7 +364,7 @@ def optimise_shape(model: Model, base: SampledBaseMotion, q0, q1, D, key, t0_ini
     u = params_from_windows(t0_init, t1_init, lo, T1, min_duration, clip=30.0)
     c0 = init_scale * jax.random.normal(key, (n_starts, n * n_basis)) * (jnp.arange(n_starts) > 0)[:, None]
     x0 = jnp.concatenate([jnp.broadcast_to(u, (n_starts, 2 * n)), c0], -1)
-    x, f = _adam(loss, x0, steps, lr)
+    x, f = adam_best(loss, x0, steps, lr)
     best = jnp.argmin(f)
     t0, t1, c = unpack(x[best])
     return t0, t1, c, f[best]

@@ -190,7 +190,7 @@ def static_local_optima(args):
     cost = jax.jit(jax.vmap(lambda base, u: plan.window_cost(model, base, q0, q1, *windows(u), D), (None, 0)))
     u0 = plan.initial_window_params(jax.random.PRNGKey(args.seed), args.starts, lo, T1, min_duration)
     steps = 60 if args.quick else 300
-    u, _ = jax.jit(lambda x: plan._adam(lambda v: cost(static, v[None])[0], x, steps, 0.1))(u0)
+    u, _ = jax.jit(lambda x: plan.adam_best(lambda v: cost(static, v[None])[0], x, steps, 0.1))(u0)
     full = plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration, clip=30.0)[None]
     base_static, base_true = float(cost(static, full)[0]), float(cost(true, full)[0])
     f_static, f_true = np.asarray(cost(static, u)), np.asarray(cost(true, u)) / base_true
