@@ -9,9 +9,9 @@ traced program holds only the arithmetic that is really needed, and it is made o
 operations alone: XLA fuses a whole forward-dynamics evaluation into a few loop kernels instead
 of launching batched matrix products and LAPACK-style factorisations for 6x6 and 12x12 blocks.
 
-:func:`spd_solve` is the public entry point: an unrolled Cholesky factorisation and two
-triangular solves for static sizes up to :data:`UNROLL_MAX`, ``jax.scipy.linalg.cho_solve``
-beyond that.
+:func:`spd_solve` is the public entry point: a Cholesky factorisation and two triangular solves,
+unrolled or in column-by-column array operations (:func:`spd_solve_columns`, no LAPACK call) for
+static sizes up to :data:`UNROLL_MAX`, ``jax.scipy.linalg.cho_solve`` beyond that.
 """
 
 from __future__ import annotations
@@ -245,23 +245,63 @@ def spd_solve_unrolled(M, b):
     return cholesky_solve_unrolled(L, inv, b)
 
 
+def spd_solve_columns(M, B):
+    """Solve ``M X = B`` (M (..., n, n) SPD, B (..., n, k)) by a Cholesky factorisation in array
+    operations, one column per step: the dense formulation for n <= :data:`UNROLL_MAX`.
+
+    It replaces LAPACK's batched ``potrf`` on the CPU: jaxlib 0.10.2 splits a batched ``potrf``
+    over the intra-op thread pool and waits for the pieces on that pool, so two of them in one
+    program can deadlock on a 2-core machine (both workers wait for work queued behind them).
+    Right-looking: column j of L is column j of the updated M over its pivot, then M loses
+    ``l_j l_j^T``; the solves run column by column the same way. O(n) traced operations, no
+    custom call; on a 2-core CPU, for 1024 systems, 0.7x LAPACK's time at n = 12, 1.4x at n = 18.
+    """
+    n = M.shape[-1]
+    batch = jnp.broadcast_shapes(M.shape[:-2], B.shape[:-2])
+    A = jnp.broadcast_to(M, batch + (n, n))
+    B = jnp.broadcast_to(B, batch + B.shape[-2:])
+    rows = jnp.arange(n)
+    cols, inv = [], []
+    for j in range(n):
+        r = jax.lax.rsqrt(A[..., j, j])
+        col = jnp.where(rows >= j, A[..., :, j] * r[..., None], 0)  # only the lower triangle is read
+        cols.append(col)
+        inv.append(r[..., None])
+        if j + 1 < n:
+            A = A - col[..., :, None] * col[..., None, :]
+    L = jnp.stack(cols, -1)
+    ys = []
+    for j in range(n):  # L Y = B
+        ys.append(B[..., j, :] * inv[j])
+        B = B - L[..., :, j, None] * ys[j][..., None, :]
+    Y = jnp.stack(ys, -2)
+    xs = [None] * n
+    for i in reversed(range(n)):  # L^T X = Y
+        xs[i] = Y[..., i, :] * inv[i]
+        Y = Y - L[..., i, :, None] * xs[i][..., None, :]
+    return jnp.stack(xs, -2)
+
+
 def spd_solve(M, b):
     """Solve ``M x = b`` for a symmetric positive-definite M (..., n, n) by Cholesky.
 
     ``b`` is (..., n) or (..., n, k). With the unrolled formulation (:func:`use_unrolled`) and
     n <= :data:`UNROLL_MAX` the factorisation and the solves are unrolled into elementwise
-    operations (fusible, no cuSOLVER/cuBLAS call); otherwise ``jax.scipy.linalg.cho_solve``.
+    operations (fusible, no cuSOLVER/cuBLAS call); with the dense one, :func:`spd_solve_columns`;
+    beyond ``UNROLL_MAX``, ``jax.scipy.linalg.cho_solve``.
     Only the lower triangle of M is read.
     """
     M = jnp.asarray(M)
     b = jnp.asarray(b)
     n = M.shape[-1]
-    if n > UNROLL_MAX or n == 0 or not use_unrolled():
+    if n > UNROLL_MAX or n == 0:
         return jsl.cho_solve(jsl.cho_factor(M, lower=True), b)
     dtype = jnp.result_type(M.dtype, b.dtype)
     M = M.astype(dtype)
     b = b.astype(dtype)
     vector = b.ndim == M.ndim - 1
+    if not use_unrolled():
+        return spd_solve_columns(M, b[..., None])[..., 0] if vector else spd_solve_columns(M, b)
     if vector:
         Ms = unpack_matrix(M)
         bs = unpack_vector(b)

@@ -74,10 +74,11 @@ def test_unrolled_forward_dynamics_inverts_rnea_and_differentiates(monkeypatch):
     np.testing.assert_allclose(g_unrolled, jax.grad(loss)(state.q), rtol=1e-8, atol=1e-9)
 
 
-def test_spd_solve_unrolled(monkeypatch):
+@pytest.mark.parametrize("impl", ["unrolled", "dense"])
+def test_spd_solve(monkeypatch, impl):
     rng = np.random.default_rng(6)
-    monkeypatch.setattr(linalg, "IMPLEMENTATION", "unrolled")
-    for n in (1, 5, 12):
+    monkeypatch.setattr(linalg, "IMPLEMENTATION", impl)
+    for n in (1, 5, 12, 24):
         A = rng.normal(size=(n, n))
         A = A @ A.T + n * np.eye(n)
         b, B = rng.normal(size=n), rng.normal(size=(n, 3))
@@ -87,6 +88,27 @@ def test_spd_solve_unrolled(monkeypatch):
         np.testing.assert_allclose(linalg.spd_solve(As, np.stack([b, b])),
                                    np.stack([np.linalg.solve(A, b), np.linalg.solve(2 * A, b)]),
                                    rtol=1e-10, atol=1e-12)
+
+
+        np.testing.assert_allclose(linalg.spd_solve(A, np.stack([B, -B])), np.linalg.solve(A, np.stack([B, -B])),
+                                   rtol=1e-10, atol=1e-12)
+        # d/dA of b^T A^-1 b is -A^-T b b^T A^-T (lower triangle only is read: symmetrise)
+        grad = jax.grad(lambda A, b=b: b @ linalg.spd_solve(0.5 * (A + A.T), b))(A)
+        x = np.linalg.solve(A, b)
+        np.testing.assert_allclose(grad, -np.outer(x, x), rtol=1e-8, atol=1e-12)
+
+
+def test_dense_spd_solve_makes_no_lapack_call(monkeypatch):
+    """jaxlib 0.10.2's batched LAPACK potrf waits on the intra-op pool; two in one program
+    deadlocked on a 2-core machine (the README quickstart hung ~1 run in 6). The dense path of
+    spd_solve (the CPU default) must compile to plain array operations."""
+    monkeypatch.setattr(linalg, "IMPLEMENTATION", "dense")
+    rng = np.random.default_rng(7)
+    model = random_model(rng)
+    states = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), random_state(rng, model))
+    fd = jax.jit(jax.vmap(lambda s: jaxvm.forward_dynamics(model, s, jnp.ones(model.nv))))
+    text = fd.lower(states).as_text()
+    assert "lapack" not in text.lower() and "cholesky" not in text.lower()
 
 
 def test_implementation_switch_rejects_unknown(monkeypatch):
