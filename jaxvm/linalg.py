@@ -252,7 +252,7 @@ def spd_solve_columns(M, B):
     It replaces LAPACK's batched ``potrf`` on the CPU: jaxlib 0.10.2 splits a batched ``potrf``
     over the intra-op thread pool and waits for the pieces on that pool, so two of them in one
     program can deadlock on a 2-core machine (both workers wait for work queued behind them).
-    Right-looking: column j of L is column j of the updated M over its pivot, then M loses
+    Right-looking: column j of L is column j of the updated M over the root of its pivot, then M loses
     ``l_j l_j^T``; the solves run column by column the same way. O(n) traced operations, no
     custom call; on a 2-core CPU, for 1024 systems, 0.7x LAPACK's time at n = 12, 1.4x at n = 18.
     """
