@@ -88,8 +88,6 @@ def test_spd_solve(monkeypatch, impl):
         np.testing.assert_allclose(linalg.spd_solve(As, np.stack([b, b])),
                                    np.stack([np.linalg.solve(A, b), np.linalg.solve(2 * A, b)]),
                                    rtol=1e-10, atol=1e-12)
-
-
         np.testing.assert_allclose(linalg.spd_solve(A, np.stack([B, -B])), np.linalg.solve(A, np.stack([B, -B])),
                                    rtol=1e-10, atol=1e-12)
         # d/dA of b^T A^-1 b is -A^-T b b^T A^-T (lower triangle only is read: symmetrise)
@@ -100,7 +98,7 @@ def test_spd_solve(monkeypatch, impl):
 
 def test_dense_spd_solve_makes_no_lapack_call(monkeypatch):
     """jaxlib 0.10.2's batched LAPACK potrf waits on the intra-op pool; two in one program
-    deadlocked on a 2-core machine (the README quickstart hung ~1 run in 6). The dense path of
+    deadlocked on a 2-core machine (the README quickstart hung in 3 runs of 13). The dense path of
     spd_solve (the CPU default) must compile to plain array operations."""
     monkeypatch.setattr(linalg, "IMPLEMENTATION", "dense")
     rng = np.random.default_rng(7)
