@@ -20,6 +20,9 @@ Series (same task object, uniform random actions in [-1, 1], float32):
   through ``qfrc_applied``), reward ``-|p_ee - target|`` from ``site_xpos``; no observation and no
   autoreset: physics only (SpaceArm's own step integrates with RKMK4).
 
+Per size the series run in the order loop, mjx, vector_env, gymnasium_functional (the physics
+pair first), and the JSON is rewritten after each, so a run cut off by a time limit keeps them.
+
 Compile time is excluded from ``loop`` and ``mjx`` (reported as ``*_compile_s``), included in the
 Gymnasium-utility series (they warm up with one step, as Gymnasium's benchmark does).
 
@@ -199,6 +202,10 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
             row["loop"] = n * steps / sec
             row["loop_ends_per_step"] = float(fn(vs_loop, jax.random.PRNGKey(1))[2]) / steps
         report(rows + [row])
+        if "mjx" in series and task_name == "SpaceArm":
+            m = bench_mjx(task, vs.env, steps, reps, min_rep_s)
+            row.update(mjx=m["steps_per_s"], mjx_compile_s=m["compile_s"], mjx_times=m["times"])
+        report(rows + [row])
         if "vector_env" in series:
             vec = JaxvmVectorEnv(task, n)
             row["vector_env"] = benchmark_vector_step(vec, target_duration=duration, seed=0)
@@ -206,10 +213,6 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
         if "gymnasium_functional" in series and n <= functional_max_envs:
             row["gymnasium_functional"] = benchmark_vector_step(gymnasium_functional_env(task, n),
                                                                 target_duration=duration, seed=0)
-        report(rows + [row])
-        if "mjx" in series and task_name == "SpaceArm":
-            m = bench_mjx(task, vs.env, steps, reps, min_rep_s)
-            row.update(mjx=m["steps_per_s"], mjx_compile_s=m["compile_s"], mjx_times=m["times"])
         rows.append(row)
         report(rows)
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
