@@ -254,7 +254,9 @@ def spd_solve_columns(M, B):
     program can deadlock on a 2-core machine (both workers wait for work queued behind them).
     Right-looking: column j of L is column j of the updated M over the root of its pivot, then M loses
     ``l_j l_j^T``; the solves run column by column the same way. O(n) traced operations, no
-    custom call; on a 2-core CPU, for 1024 systems, 0.7x LAPACK's time at n = 12, 1.4x at n = 18.
+    custom call. On a 2-core CPU, for 1024 systems already on the device, it takes 1.2-1.6x LAPACK's
+    time at n = 12 and 1.7-2.2x at n = 18 (float32 in two runs, float64 in one); that is the price of
+    never hanging.
     """
     n = M.shape[-1]
     batch = jnp.broadcast_shapes(M.shape[:-2], B.shape[:-2])
