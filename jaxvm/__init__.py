@@ -41,13 +41,14 @@ from jaxvm.model import (
     Site,
     State,
     build_model,
+    check_state,
     selection_matrix,
     spatial_inertia,
 )
 
 __all__ = [
     "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State",
-    "base_twist", "bias_forces", "body_jacobian", "build_model", "control", "coriolis_matrix",
+    "base_twist", "bias_forces", "body_jacobian", "build_model", "check_state", "control", "coriolis_matrix",
     "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf", "fused",
     "geometric_jacobians", "gravity", "hydro", "inverse_dynamics", "kinetic_energy", "lie",
     "link_jacobians", "link_poses", "link_twists", "mass_matrix", "mass_matrix_derivatives",

@@ -43,7 +43,17 @@ import warnings
 import mujoco
 import numpy as np
 
-from jaxvm.model import BaseBody, Link, Model, Site, State, build_model, inertia_parameters
+from jaxvm.model import (
+    BaseBody,
+    Link,
+    Model,
+    Site,
+    State,
+    build_model,
+    composite_inertia,
+    float_dtype,
+    inertia_parameters,
+)
 
 # Joint types as plain ints: a pybind enum on the left of ``==`` (as in ``x in (enum, ...)``) is
 # never equal to a numpy integer such as ``mj.jnt_type[j]``, so compare ints only.
@@ -63,20 +73,6 @@ def _rot_to_quat(R):
     return q
 
 
-def _hat(c):
-    return np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
-
-
-def _spatial(mass, com, Jc):
-    C = _hat(com)
-    return np.block([[mass * np.eye(3), -mass * C], [mass * C, Jc - mass * C @ C]])
-
-
-def _adjoint_inv(R, p):
-    Rt = R.T
-    return np.block([[Rt, -Rt @ _hat(p)], [np.zeros((3, 3)), Rt]])
-
-
 def _load(source) -> mujoco.MjModel:
     if isinstance(source, mujoco.MjModel):
         return source
@@ -86,6 +82,14 @@ def _load(source) -> mujoco.MjModel:
     if not os.path.exists(text):
         raise FileNotFoundError(f"no MJCF/URDF file at {text!r}")
     return mujoco.MjModel.from_xml_path(text)
+
+
+def _describe(source) -> str:
+    """The source in an error message: its path, 'the XML string' or 'the MjModel'."""
+    if isinstance(source, mujoco.MjModel):
+        return "the MjModel"
+    text = str(source)
+    return "the XML string" if text.lstrip().startswith("<") else repr(text)
 
 
 def _name(mj, objtype, i, prefix):
@@ -157,21 +161,27 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         docstring). With a free joint any group but ``"fixed"`` may be asked for (the vehicle is
         then restricted to that subgroup); ``"T1"``/``"SO2"`` read a lone root slide/hinge as
         the base instead of an arm joint.
-      dtype: parameter dtype, float32 by default (pass ``jnp.float64`` for validation).
+      dtype: parameter dtype, float32 or float64; ``None`` is JAX's default float (float64
+        under ``jax_enable_x64``, float32 otherwise).
 
     Raises ``ValueError`` naming the element for what jaxvm cannot represent (tendons, equality
     constraints, ball/free joints inside the arm, bodies with several joints, several moving
-    root bodies) and ``FileNotFoundError`` for a missing file.
+    root bodies), for a document without bodies or without any joint (nothing would move), for
+    what :func:`jaxvm.build_model` rejects, and ``FileNotFoundError`` for a missing file.
     """
-    import jax.numpy as jnp
-
+    dtype = float_dtype(dtype, "from_mjcf: dtype")
     mj = _load(source)
-    dtype = dtype or jnp.float32
     if mj.ntendon:
         raise ValueError(f"unsupported element: tendon {_name(mj, mujoco.mjtObj.mjOBJ_TENDON, 0, 'tendon')!r}")
     if mj.neq:
         raise ValueError(
             f"unsupported element: equality constraint {_name(mj, mujoco.mjtObj.mjOBJ_EQUALITY, 0, 'equality')!r}")
+    if mj.nbody < 2:
+        raise ValueError(f"{_describe(source)} has no bodies: MuJoCo compiled only the world body, "
+                         "so there is no robot to model")
+    if mj.njnt == 0:
+        raise ValueError(f"{_describe(source)} has no joints: its {mj.nbody - 1} bodies are all welded to the "
+                         "world, so nothing moves (add a free joint for a vehicle, hinge/slide joints for an arm)")
     body_name = [_name(mj, mujoco.mjtObj.mjOBJ_BODY, i, "body") for i in range(mj.nbody)]
     joints_of = [[] for _ in range(mj.nbody)]
     for j in range(mj.njnt):
@@ -189,19 +199,18 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         raise ValueError(f"unsupported: several moving root bodies {[body_name[b] for b in roots]}; "
                          "jaxvm models one vehicle per model")
 
-    # Local rigid transform and inertia of every MuJoCo body.
+    # Local rigid transform and inertia (mass, CoM, inertia about the CoM) of every MuJoCo body.
     R_loc = [_quat_to_rot(mj.body_quat[b]) for b in range(mj.nbody)]
     p_loc = [mj.body_pos[b].copy() for b in range(mj.nbody)]
-    I_loc = [_spatial(mj.body_mass[b], mj.body_ipos[b],
-                      _quat_to_rot(mj.body_iquat[b]) @ np.diag(mj.body_inertia[b])
-                      @ _quat_to_rot(mj.body_iquat[b]).T) for b in range(mj.nbody)]
+    part = [(mj.body_mass[b], mj.body_ipos[b].copy(), _quat_to_rot(mj.body_iquat[b]) @ np.diag(mj.body_inertia[b])
+             @ _quat_to_rot(mj.body_iquat[b]).T) for b in range(mj.nbody)]
 
     # owner[b] = (jaxvm body index, R, p of MuJoCo body b in that body's frame); -1 = world/base.
     owner = {}
     if vehicles:
         root, group = vehicles[0]
         owner[root] = (0, np.eye(3), np.zeros(3))
-        base_I = I_loc[root]
+        base_parts = [part[root]]
         base_name = body_name[root]
         start = root
     else:
@@ -210,12 +219,11 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
                              "on the root body; this model has none")
         group = "fixed"
         owner[0] = (0, np.eye(3), np.zeros(3))
-        base_I = None
+        base_parts = None
         base_name = "world"
         start = 0
 
     links = []
-    base_extra = np.zeros((6, 6))
     for b in range(1, mj.nbody):
         if b == start:
             continue
@@ -228,11 +236,13 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         joints = joints_of[b]
         if not joints:
             owner[b] = (own, R, p)
-            Ib = _adjoint_inv(R, p).T @ I_loc[b] @ _adjoint_inv(R, p)
+            mass, com, Jc = part[b]
+            welded = (mass, R @ com + p, R @ Jc @ R.T)  # body b's inertia in its owner's frame
             if own == 0:
-                base_extra += Ib
+                if base_parts is not None:  # (a body welded to a fixed base moves nothing)
+                    base_parts.append(welded)
             else:
-                links[own - 1]["I"] += Ib
+                links[own - 1]["parts"].append(welded)
             continue
         if len(joints) > 1:
             raise ValueError(f"unsupported: body {body_name[b]!r} has {len(joints)} joints; "
@@ -266,17 +276,17 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
                 p = p - R @ (axis / np.linalg.norm(axis)) * ref
         owner[b] = (len(links) + 1, np.eye(3), np.zeros(3))
         links.append(dict(name=body_name[b], parent=own, joint=joint, axis=axis, anchor=anchor,
-                          R=R, p=p, I=I_loc[b].copy(), jname=jname))
+                          R=R, p=p, parts=[part[b]], jname=jname))
 
     names = [base_name] + [lk["name"] for lk in links]
     link_objs = []
     for lk in links:
-        mass, com, Jc = inertia_parameters(lk["I"])
+        mass, com, Jc = composite_inertia(lk["parts"])
         link_objs.append(Link(name=lk["name"], parent=names[lk["parent"]] if lk["parent"] else None,
                               joint=lk["joint"], axis=lk["axis"], anchor=lk["anchor"], pos=lk["p"],
                               rot=lk["R"], mass=mass, com=com, inertia=Jc))
-    if base_I is not None:
-        mass, com, Jc = inertia_parameters(base_I + base_extra)
+    if base_parts is not None:
+        mass, com, Jc = composite_inertia(base_parts)
         base_body = BaseBody(name=base_name, mass=mass, com=com, inertia=Jc)
     else:
         base_body = BaseBody(name=base_name)

@@ -75,6 +75,25 @@ def inertia_parameters(I6):
     return mass, com, 0.5 * (J + J.T)
 
 
+def composite_inertia(parts):
+    """(mass, centre of mass, inertia about the centre of mass) of rigid parts welded together.
+
+    ``parts``: ``(mass, com, J_com)`` triples, all in one frame. Parallel-axis theorem about the
+    composite centre of mass c: ``J = sum_i J_i + m_i (|d_i|^2 I - d_i d_i^T)``, ``d_i = c_i - c``.
+    Unlike going through :func:`spatial_inertia` and :func:`inertia_parameters` (whose
+    ``m c^ c^`` terms about the frame origin cancel), this keeps the principal moments of a small
+    part far from the origin to float64 rounding of the result, so a part exactly on the
+    triangle bound stays on it. One part is returned as given.
+    """
+    parts = [(float(m), np.asarray(c, float), np.asarray(J, float)) for m, c, J in parts]
+    if len(parts) == 1:
+        return parts[0]
+    mass = sum(m for m, _, _ in parts)
+    com = sum(m * c for m, c, _ in parts) / mass
+    J = sum(Jc + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com)) for m, c, Jc in parts)
+    return mass, com, 0.5 * (J + J.T)
+
+
 @dataclasses.dataclass(frozen=True)
 class Link:
     """Plain-Python description of one arm body and the joint that attaches it to its parent.
@@ -204,7 +223,8 @@ class Model:
         return self.inertia[:, 0, 0]
 
     def astype(self, dtype) -> Model:
-        """The same model with every floating-point parameter cast to ``dtype``."""
+        """The same model with every floating-point parameter cast to ``dtype`` (float32 or float64)."""
+        dtype = float_dtype(dtype, "Model.astype: dtype")
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
 
 
@@ -235,19 +255,75 @@ class State:
 
     @staticmethod
     def make(model: Model, R=None, p=None, q=None, v=None, dtype=None) -> State:
-        """A state with defaults: identity pose, zero joints, zero velocity."""
-        dtype = dtype or model.inertia.dtype
+        """A state with defaults: identity pose, zero joints, zero velocity; checked by :func:`check_state`.
+
+        ``dtype`` defaults to the model's parameter dtype. A concrete ``R`` must be a rotation
+        (``R^T R = I``, ``det R = +1``): a scaled or reflected ``R`` would scale gravity and every
+        base quantity (eq. 2.1). Leading batch axes are allowed.
+        """
+        dtype = model.inertia.dtype if dtype is None else float_dtype(dtype, "State.make: dtype")
         R = jnp.eye(3, dtype=dtype) if R is None else jnp.asarray(R, dtype)
         p = jnp.zeros(3, dtype) if p is None else jnp.asarray(p, dtype)
         q = jnp.zeros(model.n, dtype) if q is None else jnp.asarray(q, dtype)
         v = jnp.zeros(model.nv, dtype) if v is None else jnp.asarray(v, dtype)
-        if q.shape[-1:] != (model.n,):
-            raise ValueError(f"q must have {model.n} entries, got shape {q.shape}")
-        if v.shape[-1:] != (model.nv,):
-            raise ValueError(f"v must have m + n = {model.nv} entries, got shape {v.shape}")
-        if R.shape[-2:] != (3, 3) or p.shape[-1:] != (3,):
-            raise ValueError(f"R must be 3x3 and p a 3-vector, got {R.shape} and {p.shape}")
-        return State(R=R, p=p, q=q, v=v)
+        return check_state(model, State(R=R, p=p, q=q, v=v))
+
+    def check(self, model: Model, atol: float | None = None) -> State:
+        """``check_state(model, self, atol)``: this state, or ``ValueError`` naming what is wrong."""
+        return check_state(model, self, atol)
+
+
+ROTATION_ATOL = {np.dtype(np.float64): 1e-6, np.dtype(np.float32): 1e-4}
+"""Default bound on ``max |R^T R - I|`` for a state's base rotation, by dtype: 1e-6 in float64
+(as for a link's offset rotation), 1e-4 in float32 (about a thousand float32 ulps: room for the
+rounding of products of rotations, far below a scaled or sheared R such as 2 I)."""
+
+
+def check_state(model: Model, state: State, atol: float | None = None) -> State:
+    """Check a user-supplied :class:`State` against ``model``; return it unchanged.
+
+    Shapes (leading batch axes allowed): ``R`` (..., 3, 3), ``p`` (..., 3), ``q`` (..., n),
+    ``v`` (..., m + n), all floating point. For concrete arrays also: every entry finite, and
+    each ``R`` a rotation, ``max |R^T R - I| <= atol`` (default :data:`ROTATION_ATOL` of R's
+    dtype) and ``det R > 0`` (no reflection). Under ``jit``/``vmap`` tracing only the shapes and
+    dtypes are checked: the values do not exist at trace time, and checking them on the device
+    (``checkify`` or a host callback) would cost a device-host round trip in every compiled step;
+    check a state once where it enters (reset, user input), outside the compiled loop.
+    Raises ``ValueError`` naming the field, the expected and the actual value.
+    """
+    expected = {"R": (3, 3), "p": (3,), "q": (model.n,), "v": (model.nv,)}
+    shapes = {name: tuple(jnp.shape(getattr(state, name))) for name in expected}
+
+    def fits(name):
+        k = len(expected[name])
+        return len(shapes[name]) >= k and shapes[name][len(shapes[name]) - k:] == expected[name]
+
+    if not (fits("R") and fits("p")):
+        raise ValueError(f"State: R must be 3x3 and p a 3-vector, got {shapes['R']} and {shapes['p']}")
+    if not fits("q"):
+        raise ValueError(f"State: q must have {model.n} entries, got shape {shapes['q']}")
+    if not fits("v"):
+        raise ValueError(f"State: v must have m + n = {model.nv} entries, got shape {shapes['v']}")
+    for name in expected:
+        x = getattr(state, name)
+        if not jnp.issubdtype(jnp.result_type(x), jnp.floating):
+            raise ValueError(f"State.{name} must be floating point, got dtype {jnp.result_type(x)}")
+    if any(isinstance(x, jax.core.Tracer) for x in (state.R, state.p, state.q, state.v)):
+        return state  # values unknown at trace time (see the docstring)
+    for name in expected:
+        x = np.asarray(getattr(state, name))
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"State.{name} contains NaN or inf")
+    R = np.asarray(state.R, np.float64)
+    tol = ROTATION_ATOL.get(np.dtype(jnp.result_type(state.R)), 1e-4) if atol is None else atol
+    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
+    det = np.linalg.det(R)
+    if np.any(err > tol) or np.any(det <= 0):
+        i = np.unravel_index(np.argmax(np.where(det <= 0, np.inf, err)), err.shape)
+        at = f" at batch index {tuple(int(k) for k in i)}" if err.ndim else ""
+        raise ValueError(f"State.R{at} is not a rotation matrix: max |R^T R - I| = {float(err[i]):.3g} "
+                         f"(allowed {tol:g}), det R = {float(det[i]):.6g} (must be +1); R = {R[i].tolist()}")
+    return state
 
 
 # -- validation --------------------------------------------------------------------------------
@@ -260,18 +336,75 @@ def _as_array(value, shape, what, body):
     return arr
 
 
+MJ_MINVAL = 1e-15
+"""MuJoCo's ``mjMINVAL``: its compiler rejects a moving body whose mass is below it ("mass and
+inertia of moving bodies must be larger than mjMINVAL")."""
+
+MJ_EPS = 1e-14
+"""MuJoCo's ``mjEPS``: its compiler rejects a ``fullinertia`` whose smallest eigenvalue is below it
+("inertia must have positive eigenvalues"). jaxvm's inertias are full tensors, and
+:func:`jaxvm.to_mjcf` writes them as ``fullinertia``, so this is the bound on a principal moment."""
+
+TRIANGLE_RTOL = 1e-12
+"""Rounding allowance of the triangle inequality ``A + B >= C`` of the principal moments, relative
+to ``A + B + C``. MuJoCo compares its principal moments exactly; principal moments computed from a
+rotated or composite (welded) tensor carry a rounding error of a few ulps of the trace, so a body
+exactly on the bound (a thin disk, a rod, a point mass) would otherwise be accepted or rejected
+by the last bit."""
+
+FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def float_dtype(dtype=None, what: str = "dtype") -> np.dtype:
+    """The parameter dtype: ``None`` is JAX's default float (float64 under ``jax_enable_x64``,
+    float32 otherwise); float32 and float64 are kept (float64 becomes float32 when x64 is off,
+    as everywhere in JAX). Anything else (an integer, bool, complex, half-precision or unknown
+    dtype) raises ``ValueError``: integer inertias truncate and the dynamics come out NaN."""
+    if dtype is None:
+        return np.dtype(jax.dtypes.canonicalize_dtype(jnp.float64))
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"{what} must be float32 or float64, got {dtype!r}") from None
+    if dt not in FLOAT_DTYPES:
+        raise ValueError(f"{what} must be float32 or float64, got {dt}")
+    return np.dtype(jax.dtypes.canonicalize_dtype(dt))
+
+
+def _check_rotation(rot, what, body):
+    """``rot`` as a 3x3 float array; ``ValueError`` unless it is a rotation (orthonormal, det +1)."""
+    R = _as_array(rot, (3, 3), what, body)
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+        raise ValueError(f"body {body!r}: {what} is not a rotation matrix (R^T R = I, det R = +1), "
+                         f"got {R.tolist()} with det {np.linalg.det(R):.6g}")
+    return R
+
+
 def _check_inertia(mass, inertia, body):
+    """Mass and inertia about the CoM as MuJoCo's compiler checks a moving body with a full inertia
+    (user_objects.cc): mass >= ``MJ_MINVAL``, principal moments >= ``MJ_EPS`` and ``A + B >= C``."""
+    try:
+        mass = float(mass)
+    except (TypeError, ValueError):
+        raise ValueError(f"body {body!r}: mass must be a real number, got {mass!r}") from None
     if not np.isfinite(mass):
         raise ValueError(f"body {body!r}: mass is not finite ({mass})")
-    if mass <= 0:
-        raise ValueError(f"body {body!r}: mass must be positive, got {mass}")
+    if mass < MJ_MINVAL:
+        raise ValueError(f"body {body!r}: mass must be positive (>= {MJ_MINVAL:g}, MuJoCo's mjMINVAL), got {mass}")
     J = _as_array(inertia, (3, 3), "inertia tensor", body)
     if not np.allclose(J, J.T, rtol=0.0, atol=1e-7 * max(1e-12, np.abs(J).max())):
         raise ValueError(f"body {body!r}: inertia tensor is not symmetric: {J.tolist()}")
-    eig = np.linalg.eigvalsh(0.5 * (J + J.T))
-    if eig.min() <= 0:
-        raise ValueError(
-            f"body {body!r}: inertia tensor is not positive definite (eigenvalues {eig.tolist()})")
+    J = 0.5 * (J + J.T)
+    moments = np.diag(J).copy() if np.count_nonzero(J - np.diag(np.diag(J))) == 0 else np.linalg.eigvalsh(J)
+    A, B, C = np.sort(moments)
+    if A < MJ_EPS:
+        raise ValueError(f"body {body!r}: inertia tensor is not positive definite (principal moments "
+                         f"{[float(x) for x in (A, B, C)]}; each must be >= {MJ_EPS:g}, MuJoCo's mjEPS for a "
+                         "full inertia)")
+    if A + B < C - TRIANGLE_RTOL * (A + B + C):
+        raise ValueError(f"body {body!r}: inertia tensor violates the triangle inequality A + B >= C of its "
+                         f"principal moments (A, B, C) = {(float(A), float(B), float(C))}: no rigid body has "
+                         "it, and MuJoCo rejects it")
     return J
 
 
@@ -281,15 +414,24 @@ def build_model(
     base_body: BaseBody | None = None,
     sites: Sequence[Site] = (),
     gravity: Sequence[float] = (0.0, 0.0, -9.81),
-    dtype=jnp.float32,
+    dtype=None,
 ) -> Model:
     """Build and validate a :class:`Model`.
 
-    Raises ``ValueError`` naming the offending body for a non-positive mass, a non-PD or
-    asymmetric inertia tensor, a zero-length joint axis, NaN/inf, mismatched shapes, an unknown
-    joint type or base group, and a parent that is not an earlier body (the tree must be listed
-    parents first; a parent that is the body itself or a later body would make a cycle).
+    ``dtype``: the parameter dtype, float32 or float64; ``None`` is JAX's default float (float64
+    under ``jax_enable_x64``, float32 otherwise; see :func:`float_dtype`).
+
+    Raises ``ValueError`` naming the offending body (or site) for what MuJoCo's compiler rejects,
+    a mass below ``MJ_MINVAL`` (1e-15), a principal moment of inertia below ``MJ_EPS`` (1e-14)
+    and principal moments that violate the triangle inequality ``A + B >= C`` (up to
+    ``TRIANGLE_RTOL``), and besides for
+    a non-float ``dtype``, an asymmetric inertia tensor, a zero-length joint axis, NaN/inf,
+    mismatched shapes, a link or site rotation that is not a rotation matrix (scaled, sheared or
+    a reflection), duplicate body or site names, an unknown joint type or base group, and a
+    parent that is not an earlier body (the tree must be listed parents first; a parent that is
+    the body itself or a later body would make a cycle).
     """
+    dtype = float_dtype(dtype, "build_model: dtype")
     selection_matrix(base)  # validates the group name
     base_body = base_body or BaseBody()
     names = [base_body.name]
@@ -324,9 +466,7 @@ def build_model(
         axis = axis / norm
         anchor = _as_array(link.anchor, (3,), "joint anchor", body)
         pos = _as_array(link.pos, (3,), "offset position", body)
-        rot = _as_array(link.rot, (3, 3), "offset rotation", body)
-        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) <= 0:
-            raise ValueError(f"body {body!r}: offset rotation is not a rotation matrix")
+        rot = _check_rotation(link.rot, "offset rotation", body)
         J = _check_inertia(link.mass, link.inertia, body)
         com = _as_array(link.com, (3,), "centre of mass", body)
         if link.joint == "revolute":
@@ -347,9 +487,12 @@ def build_model(
     for site in sites:
         if site.body not in names:
             raise ValueError(f"site {site.name!r}: unknown body {site.body!r}")
+        if site.name in s_names:
+            raise ValueError(f"site {site.name!r}: duplicate site name (on bodies "
+                             f"{names[s_body[s_names.index(site.name)]]!r} and {site.body!r})")
         s_names.append(site.name)
         s_body.append(names.index(site.body))
-        s_rot.append(_as_array(site.rot, (3, 3), f"site {site.name!r} rotation", site.body))
+        s_rot.append(_check_rotation(site.rot, f"site {site.name!r} rotation", site.body))
         s_pos.append(_as_array(site.pos, (3,), f"site {site.name!r} position", site.body))
     g = _as_array(gravity, (3,), "gravity", "<model>")
     n = len(links)

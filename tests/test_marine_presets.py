@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
 import jaxvm
+from jaxvm import presets
 from jaxvm.presets import marine
 
 PRESETS = {f.__name__: f for f in (marine.remus100, marine.bluerov2_heavy, marine.rexrov,
@@ -76,3 +78,21 @@ def test_uvms_arms(name, reach, arm_mass):
     assert abs(float(np.linalg.norm(np.asarray(p) - mount)) - reach) < 0.05 * reach
     assert abs(float(model.inertia[1:, 0, 0].sum()) - arm_mass) < 1e-9
     assert np.all(np.asarray(h.volume[1:]) > 0) and np.all(np.asarray(h.added_mass[1:, 1, 1]) > 0)
+
+
+ALL_PRESETS = PRESETS | {f.__name__: f for f in (presets.sc_3dof, presets.satellite_iiwa7, presets.ship_4dof)}
+
+
+@pytest.mark.parametrize("name", list(ALL_PRESETS))
+def test_preset_dtype_follows_jax(name):
+    """Issue 20.4: no dtype = JAX's default float (x64 is on in the tests); float32 asked for is kept;
+    a marine preset's hydrodynamics take the model's dtype."""
+    def dtypes(out):
+        return {leaf.dtype for leaf in jax.tree_util.tree_leaves(out) if jnp.issubdtype(leaf.dtype, jnp.floating)}
+
+    assert dtypes(ALL_PRESETS[name]()) == {jnp.dtype(jnp.float64)}
+    assert dtypes(ALL_PRESETS[name](jnp.float32)) == {jnp.dtype(jnp.float32)}
+    with jax.enable_x64(False):
+        assert dtypes(ALL_PRESETS[name]()) == {jnp.dtype(jnp.float32)}
+    with pytest.raises(ValueError, match="dtype must be float32 or float64, got int32"):
+        ALL_PRESETS[name](jnp.int32)

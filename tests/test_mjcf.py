@@ -5,6 +5,7 @@ geometric claim is checked against MuJoCo's own kinematics (xpos, site_xmat, mj_
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -118,7 +119,7 @@ def test_from_mjcf_path_string_include_and_mjmodel(tmp_path):
     assert from_text.site_names == ("grip",)
     for other in (from_path, from_pathlib, from_mj):
         _same_model(from_text, other)
-    assert jaxvm.from_mjcf(text).inertia.dtype == jnp.float32  # the library default
+    assert jaxvm.from_mjcf(text).inertia.dtype == jnp.float64  # JAX's default float (x64 is on here)
     with pytest.raises(FileNotFoundError, match="nowhere.xml"):
         jaxvm.from_mjcf(str(tmp_path / "nowhere.xml"))
     # and it is the same system as MuJoCo's
@@ -129,6 +130,63 @@ def test_from_mjcf_path_string_include_and_mjmodel(tmp_path):
     M, bias = mjcf.to_mujoco_dynamics(from_text, mjcf.from_mujoco_state(from_text, qpos, qvel, dtype=F64))
     np.testing.assert_allclose(M, M_mj, atol=1e-12)
     np.testing.assert_allclose(bias, d.qfrc_bias, atol=1e-11)
+
+
+def test_dtype_follows_jax_and_agrees_with_mujoco_to_1e12():
+    """Issue 20.4: no dtype = JAX's default float; float32 asked for is kept; x64 models match
+    MuJoCo's M (mj_fullM) to 1e-12 and its bias forces to 1e-12 of their largest entry."""
+    text = robot_xml(ARM_BODY.split("<mujoco>")[1].split("</mujoco>")[0])
+    model = jaxvm.from_mjcf(text)
+    assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(model))
+    assert jaxvm.from_mjcf(text, dtype=jnp.float32).inertia.dtype == jnp.float32
+    with jax.enable_x64(False):
+        assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(jaxvm.from_mjcf(text)))
+    mj = mujoco.MjModel.from_xml_string(text)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        qpos, qvel = random_mj_state(rng, mj)
+        d, M_mj = mj_forward(mj, qpos, qvel)
+        M, bias = mjcf.to_mujoco_dynamics(model, mjcf.from_mujoco_state(model, qpos, qvel))
+        report("from_mjcf default dtype vs MuJoCo", M=maxabs(M, M_mj), bias=maxabs(bias, d.qfrc_bias))
+        np.testing.assert_allclose(M, M_mj, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(bias, d.qfrc_bias, rtol=0, atol=1e-12 * np.abs(d.qfrc_bias).max())
+
+
+@pytest.mark.parametrize("dtype", [jnp.int32, np.int64, bool, jnp.complex64, jnp.float16, "no-such-dtype"])
+def test_non_float_dtype_is_an_error(dtype):
+    with pytest.raises(ValueError, match="from_mjcf: dtype must be float32 or float64"):
+        jaxvm.from_mjcf(robot_xml(""), dtype=dtype)
+
+
+@pytest.mark.parametrize("xml, pattern", [
+    ("<robot><foo/></robot>", "has no bodies"),
+    ('<robot name="empty"/>', "has no bodies"),
+    ("<mujoco/>", "has no bodies"),
+    ('<mujoco><worldbody><geom type="plane" size="1 1 1"/></worldbody></mujoco>', "has no bodies"),
+    ('<mujoco><worldbody><body name="pillar"><geom type="box" size="1 1 1"/></body></worldbody></mujoco>',
+     "has no joints"),
+])
+def test_a_document_without_bodies_or_joints_is_an_error(xml, pattern):
+    mujoco.MjModel.from_xml_string(xml)  # MuJoCo compiles it
+    with pytest.raises(ValueError, match="the XML string " + pattern):
+        jaxvm.from_mjcf(xml)
+
+
+def test_welded_inertia_keeps_the_triangle_bound():
+    """A body exactly on MuJoCo's bound A + B = C (a thin disk), far from its frame's origin and
+    welded to another: MuJoCo accepts it, and so does from_mjcf (no cancellation of m c^ c^)."""
+    disk = 'mass="50" diaginertia="1e-5 1e-5 2e-5"'
+    xml = f"""<mujoco><worldbody><body name="hull"><freejoint/><inertial pos="0 0 0" mass="5" diaginertia="1 1 1"/>
+      <body name="arm" pos="0.1 0 0"><joint type="hinge"/>
+        <inertial pos="30 -20 10" quat="0.3 0.5 0.2 0.7" {disk}/>
+        <body name="tool" pos="30 -20 10.001"><inertial pos="0 0 0" quat="0.6 0.1 0.7 0.2" {disk}/></body>
+      </body></body></worldbody></mujoco>"""
+    mj = mujoco.MjModel.from_xml_string(xml)
+    model = jaxvm.from_mjcf(mj)  # through the spatial inertia about the origin: A + B - C = -6e-8 (A + B + C)
+    qpos, qvel = random_mj_state(np.random.default_rng(3), mj)
+    _, M_mj = mj_forward(mj, qpos, qvel)
+    M, _ = mjcf.to_mujoco_dynamics(model, mjcf.from_mujoco_state(model, qpos, qvel))
+    np.testing.assert_allclose(M, M_mj, rtol=0, atol=1e-12 * np.abs(M_mj).max())
 
 
 URDF = """<?xml version="1.0"?>

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -181,3 +182,144 @@ def test_state_make_shape_errors():
         jaxvm.State.make(model, p=np.zeros(2))
     # A batch of states is allowed (leading axes).
     assert jaxvm.State.make(model, q=np.zeros((5, 2)), v=np.zeros((5, 8))).q.shape == (5, 2)
+
+
+# -- issue 21.6: bad models that used to pass the builder ---------------------------------------------------
+@pytest.mark.parametrize("dtype", [jnp.int32, np.int64, bool, jnp.complex64, jnp.float16, jnp.bfloat16, "nonsense"])
+def test_non_float_dtype_is_an_error(dtype):
+    with pytest.raises(ValueError, match="build_model: dtype must be float32 or float64"):
+        jaxvm.build_model("SE3", [link()], dtype=dtype)
+    model = build()
+    with pytest.raises(ValueError, match="Model.astype: dtype must be float32 or float64"):
+        model.astype(dtype)
+    with pytest.raises(ValueError, match="State.make: dtype must be float32 or float64"):
+        jaxvm.State.make(model, dtype=dtype)
+
+
+def test_default_dtype_follows_jax_x64():
+    """Issue 20.4: no dtype = JAX's default float; an explicit float32 or float64 is kept."""
+    leaves = lambda m: {leaf.dtype for leaf in jax.tree_util.tree_leaves(m)}
+    assert leaves(jaxvm.build_model("SE3", [link()])) == {jnp.dtype(jnp.float64)}  # x64 is on in the tests
+    assert leaves(jaxvm.build_model("SE3", [link()], dtype=jnp.float32)) == {jnp.dtype(jnp.float32)}
+    assert jaxvm.State.make(jaxvm.build_model("SE3", [link()], dtype=jnp.float32)).R.dtype == jnp.float32
+    with jax.enable_x64(False):
+        assert leaves(jaxvm.build_model("SE3", [link()])) == {jnp.dtype(jnp.float32)}
+        assert leaves(jaxvm.build_model("SE3", [link()], dtype=jnp.float32)) == {jnp.dtype(jnp.float32)}
+
+
+@pytest.mark.parametrize("rot", [2 * np.eye(3), np.diag([1.0, 1.0, -1.0]), -np.eye(3),
+                                 np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])])
+def test_site_rotation_must_be_a_rotation(rot):
+    with pytest.raises(ValueError, match=names("fore") + ": site 'tool' rotation is not a rotation matrix"):
+        build(sites=[jaxvm.Site("tool", "fore", rot=rot)])
+    assert build(sites=[jaxvm.Site("tool", "fore", rot=np.eye(3)[[1, 2, 0]])]).site_names == ("tool",)
+
+
+def test_duplicate_site_name():
+    with pytest.raises(ValueError, match="site 'tool': duplicate site name .*'upper' and 'fore'"):
+        build(sites=[jaxvm.Site("tool", "upper"), jaxvm.Site("tool", "fore")])
+    with pytest.raises(ValueError, match="site 'tool': duplicate site name"):
+        build(sites=[jaxvm.Site("tool", "fore"), jaxvm.Site("tool", "fore", pos=(0.1, 0.0, 0.0))])
+
+
+def test_inertia_violating_the_triangle_inequality():
+    for J in (np.diag([1.0, 1.0, 5.0]), np.diag([5.0, 1.0, 1.0]), np.diag([1.0, 1.0, 2.0000000001])):
+        with pytest.raises(ValueError, match=names("fore") + ".*violates the triangle inequality A \\+ B >= C"):
+            build(with_fore(inertia=J))
+        with pytest.raises(ValueError, match=names("hull") + ".*violates the triangle inequality"):
+            build(base_body=jaxvm.BaseBody("hull", inertia=J))
+    # a thin disk is exactly on the bound, also rotated
+    R = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    R = R * np.sign(np.linalg.det(R))
+    for J in (np.diag([1.0, 1.0, 2.0]), R @ np.diag([1e-4, 1e-4, 2e-4]) @ R.T):
+        assert build(with_fore(inertia=J)).n == 2
+
+
+def _mujoco_accepts(mass, inertia):
+    """Does MuJoCo's compiler accept this body (mass, full inertia about the CoM) on a hinge?"""
+    import mujoco
+
+    J = np.asarray(inertia, float)
+    full = " ".join(f"{x:.17g}" for x in (J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]))
+    xml = (f'<mujoco><worldbody><body><joint type="hinge"/><inertial pos="0 0 0" mass="{mass:.17g}" '
+           f'fullinertia="{full}"/></body></worldbody></mujoco>')
+    try:
+        mujoco.MjModel.from_xml_string(xml)
+    except ValueError:
+        return False
+    return True
+
+
+_Q = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
+
+
+@pytest.mark.parametrize("mass, inertia", [
+    (1.0, np.diag([1.0, 1.0, 5.0])), (1.0, np.diag([1.0, 1.0, 2.0])), (1.0, np.diag([1.0, 1.0, 2.0000001])),
+    (1.0, _Q @ np.diag([1.0, 1.0, 2.1]) @ _Q.T), (1.0, _Q @ np.diag([1.0, 1.5, 2.0]) @ _Q.T),
+    (1.0, np.array([[1.0, 0.9, 0.0], [0.9, 1.0, 0.0], [0.0, 0.0, 1.0]])),  # moments 0.1, 1, 1.9
+    (1.0, np.diag([1e-15, 1.0, 1.0])), (1.0, np.diag([1e-14, 1.0, 1.0])), (1.0, np.diag([0.0, 1.0, 1.0])),
+    (1e-16, np.eye(3)), (1e-15, np.eye(3)), (0.0, np.eye(3)), (-1.0, np.eye(3)),
+])
+def test_the_builder_rejects_what_mujoco_rejects(mass, inertia):
+    """MuJoCo's rule for a moving body with a full inertia (user_objects.cc): principal moments
+    A + B >= C and >= mjEPS = 1e-14, mass >= mjMINVAL = 1e-15. Same verdict from both."""
+    try:
+        build(with_fore(mass=mass, inertia=inertia))
+        ours = True
+    except ValueError as err:
+        assert re.search(names("fore") + ".*(mass must be positive|not positive definite|triangle)", str(err))
+        ours = False
+    assert ours == _mujoco_accepts(mass, inertia)
+
+
+def test_tiny_masses_below_mujocos_minval():
+    with pytest.raises(ValueError, match=names("fore") + ".*mass must be positive \\(>= 1e-15"):
+        build(with_fore(mass=1e-16))
+    with pytest.raises(ValueError, match=names("hull") + ".*mass must be positive"):
+        build(base_body=jaxvm.BaseBody("hull", mass=1e-20))
+
+
+# -- issue 21.6: a State's base rotation --------------------------------------------------------------------
+@pytest.mark.parametrize("R", [2 * np.eye(3), np.diag([1.0, 1.0, -1.0]), -np.eye(3), np.eye(3) + 1e-3])
+def test_state_rotation_must_be_a_rotation(R):
+    model = build()
+    with pytest.raises(ValueError, match="State.R is not a rotation matrix"):
+        jaxvm.State.make(model, R=R)
+    bad = jaxvm.State(R=jnp.asarray(R), p=jnp.zeros(3), q=jnp.zeros(2), v=jnp.zeros(8))
+    with pytest.raises(ValueError, match="State.R is not a rotation matrix"):
+        jaxvm.check_state(model, bad)
+    with pytest.raises(ValueError, match="State.R is not a rotation matrix"):
+        bad.check(model)
+    batch = np.stack([np.eye(3), R, np.eye(3)])
+    with pytest.raises(ValueError, match=r"State.R at batch index \(1,\) is not a rotation matrix"):
+        jaxvm.State.make(model, R=batch, q=np.zeros((3, 2)), v=np.zeros((3, 8)))
+
+
+def test_state_check_accepts_rotations_and_skips_tracers():
+    model = build()
+    R = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
+    R = R * np.sign(np.linalg.det(R))
+    good = jaxvm.State.make(model, R=R, q=[0.1, 0.2])
+    assert jaxvm.check_state(model, good) is good and good.check(model) is good
+    # float32 rounding of a rotation is within the float32 tolerance, not within float64's
+    R32 = jnp.asarray(R + 2e-6, jnp.float32)
+    jaxvm.State.make(model, R=R32, dtype=jnp.float32)
+    with pytest.raises(ValueError, match="allowed 1e-06"):
+        jaxvm.State.make(model, R=R + 2e-6)
+    loose = dataclasses.replace(good, R=jnp.asarray(R + 2e-6))
+    assert loose.check(model, atol=1e-5) is loose
+    # under jit the values are not known: shapes are checked, values are not (documented)
+    assert float(jax.jit(lambda R: jaxvm.State.make(model, R=R).R[0, 0])(2 * jnp.eye(3))) == 2.0
+    with pytest.raises(ValueError, match="q must have 2 entries"):
+        jax.jit(lambda q: jaxvm.State.make(model, q=q).q)(jnp.zeros(3))
+
+
+def test_state_check_other_fields():
+    model = build()
+    ok = jaxvm.State.make(model)
+    with pytest.raises(ValueError, match="State.v contains NaN or inf"):
+        jaxvm.check_state(model, dataclasses.replace(ok, v=ok.v.at[3].set(jnp.nan)))
+    with pytest.raises(ValueError, match="State.q must be floating point, got dtype int"):
+        jaxvm.check_state(model, dataclasses.replace(ok, q=jnp.zeros(2, jnp.int32)))
+    with pytest.raises(ValueError, match=r"v must have m \+ n = 8 entries, got shape \(7,\)"):
+        jaxvm.check_state(model, dataclasses.replace(ok, v=jnp.zeros(7)))

@@ -6,16 +6,17 @@ another group) and its :class:`jaxvm.hydro.Hydro`. Frames: the inertial frame ha
 Fossen/von Benzon parameters are published in NED/FRD axes (x forward, y starboard, z down): they
 are converted with ``S = diag(1, -1, -1)`` on positions and ``diag(S, S)`` on 6x6 matrices, which
 leaves diagonal coefficients unchanged. Only numbers are taken from the sources, never code.
+``dtype``: float32 or float64, ``None`` for JAX's default float (float64 under
+``jax_enable_x64``, float32 otherwise), for the model and its hydrodynamics alike.
 """
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from jaxvm import hydro
 from jaxvm.model import BaseBody, Link, Site, build_model, spatial_inertia
-from jaxvm.presets.space import _rpy
+from jaxvm.presets.space import rpy_matrix
 
 _S3 = np.diag([1.0, -1.0, -1.0])
 _S6 = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
@@ -28,7 +29,7 @@ def _frd(x):
 
 
 def _rz(a):
-    return _rpy(0.0, 0.0, a)
+    return rpy_matrix(0.0, 0.0, a)
 
 
 # -- REMUS 100 --------------------------------------------------------------------------------------
@@ -73,7 +74,7 @@ def remus100_parameters():
                 volume=m / rho, rho=rho, thrust=thrust, L=L, diam=diam, w_roll=w_roll, w_pitch=w_pitch)
 
 
-def remus100(dtype=jnp.float32, base: str = "SE3"):
+def remus100(dtype=None, base: str = "SE3"):
     """REMUS 100 AUV (Fossen's Python Vehicle Simulator ``remus100``; see
     :func:`remus100_parameters`): neutrally buoyant, CG below CB, one propeller along x
     limited to the zero-speed thrust at 1525 rpm (about +-116 N). The fins, the lift and the
@@ -85,7 +86,7 @@ def remus100(dtype=jnp.float32, base: str = "SE3"):
     th = hydro.Thrusters(np.array([[1.0], [0], [0], [0], [0], [0]]), [-p["thrust"]], [p["thrust"]])
     bh = hydro.BodyHydro(added_mass=_frd(p["MA"]), volume=p["volume"], cob=_frd(p["r_bb"]),
                          drag_linear=p["D_lin"], drag_quadratic=p["D_quad"])
-    return model, hydro.build(model, {"remus100": bh}, density=p["rho"], thrusters=th, dtype=dtype)
+    return model, hydro.build(model, {"remus100": bh}, density=p["rho"], thrusters=th, dtype=model.inertia.dtype)
 
 
 # -- BlueROV2 Heavy ---------------------------------------------------------------------------------
@@ -117,11 +118,11 @@ def _bluerov2_vehicle():
 BLUEROV2_RHO, BLUEROV2_G = 1000.0, 9.82
 
 
-def bluerov2_heavy(dtype=jnp.float32, base: str = "SE3"):
+def bluerov2_heavy(dtype=None, base: str = "SE3"):
     """BlueROV2 Heavy (von Benzon et al. 2022, see :func:`_bluerov2_vehicle`), 8 thrusters."""
     body, bh, th = _bluerov2_vehicle()
     model = build_model(base, [], base_body=body, gravity=(0, 0, -BLUEROV2_G), dtype=dtype)
-    return model, hydro.build(model, {body.name: bh}, density=BLUEROV2_RHO, thrusters=th, dtype=dtype)
+    return model, hydro.build(model, {body.name: bh}, density=BLUEROV2_RHO, thrusters=th, dtype=model.inertia.dtype)
 
 
 # -- RexROV -----------------------------------------------------------------------------------------
@@ -158,7 +159,7 @@ def _rexrov_vehicle():
               ((0.412125, 0.505415, 0.129), (0, 0, 135)),
               ((0.412125, -0.505415, 0.129), (0, 0, -135))]
     pos = [p for p, _ in frames]
-    dirs = [_rpy(*(d2r * np.asarray(rpy)))[:, 0] for _, rpy in frames]
+    dirs = [rpy_matrix(*(d2r * np.asarray(rpy)))[:, 0] for _, rpy in frames]
     th = hydro.Thrusters.from_geometry(pos, dirs, -2000.0, 2000.0)
     A = 0.5 * (REXROV_ADDED_MASS + REXROV_ADDED_MASS.T)
     bh = hydro.BodyHydro(added_mass=A, volume=1.83826, cob=(0.0, 0.0, 0.3),
@@ -170,11 +171,11 @@ def _rexrov_vehicle():
 REXROV_RHO = 1028.0
 
 
-def rexrov(dtype=jnp.float32, base: str = "SE3"):
+def rexrov(dtype=None, base: str = "SE3"):
     """RexROV work-class ROV of the UUV Simulator (see :func:`_rexrov_vehicle`)."""
     body, bh, th = _rexrov_vehicle()
     model = build_model(base, [], base_body=body, gravity=(0, 0, -9.81), dtype=dtype)
-    return model, hydro.build(model, {body.name: bh}, density=REXROV_RHO, thrusters=th, dtype=dtype)
+    return model, hydro.build(model, {body.name: bh}, density=REXROV_RHO, thrusters=th, dtype=model.inertia.dtype)
 
 
 # -- arms -----------------------------------------------------------------------------------------
@@ -195,7 +196,7 @@ def _cylinder_links(specs, mount, radius, rho, prefix):
     return links, hyd, site
 
 
-def bluerov2_alpha5(dtype=jnp.float32):
+def bluerov2_alpha5(dtype=None):
     """BlueROV2 Heavy (von Benzon et al. 2022) with a light 4-DoF arm like the Reach Alpha 5.
 
     The arm follows the Reach Robotics Alpha 5 datasheet in its gross numbers (4 rotary joints
@@ -210,10 +211,11 @@ def bluerov2_alpha5(dtype=jnp.float32):
     links, hyd, site = _cylinder_links(specs, (0.2, 0.0, -0.12), 0.02, BLUEROV2_RHO, "alpha_link")
     model = build_model("SE3", links, base_body=body, sites=[site], gravity=(0, 0, -BLUEROV2_G), dtype=dtype)
     hyd[body.name] = bh
-    return model, hydro.build(model, hyd, density=BLUEROV2_RHO, thrusters=th, joint_limit=10.0, dtype=dtype)
+    return model, hydro.build(model, hyd, density=BLUEROV2_RHO, thrusters=th, joint_limit=10.0,
+                              dtype=model.inertia.dtype)
 
 
-def rexrov_arm6(dtype=jnp.float32):
+def rexrov_arm6(dtype=None):
     """RexROV (UUV Simulator) with a 6-DoF hydraulic work-class arm like the Schilling TITAN 4.
 
     Gross numbers from the TITAN 4 datasheet (6 DoF + gripper, about 100 kg in air, 1.9 m
@@ -228,4 +230,5 @@ def rexrov_arm6(dtype=jnp.float32):
     links, hyd, site = _cylinder_links(specs, (1.3, 0.0, -0.5), 0.06, REXROV_RHO, "arm_link")
     model = build_model("SE3", links, base_body=body, sites=[site], gravity=(0, 0, -9.81), dtype=dtype)
     hyd[body.name] = bh
-    return model, hydro.build(model, hyd, density=REXROV_RHO, thrusters=th, joint_limit=1000.0, dtype=dtype)
+    return model, hydro.build(model, hyd, density=REXROV_RHO, thrusters=th, joint_limit=1000.0,
+                              dtype=model.inertia.dtype)

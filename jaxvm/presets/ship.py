@@ -1,9 +1,8 @@
 """Ship-manipulator presets (thesis section 3.5.4, Fig. 3.1): an arm on a deck whose motion is
-prescribed (:mod:`jaxvm.forced`)."""
+prescribed (:mod:`jaxvm.forced`). ``dtype``: float32 or float64, ``None`` for JAX's default float."""
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from jaxvm.model import BaseBody, Link, Model, Site, build_model
@@ -18,7 +17,7 @@ def _box(mass, x, y, z):
     return mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
 
-def ship_4dof(dtype=jnp.float32, arm_scale: float = 1.0, boom_zero: str = "up") -> Model:
+def ship_4dof(dtype=None, arm_scale: float = 1.0, boom_zero: str = "up") -> Model:
     """The 4-DoF ship manipulator of section 3.5.4: a carriage on a deck rail (prismatic), then a
     slewing turret and a two-link boom (three revolute joints).
 

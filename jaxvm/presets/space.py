@@ -1,14 +1,17 @@
-"""Spacecraft-manipulator presets (zero gravity, SE3 base)."""
+"""Spacecraft-manipulator presets (zero gravity, SE3 base).
+
+Each takes ``dtype``: float32 or float64, ``None`` for JAX's default float (float64 under
+``jax_enable_x64``, float32 otherwise).
+"""
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
-from jaxvm.model import BaseBody, Link, Model, Site, build_model, inertia_parameters, spatial_inertia
+from jaxvm.model import BaseBody, Link, Model, Site, build_model, composite_inertia
 
 
-def _rpy(r, p, y):
+def rpy_matrix(r, p, y):
     """URDF's roll-pitch-yaw: R = Rz(y) Ry(p) Rx(r)."""
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
     Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -17,14 +20,7 @@ def _rpy(r, p, y):
     return Rz @ Ry @ Rx
 
 
-def _weld(mass_a, com_a, J_a, mass_b, com_b, J_b, offset_b):
-    """Combine body b (fixed at offset_b, same axes) into body a: (mass, com, inertia at com)."""
-    Ia = np.asarray(spatial_inertia(mass_a, np.asarray(com_a, float), np.asarray(J_a, float)))
-    Ib = np.asarray(spatial_inertia(mass_b, np.asarray(com_b, float) + offset_b, np.asarray(J_b, float)))
-    return inertia_parameters(Ia + Ib)
-
-
-def sc_3dof(dtype=jnp.float32) -> Model:
+def sc_3dof(dtype=None) -> Model:
     """SPART's ``SC_3DoF``: a 100 kg spacecraft (I = 9.3 I3 kg m^2) with a 3-joint arm.
 
     Source: SPART, the SPAcecraft Robotics Toolkit (Virgili-Llop, Drew, Zappulla and Romano,
@@ -32,8 +28,8 @@ def sc_3dof(dtype=jnp.float32) -> Model:
     ``Link_0`` mast is welded into the spacecraft body; the arm links are 5, 10 and 10 kg;
     joint 1 about z, joints 2 and 3 about x; the end effector sits 0.75 m along Link_3.
     """
-    base = _weld(100.0, (0, 0, 0), 9.3 * np.eye(3), 5.0, (0, 0, 0.125), 0.05 * np.eye(3),
-                 np.array([0, 0, 0.375]))
+    # the mast's frame is 0.375 m above the spacecraft's, its CoM 0.125 m above its frame
+    base = composite_inertia([(100.0, (0, 0, 0), 9.3 * np.eye(3)), (5.0, (0, 0, 0.375 + 0.125), 0.05 * np.eye(3))])
     links = [
         Link("Link_1", None, "revolute", axis=(0, 0, 1), pos=(0, 0, 0.625), mass=5.0,
              com=(0, 0, 0.1), inertia=0.05 * np.eye(3)),
@@ -59,7 +55,7 @@ _IIWA = [  # (name, origin xyz, origin rpy, mass, com, diag inertia)
 ]
 
 
-def satellite_iiwa7(dtype=jnp.float32) -> Model:
+def satellite_iiwa7(dtype=None) -> Model:
     """A 7-DoF KUKA LBR iiwa arm (about 17.5 kg) on a 200 kg satellite.
 
     Arm: the lbr_iiwa URDF's link masses, centres of mass, inertias and joint placements (see
@@ -71,7 +67,7 @@ def satellite_iiwa7(dtype=jnp.float32) -> Model:
     parent = None
     for k, (name, xyz, rpy, mass, com, diag) in enumerate(_IIWA):
         pos = np.array(xyz, float) + (np.array([0, 0, 0.6]) if k == 0 else 0.0)
-        links.append(Link(name, parent, "revolute", axis=(0, 0, 1), pos=pos, rot=_rpy(*rpy), mass=mass,
+        links.append(Link(name, parent, "revolute", axis=(0, 0, 1), pos=pos, rot=rpy_matrix(*rpy), mass=mass,
                           com=com, inertia=np.diag(diag)))
         parent = name
     base = BaseBody("satellite", 200.0, 48.0 * np.eye(3))
