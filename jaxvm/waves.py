@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import os
 from importlib import resources
 
@@ -227,39 +226,43 @@ class RAOTable:
     @staticmethod
     def from_amplitude_phase(frequency, heading, amplitude, phase, axes="z_up") -> RAOTable:
         """Validated table from amplitude and phase arrays (phase in rad, wrapped or not)."""
-        frequency, heading, amplitude, phase = _validate_table(frequency, heading, amplitude, phase, axes)
-        return RAOTable(jnp.asarray(frequency), jnp.asarray(heading), jnp.asarray(amplitude * np.cos(phase)),
-                        jnp.asarray(amplitude * np.sin(phase)), axes)
+        return _table(frequency, heading, amplitude, phase, axes, "RAO table")
 
 
-def _validate_table(frequency, heading, amplitude, phase, axes):
+def _table(frequency, heading, amplitude, phase, axes, where):
+    """The validated :class:`RAOTable`; errors start with ``where`` (the table or the file)."""
     arrays = {}
     for name, value in (("frequency", frequency), ("heading", heading), ("amplitude", amplitude),
                         ("phase", phase)):
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as err:
-            raise ValueError(f"RAO table: {name} is not numeric ({err})") from None
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"RAO table: {name} contains NaN or inf")
+            raise ValueError(f"{where}: {name} is not numeric ({err})") from None
+        bad = np.argwhere(~np.isfinite(arr))
+        if bad.size:
+            raise ValueError(f"{where}: {name} contains NaN or inf ({len(bad)} entries, the first at index "
+                             f"{tuple(int(i) for i in bad[0])})")
         arrays[name] = arr
     f, h = arrays["frequency"], arrays["heading"]
     if f.ndim != 1 or f.size < 2 or np.any(np.diff(f) <= 0) or f[0] <= 0:
-        raise ValueError(f"RAO table: frequency must be a 1-D, positive, strictly increasing array of "
+        raise ValueError(f"{where}: frequency must be a 1-D, positive, strictly increasing array of "
                          f">= 2 values, got shape {f.shape}")
     if h.ndim != 1 or h.size < 1 or np.any(np.diff(h) <= 0) or h[0] < 0 or h[-1] >= TWO_PI:
-        raise ValueError(f"RAO table: heading must be a 1-D strictly increasing array in [0, 2 pi) rad, "
+        raise ValueError(f"{where}: heading must be a 1-D strictly increasing array in [0, 2 pi) rad, "
                          f"got {h.tolist() if h.size < 40 else h.shape}")
     shape = (6, f.size, h.size)
     for name in ("amplitude", "phase"):
         if arrays[name].shape != shape:
-            raise ValueError(f"RAO table: {name} must have shape (6 DoF, n_frequency, n_heading) = {shape}, "
+            raise ValueError(f"{where}: {name} must have shape (6 DoF, n_frequency, n_heading) = {shape}, "
                              f"got {arrays[name].shape}")
-    if np.any(arrays["amplitude"] < 0):
-        raise ValueError("RAO table: amplitude must be >= 0")
+    amp, ph = arrays["amplitude"], arrays["phase"]
+    if np.any(amp < 0):
+        k, i, j = np.argwhere(amp < 0)[0]
+        raise ValueError(f"{where}: amplitude must be >= 0, got {amp[k, i, j]} for {DOF_NAMES[k]} at "
+                         f"frequency {f[i]} rad/s, heading {h[j]} rad")
     if axes not in AXES:
-        raise ValueError(f"RAO table: axes must be one of {AXES}, got {axes!r}")
-    return f, h, arrays["amplitude"], arrays["phase"]
+        raise ValueError(f"{where}: axes must be one of {AXES}, got {axes!r}")
+    return RAOTable(jnp.asarray(f), jnp.asarray(h), jnp.asarray(amp * np.cos(ph)), jnp.asarray(amp * np.sin(ph)), axes)
 
 
 def _interp_index(grid, x):
@@ -342,38 +345,100 @@ def save_rao(path, rao: RAOTable, **extra):
         raise ValueError(f"RAO file must end in .npz or .csv, got {path!r}")
 
 
+def _read_text(path):
+    try:
+        with open(path, newline="") as fh:
+            return fh.read()
+    except UnicodeDecodeError as err:
+        raise ValueError(f"RAO file {path}: not a text (UTF-8) CSV file ({err.reason} at byte {err.start})") from None
+    except OSError as err:
+        raise type(err)(err.errno, f"RAO file {path}: cannot be read ({err.strerror})") from None
+
+
 def _load_csv(path):
-    with open(path, newline="") as fh:
-        text = fh.read()
+    """(frequency, heading, amplitude, phase, axes) of a CSV table; errors name the file and line."""
     axes = "z_up"
-    lines = []
-    for line in text.splitlines():
+    rows = []  # (line number, fields)
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
         if line.startswith("#"):
             for field in line[1:].split(";"):
                 k, _, v = field.partition("=")
                 if k.strip() == "axes":
                     axes = v.strip()
         elif line.strip():
-            lines.append(line)
-    rows = list(csv.reader(io.StringIO("\n".join(lines))))
-    if not rows or tuple(c.strip() for c in rows[0]) != _CSV_COLUMNS:
-        raise ValueError(f"{path}: the first non-comment line must be the header {','.join(_CSV_COLUMNS)}")
+            rows.append((lineno, next(csv.reader([line]))))
+    header = ",".join(_CSV_COLUMNS)
+    if not rows or tuple(c.strip() for c in rows[0][1]) != _CSV_COLUMNS:
+        found = f"line {rows[0][0]} is {','.join(rows[0][1])!r}" if rows else "the file has no rows"
+        raise ValueError(f"RAO file {path}: the first non-comment line must be the header {header}; {found}")
+    entries = {}  # (dof, frequency, heading) -> (amplitude, phase, line)
+    for lineno, r in rows[1:]:
+        at = f"RAO file {path}, line {lineno}"
+        if len(r) != len(_CSV_COLUMNS):
+            raise ValueError(f"{at}: {len(r)} columns, expected {len(_CSV_COLUMNS)} ({header}): {','.join(r)!r}")
+        name = r[0].strip()
+        if name in DOF_NAMES:
+            dof = DOF_NAMES.index(name)
+        elif name in ("0", "1", "2", "3", "4", "5"):
+            dof = int(name)
+        else:
+            raise ValueError(f"{at}: dof {name!r} is not one of {DOF_NAMES} or 0-5")
+        values = []
+        for column, text in zip(_CSV_COLUMNS[1:], r[1:], strict=True):
+            try:
+                x = float(text)
+            except ValueError:
+                raise ValueError(f"{at}: {column} {text.strip()!r} is not a number") from None
+            if not np.isfinite(x):
+                raise ValueError(f"{at}: {column} is {text.strip()!r}; every value must be a finite number")
+            values.append(x)
+        freq, head, amp, ph = values
+        key = (dof, freq, head)
+        if key in entries:
+            raise ValueError(f"{at}: duplicate entry for ({DOF_NAMES[dof]}, frequency {freq}, heading {head}), "
+                             f"first given on line {entries[key][2]}")
+        entries[key] = (amp, ph, lineno)
+    f = np.unique([k[1] for k in entries])
+    h = np.unique([k[2] for k in entries])
+    if len(entries) != 6 * f.size * h.size:
+        missing = [(d, a, b) for d in range(6) for a in f for b in h if (d, a, b) not in entries]
+        first = ", ".join(f"({DOF_NAMES[d]}, {a:g}, {b:g})" for d, a, b in missing[:3])
+        raise ValueError(f"RAO file {path}: the table is not a complete (dof, frequency, heading) grid: "
+                         f"{len(entries)} rows for 6 x {f.size} x {h.size} = {6 * f.size * h.size} entries; "
+                         f"{len(missing)} missing, e.g. {first} (every dof needs a row for every frequency "
+                         "and heading that appears in the file, with the same numbers)")
+    amp = np.empty((6, f.size, h.size))
+    ph = np.empty_like(amp)
+    for (d, a, b), (A, P, _) in entries.items():
+        i, j = np.searchsorted(f, a), np.searchsorted(h, b)
+        amp[d, i, j], ph[d, i, j] = A, P
+    return f, h, amp, ph, axes
+
+
+def _load_npz(path):
+    """(frequency, heading, amplitude, phase, axes) of an .npz table; errors name the file."""
     try:
-        dof = [DOF_NAMES.index(r[0].strip()) if r[0].strip() in DOF_NAMES else int(r[0]) for r in rows[1:]]
-        vals = np.array([[float(x) for x in r[1:]] for r in rows[1:]], dtype=float).reshape(-1, 4)
-    except (ValueError, IndexError) as err:
-        raise ValueError(f"{path}: malformed row ({err}); rows are dof (name or 0-5), frequency, heading, "
-                         f"amplitude, phase") from None
-    f, h = np.unique(vals[:, 0]), np.unique(vals[:, 1])
-    amp = np.full((6, f.size, h.size), np.nan)
-    ph = np.full_like(amp, np.nan)
-    ia, ib = np.searchsorted(f, vals[:, 0]), np.searchsorted(h, vals[:, 1])
-    if any(not 0 <= d < 6 for d in dof):
-        raise ValueError(f"{path}: dof must be 0-5 or one of {DOF_NAMES}")
-    amp[dof, ia, ib], ph[dof, ia, ib] = vals[:, 2], vals[:, 3]
-    if np.isnan(amp).any() or len(dof) != amp.size:
-        raise ValueError(f"{path}: the table is not a complete (dof, frequency, heading) grid: "
-                         f"{len(dof)} rows for 6 x {f.size} x {h.size} = {amp.size} entries")
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as err:
+        raise type(err)(err.errno, f"RAO file {path}: cannot be read ({err.strerror})") from None
+    if magic != b"PK\x03\x04":  # every .npz is a zip archive
+        raise ValueError(f"RAO file {path}: not an .npz (zip) archive; it starts with {magic!r}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as err:  # zipfile and format errors all mean a corrupt archive
+        raise ValueError(f"RAO file {path}: not a readable .npz archive ({type(err).__name__}: {err})") from None
+    with data:
+        missing = [k for k in RAO_FILE_KEYS[:4] if k not in data.files]
+        if missing:
+            raise ValueError(f"RAO file {path}: missing key(s) {missing}; an RAO .npz needs {RAO_FILE_KEYS[:4]} "
+                             f"(+ optional 'axes'), found {sorted(data.files)}")
+        try:
+            f, h, amp, ph = (data[k] for k in RAO_FILE_KEYS[:4])
+            axes = str(data["axes"]) if "axes" in data.files else "z_up"
+        except Exception as err:  # a truncated or corrupt member
+            raise ValueError(f"RAO file {path}: corrupt entry in the .npz archive ({type(err).__name__}: "
+                             f"{err})") from None
     return f, h, amp, ph, axes
 
 
@@ -385,22 +450,19 @@ def load_rao(path) -> RAOTable:
     ``zeta = a cos(w t)`` is ``a amplitude cos(w t + phase)``); optional ``axes`` (``"z_up"``
     default, or ``"z_down"``). ``.csv``: header ``dof,frequency,heading,amplitude,phase``, one row
     per (dof, frequency, heading), dof a name (surge...yaw) or 0-5; a comment line
-    ``# axes=z_down`` sets the axes. Raises ``ValueError`` naming the bad key, shape or row.
+    ``# axes=z_down`` sets the axes. Every error names the file and the problem: ``ValueError``
+    for a malformed or incomplete table (the CSV line, the column, the missing grid entries),
+    NaN or inf, a corrupt archive or a binary file; ``FileNotFoundError`` (an ``OSError``) for a
+    file that cannot be opened.
     """
     path = os.fspath(path)
     if path.endswith(".csv"):
         f, h, amp, ph, axes = _load_csv(path)
     elif path.endswith(".npz"):
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in RAO_FILE_KEYS[:4] if k not in data.files]
-            if missing:
-                raise ValueError(f"{path}: missing key(s) {missing}; an RAO .npz needs {RAO_FILE_KEYS[:4]} "
-                                 f"(+ optional 'axes'), found {sorted(data.files)}")
-            f, h, amp, ph = (data[k] for k in RAO_FILE_KEYS[:4])
-            axes = str(data["axes"]) if "axes" in data.files else "z_up"
+        f, h, amp, ph, axes = _load_npz(path)
     else:
         raise ValueError(f"RAO file must end in .npz or .csv, got {path!r}")
-    return RAOTable.from_amplitude_phase(f, h, amp, ph, axes)
+    return _table(f, h, amp, ph, axes, f"RAO file {path}")
 
 
 def supply_vessel_rao() -> RAOTable:

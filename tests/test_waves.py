@@ -1,6 +1,7 @@
 """jaxvm.waves against closed forms, scipy quadrature/interpolation/rotations and finite differences."""
 
 import functools
+import re
 from importlib import resources
 
 import jax
@@ -146,6 +147,77 @@ def test_rao_file_errors(tmp_path):
         waves.load_rao(tmp_path / "hdr.csv")
     with pytest.raises(ValueError, match=".npz or .csv"):
         waves.load_rao(tmp_path / "table.txt")
+
+
+def _supply_csv_lines(tmp_path):
+    path = tmp_path / "supply.csv"
+    waves.save_rao(path, supply())
+    return path.read_text().splitlines()  # a comment, the header, then 6 x 36 x 36 = 7776 rows
+
+
+def _write(tmp_path, name, lines):
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_rao_csv_errors_name_the_file_line_and_problem(tmp_path):
+    """Issue 21.9: one NaN, an extra column, a missing row, a duplicate row, a word for a number."""
+    lines = _supply_csv_lines(tmp_path)
+    assert len(lines) == 2 + 7776
+    last = lambda row, value: row.rsplit(",", 1)[0] + "," + value
+    cases = {
+        "nan.csv": (lines[:100] + [last(lines[100], "nan")] + lines[101:], r"line 101: phase is 'nan'; every value"),
+        "inf.csv": (lines[:7] + [last(lines[7], "-inf")] + lines[8:], "line 8: phase is '-inf'"),
+        "extra.csv": (lines[:50] + [lines[50] + ",0.0"] + lines[51:],
+                      r"line 51: 6 columns, expected 5 \(dof,frequency,heading,amplitude,phase\)"),
+        "short.csv": (lines[:50] + [lines[50].rsplit(",", 1)[0]] + lines[51:], "line 51: 4 columns, expected 5"),
+        "missing.csv": (lines[:77] + lines[78:], r"not a complete \(dof, frequency, heading\) grid: 7775 rows for "
+                        r"6 x 36 x 36 = 7776 entries; 1 missing, e.g. \(surge, 0.251327, 0.523599\)"),
+        "dup.csv": (lines + [lines[5]], r"line 7779: duplicate entry for \(surge, .*first given on line 6"),
+        "word.csv": (lines[:9] + ["surge,0.1047198,abc,1.0,0.0"] + lines[10:],
+                     "line 10: heading 'abc' is not a number"),
+        "dof.csv": (lines[:9] + ["swing,0.1047198,0.0,1.0,0.0"] + lines[10:], "line 10: dof 'swing' is not one of"),
+        "negative.csv": (lines[:9] + [",".join(lines[9].split(",")[:3]) + ",-1.0,0.0"] + lines[10:],
+                         "amplitude must be >= 0, got -1.0 for surge"),
+    }
+    for name, (content, message) in cases.items():
+        path = _write(tmp_path, name, content)
+        with pytest.raises(ValueError, match=re.escape(f"RAO file {path}") + ".*" + message):
+            waves.load_rao(path)
+    empty = _write(tmp_path, "empty.csv", ["# only a comment"])
+    with pytest.raises(ValueError, match=re.escape(f"RAO file {empty}") + ": the first non-comment line must be"):
+        waves.load_rao(empty)
+
+
+def test_unreadable_rao_files_name_the_file(tmp_path):
+    binary = tmp_path / "image.csv"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(ValueError, match=re.escape(f"RAO file {binary}: not a text (UTF-8) CSV file")):
+        waves.load_rao(binary)
+    for name in ("nowhere.csv", "nowhere.npz"):
+        with pytest.raises(FileNotFoundError, match=re.escape(f"RAO file {tmp_path / name}: cannot be read")):
+            waves.load_rao(tmp_path / name)
+    (tmp_path / "folder.csv").mkdir()
+    with pytest.raises(OSError, match=re.escape(f"RAO file {tmp_path / 'folder.csv'}: cannot be read")):
+        waves.load_rao(tmp_path / "folder.csv")
+    text = tmp_path / "text.npz"
+    text.write_text("frequency,heading\n")
+    with pytest.raises(ValueError, match=re.escape(f"RAO file {text}: not an .npz (zip) archive")):
+        waves.load_rao(text)
+    good = tmp_path / "good.npz"
+    waves.save_rao(good, supply())
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[:4000])
+    with pytest.raises(ValueError, match=re.escape(f"RAO file {truncated}: not a readable .npz archive")):
+        waves.load_rao(truncated)
+    nan = tmp_path / "nan.npz"
+    f, h = np.array([0.5, 1.0]), np.array([0.0, np.pi])
+    np.savez(nan, frequency=f, heading=h, amplitude=np.ones((6, 2, 2)),
+             phase=np.where(np.arange(24).reshape(6, 2, 2) == 13, np.nan, 0.0))
+    with pytest.raises(ValueError, match=re.escape(f"RAO file {nan}: phase contains NaN or inf (1 entries, the first "
+                                                   "at index (3, 0, 1))")):
+        waves.load_rao(nan)
 
 
 # -- superposition -----------------------------------------------------------------------------
