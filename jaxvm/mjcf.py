@@ -180,7 +180,7 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         raise ValueError(f"{_describe(source)} has no bodies: MuJoCo compiled only the world body, "
                          "so there is no robot to model")
     if mj.njnt == 0:
-        raise ValueError(f"{_describe(source)} has no joints: its {mj.nbody - 1} bodies are all welded to the "
+        raise ValueError(f"{_describe(source)} has no joints: its bodies ({mj.nbody - 1}) are all welded to the "
                          "world, so nothing moves (add a free joint for a vehicle, hinge/slide joints for an arm)")
     body_name = [_name(mj, mujoco.mjtObj.mjOBJ_BODY, i, "body") for i in range(mj.nbody)]
     joints_of = [[] for _ in range(mj.nbody)]

@@ -169,6 +169,9 @@ def test_rao_csv_errors_name_the_file_line_and_problem(tmp_path):
     cases = {
         "nan.csv": (lines[:100] + [last(lines[100], "nan")] + lines[101:], r"line 101: phase is 'nan'; every value"),
         "inf.csv": (lines[:7] + [last(lines[7], "-inf")] + lines[8:], "line 8: phase is '-inf'"),
+        "nanfreq.csv": (lines[:100] + [lines[100].split(",")[0] + ",nan," + ",".join(lines[100].split(",")[2:])]
+                        + lines[101:], "line 101: frequency is 'nan'"),
+        "extra_all.csv": (lines[:2] + [row + ",0.0" for row in lines[2:]], "line 3: 6 columns, expected 5"),
         "extra.csv": (lines[:50] + [lines[50] + ",0.0"] + lines[51:],
                       r"line 51: 6 columns, expected 5 \(dof,frequency,heading,amplitude,phase\)"),
         "short.csv": (lines[:50] + [lines[50].rsplit(",", 1)[0]] + lines[51:], "line 51: 4 columns, expected 5"),
