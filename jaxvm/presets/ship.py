@@ -46,17 +46,13 @@ def ship_4dof(dtype=None, arm_scale: float = 1.0, boom_zero: str = "up") -> Mode
     the ``"up"`` arm with joint 3 offset by -pi/2.
 
     The seed's ordering of section 3.5.4 (windows optimised for a static base *worse* than the
-    full-duration baseline on the rolling deck, 21 vs 19) is not reproduced with these masses nor
-    with any other realistic set we tried: over arm scales 0.5-4, the boom swinging in the roll
-    or the pitch plane, the boom horizontal at q = 0 (a DH convention), a planar three-link arm
-    instead of the slewing one, carriages of 30-300 kg and both roll signs, the static-base plan
-    costs 0.64-0.99 of the baseline. The reason is physical: at 23 degrees of roll the inertial
-    forces are mostly a tilted gravity, and the static plan's main saving, delaying the boom lift
-    to shorten the time spent holding the links out against gravity, saves almost as much on the
-    rolling deck; the rail force
-    (total mass x g sin phi), which dominates the cost, is the same for both plans because both
-    keep the rail's window near the full duration. We keep the masses chosen for the torque
-    magnitudes and report the measured ordering instead of tuning parameters towards the seed's.
+    full-duration baseline on the rolling deck, 21 vs 19) does not hold for this arm, and the
+    masses are not tuned towards it: at 23 degrees of roll the inertial forces are mostly a
+    tilted gravity, so the static plan's main saving (delaying the boom lift, which shortens the
+    time the links are held out against gravity) saves almost as much on the rolling deck, and
+    the rail force (total mass x g sin phi), which dominates the cost, is the same for both plans
+    because both keep the rail's window near the full duration. ``python -m training.plan
+    --sensitivity`` gives the ordering against the arm's masses and layout (README).
     """
     if boom_zero not in ("up", "horizontal"):
         raise ValueError(f"boom_zero must be 'up' or 'horizontal', got {boom_zero!r}")
