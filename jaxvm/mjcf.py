@@ -44,6 +44,7 @@ import mujoco
 import numpy as np
 
 from jaxvm.model import (
+    MJ_MINVAL,
     BaseBody,
     Link,
     Model,
@@ -65,6 +66,15 @@ def _quat_to_rot(q):
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, np.asarray(q, float))
     return R.reshape(3, 3)
+
+
+def _qpos_rotation(quat, where):
+    """R of a qpos quaternion, normalised first as MuJoCo's ``mj_kinematics`` does."""
+    quat = np.asarray(quat, float)
+    norm = np.linalg.norm(quat)
+    if not norm >= MJ_MINVAL:  # also NaN
+        raise ValueError(f"from_mujoco_state: the {where} quaternion in qpos has no direction: {quat.tolist()}")
+    return _quat_to_rot(quat / norm)
 
 
 def _rot_to_quat(R):
@@ -457,7 +467,11 @@ def to_mujoco_state(model: Model, state: State):
 
 
 def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
-    """jaxvm State from MuJoCo's (qpos, qvel); inverse of :func:`to_mujoco_state`."""
+    """jaxvm State from MuJoCo's (qpos, qvel); inverse of :func:`to_mujoco_state`.
+
+    A base quaternion that is not of unit length is normalised, as MuJoCo's kinematics do; one of
+    zero length (or NaN) is a ``ValueError``.
+    """
     _check_base(model)
     qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
     base = model.base
@@ -465,11 +479,12 @@ def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
     if base == "fixed":
         return State.make(model, q=qpos, v=qvel, dtype=dtype)
     if base == "SE3":
-        R = _quat_to_rot(qpos[3:7])
+        R = _qpos_rotation(qpos[3:7], "free joint's")
         v = np.concatenate([R.T @ qvel[:3], qvel[3:6], qvel[6:]])
         return State.make(model, R=R, p=qpos[:3], q=qpos[7:], v=v, dtype=dtype)
     if base == "SO3":
-        return State.make(model, R=_quat_to_rot(qpos[:4]), p=np.zeros(3), q=qpos[4:], v=qvel, dtype=dtype)
+        return State.make(model, R=_qpos_rotation(qpos[:4], "ball joint's"), p=np.zeros(3), q=qpos[4:], v=qvel,
+                          dtype=dtype)
     n_t = len(_translations(model))
     R = _rz(qpos[n_t]) if n_t < m else np.eye(3)
     p = np.zeros(3)

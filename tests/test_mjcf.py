@@ -358,6 +358,30 @@ def test_state_conversion_rejects_poses_outside_the_subgroup():
         mjcf.velocity_transform(nh, jaxvm.State.make(nh, dtype=F64))
 
 
+def test_from_mujoco_state_normalises_the_quaternion_as_mujoco_does():
+    """MuJoCo's kinematics normalise a qpos quaternion; a zero one is an error (it used to give R = 0)."""
+    _, mj, model = _free_arm()
+    rng = np.random.default_rng(4)
+    qpos, qvel = random_mj_state(rng, mj)
+    qpos[3:7] *= 2.5
+    d, _ = mj_forward(mj, qpos, qvel)
+    state = mjcf.from_mujoco_state(model, qpos, qvel)
+    np.testing.assert_allclose(np.asarray(state.R).ravel(), d.xmat[mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY,
+                                                                                     "hull")], atol=1e-15)
+    qpos[3:7] = 0.0
+    with pytest.raises(ValueError, match="free joint's quaternion in qpos has no direction"):
+        mjcf.from_mujoco_state(model, qpos, qvel)
+    ball = jaxvm.build_model("SO3", [], dtype=F64)
+    with pytest.raises(ValueError, match="ball joint's quaternion in qpos has no direction"):
+        mjcf.from_mujoco_state(ball, np.zeros(4), np.zeros(3))
+    np.testing.assert_allclose(mjcf.from_mujoco_state(ball, [2.0, 0.0, 0.0, 0.0], np.zeros(3)).R, np.eye(3), atol=0)
+
+
+def _free_arm():
+    text = robot_xml(ARM_BODY.split("<mujoco>")[1].split("</mujoco>")[0])
+    return text, mujoco.MjModel.from_xml_string(text), jaxvm.from_mjcf(text, dtype=F64)
+
+
 # -- clear errors for what jaxvm cannot represent ----------------------------------------------------
 def _arm(extra_body="", extra_joint="", after=""):
     return f"""<mujoco>
