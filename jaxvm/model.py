@@ -421,15 +421,14 @@ def build_model(
     ``dtype``: the parameter dtype, float32 or float64; ``None`` is JAX's default float (float64
     under ``jax_enable_x64``, float32 otherwise; see :func:`float_dtype`).
 
-    Raises ``ValueError`` naming the offending body (or site) for what MuJoCo's compiler rejects,
-    a mass below ``MJ_MINVAL`` (1e-15), a principal moment of inertia below ``MJ_EPS`` (1e-14)
-    and principal moments that violate the triangle inequality ``A + B >= C`` (up to
-    ``TRIANGLE_RTOL``), and besides for
-    a non-float ``dtype``, an asymmetric inertia tensor, a zero-length joint axis, NaN/inf,
-    mismatched shapes, a link or site rotation that is not a rotation matrix (scaled, sheared or
-    a reflection), duplicate body or site names, an unknown joint type or base group, and a
-    parent that is not an earlier body (the tree must be listed parents first; a parent that is
-    the body itself or a later body would make a cycle).
+    Raises ``ValueError`` naming the offending body (or site) for what MuJoCo's compiler rejects
+    (a mass below ``MJ_MINVAL`` = 1e-15, a principal moment of inertia below ``MJ_EPS`` = 1e-14,
+    principal moments that violate the triangle inequality ``A + B >= C`` beyond
+    ``TRIANGLE_RTOL``) and besides for a non-float ``dtype``, an asymmetric inertia tensor, a
+    zero-length joint axis, NaN/inf, mismatched shapes, a link or site rotation that is not a
+    rotation matrix (scaled, sheared or a reflection), duplicate body or site names, an unknown
+    joint type or base group, and a parent that is not an earlier body (the tree must be listed
+    parents first; a parent that is the body itself or a later body would make a cycle).
     """
     dtype = float_dtype(dtype, "build_model: dtype")
     selection_matrix(base)  # validates the group name
