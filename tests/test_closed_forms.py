@@ -242,7 +242,7 @@ def test_planar_revolute_arm_on_so2_base():
         C v = [-m a l sin q (2 w q' + q'^2),  m a l sin q w^2]"""
     Jb, Jl, m, a, l = 1.7, 0.09, 1.2, 0.6, 0.35
     base = jaxvm.BaseBody("turntable", 4.0, np.diag([2.0, 2.0, Jb]))
-    link = jaxvm.Link("arm", None, "revolute", axis=(0.0, 0.0, 1.0), mass=m, inertia=np.diag([0.01, 0.02, Jl]),
+    link = jaxvm.Link("arm", None, "revolute", axis=(0.0, 0.0, 1.0), mass=m, inertia=np.diag([0.05, 0.06, Jl]),
                       pos=(a, 0.0, 0.0), com=(l, 0.0, 0.0))
     model = jaxvm.build_model("SO2", [link], base_body=base, gravity=ZERO_G, dtype=jnp.float64)
     rng = np.random.default_rng(5)
