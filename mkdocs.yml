@@ -40,6 +40,8 @@ plugins:
         python:
           paths: ["."]
           options:
+            extensions:
+              - docs/hooks/griffe_rst.py:RstToMarkdown
             docstring_style: null
             show_source: false
             show_root_heading: false
