@@ -1,32 +1,60 @@
-"""MkDocs hook: one API-reference page per module, generated from the nav.
+"""MkDocs hook: the API reference, one page per public module, found in the source tree.
 
-Every nav entry ``api/<module>.md`` (for example ``api/jaxvm.dynamics.md``) that has no file in
-``docs/`` becomes a page holding ``::: <module>``, which mkdocstrings renders from the module's
-docstrings. Renaming or adding a module is one line of ``mkdocs.yml``'s nav.
+The packages named in ``mkdocs.yml`` (``extra: api_packages``) are walked on disk (nothing is
+imported): every module and subpackage whose name has no leading underscore gets a page
+``api/<module>.md`` holding ``::: <module>``, which mkdocstrings renders from its docstrings, and
+a nav entry under "API reference", grouped by top-level package. A module added, renamed or
+removed changes the reference with no edit here or in the nav. A hand-written
+``docs/api/<module>.md`` replaces the generated page of that module.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from mkdocs.structure.files import File
 
-PREFIX = "api/"
+SECTION = "API reference"
 
 
-def _nav_paths(nav):
-    """Every page path in a nav tree (lists of strings and one-key dicts)."""
-    if isinstance(nav, str):
-        yield nav
-    elif isinstance(nav, list):
-        for item in nav:
-            yield from _nav_paths(item)
-    elif isinstance(nav, dict):
-        for value in nav.values():
-            yield from _nav_paths(value)
+def public_modules(root: Path, package: str) -> list[str]:
+    """Dotted names of ``package`` and its public modules and subpackages, sorted, package first."""
+    base = root / package
+    if not (base / "__init__.py").is_file():
+        raise ValueError(f"api_packages: {package!r} is not a package under {root} (no __init__.py)")
+    names = [package]
+    for path in sorted(base.rglob("*.py")):
+        parts = path.relative_to(root).with_suffix("").parts
+        if any(part.startswith("_") for part in parts[:-1]) or not (path.parent / "__init__.py").is_file():
+            continue
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        elif parts[-1].startswith("_"):
+            continue
+        name = ".".join(parts)
+        if name not in names:
+            names.append(name)
+    return sorted(names, key=lambda n: (n != package, n))
+
+
+def _modules(config) -> dict[str, list[str]]:
+    root = Path(config["config_file_path"]).parent
+    packages = config["extra"].get("api_packages")
+    if not packages:
+        raise ValueError("mkdocs.yml: extra.api_packages must list the packages of the API reference")
+    return {package: public_modules(root, package) for package in packages}
+
+
+def on_config(config):
+    section = [{package: [{name: f"api/{name}.md"} for name in names]} for package, names in _modules(config).items()]
+    config["nav"] = [*(config["nav"] or []), {SECTION: section}]
+    return config
 
 
 def on_files(files, config):
-    for path in _nav_paths(config["nav"] or []):
-        if path.startswith(PREFIX) and path.endswith(".md") and files.get_file_from_path(path) is None:
-            module = path[len(PREFIX):-len(".md")]
-            files.append(File.generated(config, path, content=f"# `{module}`\n\n::: {module}\n"))
+    for names in _modules(config).values():
+        for name in names:
+            path = f"api/{name}.md"
+            if files.get_file_from_path(path) is None:
+                files.append(File.generated(config, path, content=f"# `{name}`\n\n::: {name}\n"))
     return files
