@@ -1,6 +1,5 @@
 site_name: jaxvm
 site_description: JAX differentiable vehicle-manipulator dynamics on Lie groups, for batched learning
-repo_url: https://github.com/jaxvm/jaxvm
 docs_dir: docs
 site_dir: build/site
 strict: true
