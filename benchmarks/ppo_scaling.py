@@ -43,7 +43,7 @@ def run(args):
 
     from training import distributed, ppo
 
-    env = ppo.make_env(args.env, args.env_kwargs)
+    env = ppo.config_env(ppo.PPOConfig(env=args.env, env_kwargs=args.env_kwargs))
     rows = []
     for n in args.devices:
         if n > jax.device_count():

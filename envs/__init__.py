@@ -24,6 +24,7 @@ TASKS = {
     "SpaceArm": ("envs.space_arm", "SpaceArmEnv"),
     "ShipArm": ("envs.ship_arm", "ShipArmEnv"),
     "AUVArm": ("envs.auv_arm", "AUVArmEnv"),
+    "ShipArmResidual": ("envs.residual", "ShipArmResidualEnv"),  # ShipArm, the action corrects its controller
 }
 
 

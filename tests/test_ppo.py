@@ -1,4 +1,4 @@
-"""PPO (training/ppo.py) on a 1-D point-mass reach task, against the LQR optimum of the same task.
+"""PPO (training/ppo/) on a 1-D point-mass reach task, against the LQR optimum of the same task.
 
 The task is linear-quadratic, so the discrete-time LQR (scipy's Riccati solver) gives an
 independent near-optimal reference return: PPO has to close most of the gap between its initial
@@ -133,7 +133,7 @@ def test_gae_matches_direct_sum():
     term[2, 0] = True
     trunc[4, 1] = True
     done = term | trunc
-    tr = ppo.Transition(None, None, None, jnp.asarray(v), jnp.asarray(r), jnp.asarray(done), jnp.asarray(term),
+    tr = ppo.Sample(None, None, None, jnp.asarray(v), jnp.asarray(r), jnp.asarray(done), jnp.asarray(term),
                         jnp.asarray(fv), None, None)
     g, lam = 0.9, 0.8
     adv, ret = ppo.gae(tr, jnp.asarray(last), g, lam)
@@ -242,14 +242,14 @@ def test_cli_flags_and_config_errors():
         "ShipArm", 4096, 8, (32, 16), False)
     assert config.num_iterations == 4096 // (8 * 64) and args.out == "/tmp/x"
     assert ppo.PPOConfig(total_steps=10 * 64, num_envs=1, iterations_per_call=4).num_iterations == 12
-    with pytest.raises(ValueError, match="num_minibatches"):
+    with pytest.raises(ValueError, match="num_minibatches must divide PPOConfig.num_steps, got 4 and 30"):
         ppo.PPOConfig(num_steps=30, num_minibatches=4)
     with pytest.raises(ValueError, match="learning_rate"):
         ppo.PPOConfig(learning_rate=float("nan"))
     with pytest.raises(ValueError, match="num_envs"):
         ppo.PPOConfig(num_envs=0)
     with pytest.raises(ValueError, match="unknown task"):
-        ppo.make_env("Submarine")
+        ppo.config_env(ppo.PPOConfig(env="Submarine"))
 
 
 def residual_acceleration(env, wrapped):
@@ -274,7 +274,7 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship;
     in the goal window the shift has faded out (the action changes nothing)."""
     import envs
-    from training import residual
+    from envs import residual
 
     env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
     ref = residual.ResidualEnv(env, "reference", 0.5)
@@ -288,9 +288,11 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     qdd_late = np.asarray(jax.vmap(accel, (None, 0))(late, actions))
     np.testing.assert_array_equal(qdd_late[0], qdd_late[1])
     assert ref.observation_size == env.observation_size
-    assert np.all(ppo.make_env("ShipArm", "{}", "torque", (0.1, 0.25, 0.25, 0.25)).scale == [0.1, 0.25, 0.25, 0.25])
+    torque = ppo.config_env(ppo.PPOConfig(env="ShipArmResidual", env_kwargs={
+        "residual": "torque", "residual_scale": [0.1, 0.25, 0.25, 0.25]}))
+    assert torque.kind == "torque" and np.all(torque.scale == [0.1, 0.25, 0.25, 0.25])
     with pytest.raises(ValueError, match="residual"):
-        ppo.PPOConfig(residual="bogus")
+        envs.make_functional("ShipArmResidual", residual="bogus")
     with pytest.raises(ValueError, match="ShipArm"):
         residual.ResidualEnv(ENV, "torque")
 
@@ -303,8 +305,8 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     dynamics reproduces; a zero action with zero shift is the baseline controller; reset clears the
     shift; in the goal window the shift has faded out."""
     import envs
+    from envs import residual
     from jaxvm import control
-    from training import residual
 
     env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
     scale = np.array([0.2, 1.0, 1.0, 2.0])
@@ -336,18 +338,23 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
         residual.ResidualEnv(env, "bogus")
 
 
-def test_evaluate_runs_a_rate_residual_policy_on_the_same_scenarios():
-    """training.evaluate.policy_runner: a rate-residual policy runs in its residual env from the
-    baselines' scenario states (augmented with a zero shift); a zero policy is the compensating
-    controller itself, step for step."""
+def test_rate_residual_policy_of_a_config_runs_on_the_task_scenarios():
+    """The env of a rate-residual PPOConfig (the registered task ``ShipArmResidual``) wraps the same
+    ShipArm object the scenarios come from (``envs.make_functional`` caches it); from the baselines'
+    scenario states augmented with a zero shift, a zero policy is the compensating controller
+    itself, step for step."""
+    import envs
     from training import evaluate, trajopt
 
-    env = trajopt.make_env("ship", episode_time=1.0, window=0.5)
+    cfg = ppo.PPOConfig(env="ShipArmResidual", env_kwargs={"residual": "rate", "residual_scale": [0.2, 1.0, 1.0, 2.0],
+                                                           "episode_time": 1.0, "window": 0.5})
+    policy_env = ppo.config_env(cfg)
+    env = policy_env.env
+    assert env is envs.make_functional("ShipArm", episode_time=1.0, window=0.5)
     _, states0 = trajopt.scenarios(env, 2, 0)
-    cfg = ppo.PPOConfig(env="ShipArm", residual="rate", residual_scale=(0.2, 1.0, 1.0, 2.0))
-    policy_env, policy_states0, act = evaluate.policy_runner(env, states0, (lambda obs: jnp.zeros(4), cfg))
     assert policy_env.observation_size == env.observation_size + 4
-    info, _, _ = evaluate.run_episodes(policy_env, policy_states0, lambda s, k: act(s.obs))
+    info, _, _ = evaluate.run_episodes(policy_env, jax.vmap(policy_env.augment)(states0),
+                                       lambda s, k: jnp.zeros(4))
     baseline = trajopt.baselines("ship", env)["compensating CT"]
     info_ct, _, _ = evaluate.run_episodes(env, states0, lambda s, k: baseline(s))
     np.testing.assert_allclose(info["effort_rate"], info_ct["effort_rate"], rtol=1e-5)  # float32
@@ -363,8 +370,8 @@ def test_rate_residual_env_is_a_checked_gymnasium_env_and_records_video(tmp_path
     from gymnasium.utils.env_checker import check_env
 
     import envs
+    from envs import residual
     from envs.gym_env import JaxvmEnv
-    from training import residual
 
     task = envs.make_functional("ShipArm", episode_time=4.0, window=1.0, dt=0.2, substeps=1)
     wrapped = residual.ResidualEnv(task, "rate", (0.2, 1.0, 1.0, 2.0))

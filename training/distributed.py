@@ -27,7 +27,6 @@ devices for testing.
 
 from __future__ import annotations
 
-import argparse
 import functools
 
 import jax
@@ -109,7 +108,7 @@ def train(config: ppo.PPOConfig, env=None, mesh: Mesh | None = None, **kwargs):
 
 
 def main(argv=None):
-    parser = ppo.add_config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]))
+    parser = ppo.cli.make_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--devices", type=int, default=None, help="devices in the mesh (default: all)")
     parser.add_argument("--coordinator", default=None, help="multi-host: coordinator HOST:PORT "
                         "(jax.distributed.initialize); with --num-processes and --process-id")
@@ -118,21 +117,17 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.coordinator is not None:
         if args.num_processes is None or args.process_id is None:
-            raise ValueError("--coordinator needs --num-processes and --process-id")
+            parser.error("--coordinator needs --num-processes and --process-id")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    config = ppo.config_from_args(args)
-    env = ppo.config_env(config)
-    mesh = make_mesh(args.devices)
-    print(f"data-parallel PPO on {config.env}: {mesh.size} x {mesh.devices.flat[0].device_kind} "
-          f"({jax.process_count()} process(es)), {config.num_envs // mesh.size} envs per device, "
-          f"{config.num_iterations} iterations x {config.batch_size} env steps")
-    runner, history = train(config, env, mesh, out=args.out, resume=args.resume,
-                            checkpoint_every=args.checkpoint_every,
-                            progress=not args.no_progress and jax.process_index() == 0)
-    runner = ppo.to_host(runner)
-    if jax.process_index() == 0:
-        return ppo.finish(config, env, runner, history, args)
-    return None
+    try:
+        mesh = make_mesh(args.devices)
+    except ValueError as e:
+        parser.error(str(e))
+    if args.num_envs % mesh.size:
+        parser.error(f"--num-envs {args.num_envs} must be divisible by the {mesh.size} devices of the mesh")
+    print(f"data-parallel PPO: {mesh.size} x {mesh.devices.flat[0].device_kind} ({jax.process_count()} "
+          f"process(es)), {args.num_envs // mesh.size} envs per device")
+    return ppo.cli.run(args, parser, lambda config, env, **kwargs: train(config, env, mesh, **kwargs))
 
 
 if __name__ == "__main__":

@@ -27,18 +27,19 @@ ALGOS = ("PPO", "SAC")
 def _progress_callback(total: int, enabled: bool):
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from training.ppo import _Progress
+    from training import progress
 
     class Progress(BaseCallback):
         """Progress bar with the recent mean episode return."""
 
         def _on_training_start(self):
-            self.bar, self.last = _Progress(total, enabled), self.model.num_timesteps
+            self.bar, self.last = progress.bar(total, enabled), self.model.num_timesteps
 
         def _on_step(self):
             buf = self.model.ep_info_buffer
             text = f"return {np.mean([e['r'] for e in buf]):.3g}" if buf else ""
-            self.bar.update(self.model.num_timesteps - self.last, text)
+            self.bar.update(self.model.num_timesteps - self.last)
+            self.bar.set_postfix_str(text)
             self.last = self.model.num_timesteps
             return True
 

@@ -1,8 +1,14 @@
-"""Residual policies: a learned correction on top of a baseline controller (for PPO on ShipArm).
+"""Residual policies: a learned correction on top of a baseline controller (ShipArm), as an env wrapper.
 
-``ResidualEnv(env, kind, scale)`` is the same functional task whose action is a correction of the
-compensating computed-torque controller of ``jaxvm.control.ship_arm_policy`` (eqs. 3.19-3.21, a
-minimum-jerk path that arrives when the goal window opens):
+``ResidualEnv(env, kind, scale, fade)`` is the same functional task whose action is a correction of
+the compensating computed-torque controller of ``jaxvm.control.ship_arm_policy`` (thesis eqs.
+3.19-3.21, a minimum-jerk path that arrives when the goal window opens). The registered task
+``ShipArmResidual`` (``envs.TASKS``, ``jaxvm/ShipArmResidual-v0``) is this wrapper around
+``envs.make_functional("ShipArm", **task_kwargs)``, configured by its kwargs ``residual`` (the
+kind), ``residual_scale`` and ``residual_fade``, so any trainer reaches it through the env registry::
+
+    envs.make_functional("ShipArmResidual", residual="rate", residual_scale=[0.2, 1.0, 1.0, 2.0], w_shaping=0.0)
+    python -m training.ppo --env ShipArmResidual --env-kwargs '{"residual": "rate", "w_shaping": 0.0}'
 
 ``scale`` is a number or one per action channel (e.g. a small rail shift: the carriage's mass
 turns reference noise into large forces).
@@ -30,11 +36,13 @@ appends the shift ``sigma``). ``augment(state)`` turns a state of the task into 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 
 import jax.numpy as jnp
 import numpy as np
 
 from envs.core import EnvState, FunctionalEnv, sanitize_action
+from envs.ship_arm import ShipArmEnv
 
 KINDS = ("none", "torque", "reference", "rate")
 
@@ -45,8 +53,9 @@ class ResidualEnv(FunctionalEnv):
     def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
         if kind not in KINDS[1:]:
             raise ValueError(f"residual kind must be one of {KINDS[1:]}, got {kind!r}")
-        if not hasattr(env, "episode_time") or not hasattr(env, "_model"):
-            raise ValueError(f"residual policies need the ShipArm task, got {type(env).__name__}")
+        if not isinstance(env, ShipArmEnv):
+            raise ValueError(f"residual policies need the ShipArm task (envs.ship_arm.ShipArmEnv), "
+                             f"got {type(env).__name__}")
         for name in ("observation_size", "action_size", "max_episode_steps", "dt", "dtype"):
             setattr(self, name, getattr(env, name))
         arr = np.asarray(scale, float).reshape(-1)
@@ -145,3 +154,28 @@ def wrap(env, kind: str = "none", scale=0.5, fade: float = 1.0):
     if kind not in KINDS:
         raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
     return env if kind == "none" else ResidualEnv(env, kind, scale, fade)
+
+
+# the set-up of the committed ShipArm PPO result (benchmarks/results/ppo_ship_*)
+DEFAULT_KIND, DEFAULT_SCALE, DEFAULT_FADE = "rate", (0.2, 1.0, 1.0, 2.0), 1.0
+
+
+class ShipArmResidualEnv(ResidualEnv):
+    """The task ``ShipArmResidual``: :class:`ResidualEnv` of kind ``residual`` (scale ``residual_scale``,
+    fade ``residual_fade`` s) around ``envs.make_functional("ShipArm", **task_kwargs)``."""
+
+    def __init__(self, residual: str = DEFAULT_KIND, residual_scale=DEFAULT_SCALE, residual_fade: float = DEFAULT_FADE,
+                 **task_kwargs):
+        from envs import make_functional
+
+        super().__init__(make_functional("ShipArm", **task_kwargs), residual, residual_scale, residual_fade)
+
+
+def _signature():
+    """The residual's own keywords, then every ShipArmEnv keyword (what ``**task_kwargs`` accepts)."""
+    own = list(inspect.signature(ShipArmResidualEnv.__init__).parameters.values())[1:-1]
+    task = [p for p in inspect.signature(ShipArmEnv).parameters.values()]
+    return inspect.Signature(own + task)
+
+
+ShipArmResidualEnv.__signature__ = _signature()

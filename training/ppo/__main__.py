@@ -1,0 +1,3 @@
+from training.ppo.cli import main
+
+main()
