@@ -114,7 +114,7 @@ def main(argv=None):
                         "(jax.distributed.initialize); with --num-processes and --process-id")
     parser.add_argument("--num-processes", type=int, default=None)
     parser.add_argument("--process-id", type=int, default=None)
-    args = parser.parse_args(argv)
+    args = ppo.cli.parse_args(parser, argv)
     if args.coordinator is not None:
         if args.num_processes is None or args.process_id is None:
             parser.error("--coordinator needs --num-processes and --process-id")

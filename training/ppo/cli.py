@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from training.ppo import loop
-from training.ppo.checkpoint import CheckpointError, to_host
+from training.ppo.checkpoint import CheckpointError, checkpoint_dir, latest_step, load_config, to_host
 from training.ppo.config import PPOConfig, config_env
 from training.ppo.networks import make_policy
 from training.ppo.rollout import make_evaluator
@@ -65,7 +65,8 @@ def add_config_args(parser: argparse.ArgumentParser):
             parser.add_argument(flag, type=type(f.default), default=f.default)
     parser.add_argument("--out", default="runs/ppo", help="run directory: log.csv, training.png, checkpoints/, "
                         "summary.json (one run: reuse needs --resume or --overwrite)")
-    parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
+    parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out "
+                        "(flags not given take the saved values; those given must match them)")
     parser.add_argument("--overwrite", action="store_true", help="delete the run in --out and start a new one")
     parser.add_argument("--checkpoint-every", type=bounded(int, 0), default=0,
                         help="iterations between checkpoints (0: by time only)")
@@ -77,6 +78,33 @@ def add_config_args(parser: argparse.ArgumentParser):
     parser.add_argument("--max-wall-s", type=bounded(float, 0.0), default=None,
                         help="stop training after this many seconds (checkpoint and evaluation still run)")
     return parser
+
+
+def given_flags(argv) -> frozenset:
+    """The destinations of the flags written in ``argv`` (the parser takes no abbreviations)."""
+    given = set()
+    for token in sys.argv[1:] if argv is None else argv:
+        if token == "--":
+            break
+        if token.startswith("--"):
+            given.add(token[2:].split("=", 1)[0].replace("-", "_"))
+    return frozenset(given)
+
+
+def resume_defaults(args, parser: argparse.ArgumentParser):
+    """With ``--resume``, every PPOConfig flag not written on the command line takes the value saved
+    in the checkpoint (the flags written are compared with it by :func:`training.ppo.loop.train`)."""
+    if not args.resume or latest_step(checkpoint_dir(args.out)) is None:
+        return args
+    try:
+        saved = load_config(args.out)
+    except CheckpointError as e:
+        parser.error(str(e))
+    given = getattr(args, "given_flags", frozenset())
+    for name, value in saved.to_json().items():
+        if name not in given:
+            setattr(args, name, value)
+    return args
 
 
 def config_from_args(args, parser: argparse.ArgumentParser | None = None) -> PPOConfig:
@@ -174,7 +202,7 @@ def run(args, parser: argparse.ArgumentParser, train_fn=loop.train):
     data-parallel one), then :func:`finish` on process 0. A diverged run writes ``summary.json``
     (status ``diverged``) and exits with :data:`EXIT_DIVERGED`; SIGINT/SIGTERM exit with 128 + signum."""
     t_start = time.perf_counter()
-    config = config_from_args(args, parser)
+    config = config_from_args(resume_defaults(args, parser), parser)
     try:
         env = config_env(config)
     except (TypeError, ValueError) as e:
@@ -192,7 +220,7 @@ def run(args, parser: argparse.ArgumentParser, train_fn=loop.train):
     except loop.TrainingDiverged as e:
         print(f"error: {e}", file=sys.stderr)
         if lead:
-            summary = base_summary(config, "diverged", e.iteration, e.history)
+            summary = base_summary(config, "diverged", e.iteration - 1, e.history)
             summary.update(diverged_at_iteration=e.iteration, nonfinite=e.what,
                            checkpoint_iteration=e.checkpoint_iteration, eval_return=None, message=str(e))
             write_summary(args.out, summary)
@@ -214,9 +242,17 @@ def make_parser(description: str | None = None) -> argparse.ArgumentParser:
 
     doc = training.ppo.__doc__
     return add_config_args(argparse.ArgumentParser(description=description or doc.split("\n\n")[0], epilog=doc,
-                                                   formatter_class=argparse.RawDescriptionHelpFormatter))
+                                                   formatter_class=argparse.RawDescriptionHelpFormatter,
+                                                   allow_abbrev=False))
+
+
+def parse_args(parser: argparse.ArgumentParser, argv=None):
+    """``parser.parse_args(argv)`` with ``given_flags`` (what :func:`resume_defaults` keeps)."""
+    args = parser.parse_args(argv)
+    args.given_flags = given_flags(argv)
+    return args
 
 
 def main(argv=None):
     parser = make_parser()
-    return run(parser.parse_args(argv), parser)
+    return run(parse_args(parser, argv), parser)
