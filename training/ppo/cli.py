@@ -113,8 +113,8 @@ def config_from_args(args, parser: argparse.ArgumentParser | None = None) -> PPO
         return PPOConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(PPOConfig)})
     except ValueError as e:
         message = str(e)
-        for f in dataclasses.fields(PPOConfig):
-            message = message.replace(f"PPOConfig.{f.name}", "--" + f.name.replace("_", "-"))
+        for name in sorted((f.name for f in dataclasses.fields(PPOConfig)), key=len, reverse=True):
+            message = message.replace(f"PPOConfig.{name}", "--" + name.replace("_", "-"))
         if parser is None:
             raise ValueError(message) from None
         parser.error(message)
