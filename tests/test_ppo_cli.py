@@ -185,3 +185,21 @@ def test_a_checkpoint_of_the_old_residual_config_is_an_error_saying_what_replace
         mgr.wait_until_finished()
     with pytest.raises(ppo.CheckpointError, match="fields this version does not know.*ShipArmResidual"):
         ppo.load_config(tmp_path)
+
+
+SB3_BAD_FLAGS = [
+    (["--algo-kwargs", "{x"], "--algo-kwargs must be a JSON object, got '{x'"),
+    (["--algo-kwargs", "[1]"], "--algo-kwargs must be a JSON object, got '[1]'"),
+    (["--gamma", "1.5"], "--gamma must be in (0, 1], got 1.5"),
+    (["--num-envs", "0"], "argument --num-envs: must be >= 1, got '0'"),
+]
+
+
+@pytest.mark.parametrize("argv,message", SB3_BAD_FLAGS, ids=[" ".join(a) for a, _ in SB3_BAD_FLAGS])
+def test_sb3_bad_flags_are_rejected_up_front(argv, message, tmp_path, capsys):
+    from training import sb3
+
+    with pytest.raises(SystemExit) as e:
+        sb3.main(argv + ["--out", str(tmp_path / "run")])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

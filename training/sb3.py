@@ -130,29 +130,39 @@ def load_policy(path, task=None):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--env", default="SpaceArm", help="SpaceArm, ShipArm or AUVArm")
+    from training.ppo.cli import bounded
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser.add_argument("--env", default="SpaceArm", help="a task of envs.TASKS (SpaceArm, ShipArm, AUVArm, ...)")
     parser.add_argument("--algo", default="PPO", choices=ALGOS)
-    parser.add_argument("--total-steps", type=int, default=200_000)
-    parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--total-steps", type=bounded(int, 1), default=200_000)
+    parser.add_argument("--num-envs", type=bounded(int, 1), default=16)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--learning-rate", type=float, default=3e-4)
-    parser.add_argument("--gamma", type=float, default=0.99)
-    parser.add_argument("--n-steps", type=int, default=128, help="PPO: rollout length per env")
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--n-epochs", type=int, default=10, help="PPO: epochs per update")
-    parser.add_argument("--learning-starts", type=int, default=1000, help="SAC: steps before updates")
+    parser.add_argument("--learning-rate", type=bounded(float, 0.0, inclusive=False), default=3e-4)
+    parser.add_argument("--gamma", type=bounded(float, 0.0, inclusive=False), default=0.99, help="in (0, 1]")
+    parser.add_argument("--n-steps", type=bounded(int, 1), default=128, help="PPO: rollout length per env")
+    parser.add_argument("--batch-size", type=bounded(int, 1), default=256)
+    parser.add_argument("--n-epochs", type=bounded(int, 1), default=10, help="PPO: epochs per update")
+    parser.add_argument("--learning-starts", type=bounded(int, 0), default=1000, help="SAC: steps before updates")
     parser.add_argument("--no-normalize", action="store_true")
-    parser.add_argument("--algo-kwargs", default="{}", help="JSON dict of further SB3 constructor arguments")
+    parser.add_argument("--algo-kwargs", default="{}", help="JSON object of further SB3 constructor arguments")
     parser.add_argument("--out", default="runs/sb3")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    if args.gamma > 1:
+        parser.error(f"--gamma must be in (0, 1], got {args.gamma}")
+    try:
+        extra = json.loads(args.algo_kwargs)
+    except json.JSONDecodeError as e:
+        parser.error(f"--algo-kwargs must be a JSON object, got {args.algo_kwargs!r} ({e})")
+    if not isinstance(extra, dict):
+        parser.error(f"--algo-kwargs must be a JSON object, got {args.algo_kwargs!r}")
     kwargs = dict(learning_rate=args.learning_rate, gamma=args.gamma, batch_size=args.batch_size)
     if args.algo == "PPO":
         kwargs.update(n_steps=args.n_steps, n_epochs=args.n_epochs)
     else:
         kwargs.update(learning_starts=args.learning_starts)
-    kwargs.update(json.loads(args.algo_kwargs))
+    kwargs.update(extra)
     _, summary = train(args.env, args.algo, args.total_steps, args.num_envs, args.seed, args.out,
                        progress=not args.no_progress, normalize=not args.no_normalize, **kwargs)
     print(f"wrote {args.out}/progress.csv, model.zip, summary.json")
