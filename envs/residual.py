@@ -22,7 +22,7 @@ turns reference noise into large forces).
   fade), so the policy can bend the path but not move its goal.
 * ``kind="rate"``: the action is the *rate* of the reference shift (m/s, rad/s per unit action):
   ``sigma_{k+1} = sigma_k + dt scale a_k``, tracked as ``q_d + f sigma``, ``qd_d + f scale a + f' sigma``.
-  The shift is a state of the env (``state.sim["shift"]``, appended to the observation, so the
+  The shift is a state of the env (``state.sim.shift``, appended to the observation, so the
   task stays Markov): exploration noise is integrated into a smooth random walk instead of a
   white-noise reference, and the policy can bend the path by radians (the trajopt paths of
   ``training.trajopt`` deviate from the minimum-jerk path by up to 2.2 rad) at the cost of a few
@@ -37,7 +37,9 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -47,8 +49,22 @@ from envs.ship_arm import ShipArmEnv
 KINDS = ("none", "torque", "reference", "rate")
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class ResidualSim:
+    """The state of a ``kind="rate"`` residual env (``EnvState.sim``): the task's own sim, untouched,
+    and the reference shift ``sigma`` (action_size,)."""
+
+    task: Any
+    shift: jax.Array
+
+
 class ResidualEnv(FunctionalEnv):
-    """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller."""
+    """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller.
+
+    For ``kind="torque"`` and ``"reference"`` the states are the task's own; for ``"rate"`` the
+    sim is a :class:`ResidualSim` and the observation ends with the shift (``task_state`` gives the
+    task's view of a state, ``augment`` the way back)."""
 
     def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
         if kind not in KINDS[1:]:
@@ -72,7 +88,27 @@ class ResidualEnv(FunctionalEnv):
     def default_params(self):
         return self.env.default_params()
 
-    # the inner task's Gymnasium and rendering hooks (envs.gym_env, envs.render), for the same state
+    def sample_params(self, key, params=None):
+        return self.env.sample_params(key, params)
+
+    def check_params(self, params, randomize: bool = True) -> None:
+        """The task's parameter checks (the parameters are the task's own)."""
+        return self.env.check_params(params, randomize)
+
+    def task_state(self, state: EnvState) -> EnvState:
+        """The task's view of a state of this env (``kind="rate"``: without the shift)."""
+        if not self.stateful:
+            return state
+        return dataclasses.replace(state, sim=state.sim.task, obs=state.obs[..., :self.env.observation_size])
+
+    def augment(self, state: EnvState, shift=None) -> EnvState:
+        """A state of the task as this env's state (``kind="rate"``: with ``shift``, default zero, observed)."""
+        if not self.stateful:
+            return state
+        shift = jnp.zeros(self.action_size, self.dtype) if shift is None else jnp.asarray(shift, self.dtype)
+        return dataclasses.replace(state, sim=ResidualSim(state.sim, shift), obs=jnp.concatenate([state.obs, shift]))
+
+    # the task's Gymnasium and rendering hooks (envs.gym_env, envs.render), on the task's view
     def observation_bounds(self):
         low, high = self.env.observation_bounds()
         if self.stateful:  # the shift: unbounded
@@ -84,20 +120,10 @@ class ResidualEnv(FunctionalEnv):
         return self.env.mjcf_model()
 
     def render_qpos(self, state: EnvState):
-        return self.env.render_qpos(state)
+        return self.env.render_qpos(self.task_state(state))
 
     def markers(self, state: EnvState) -> dict:
-        return self.env.markers(state)
-
-    def sample_params(self, key, params=None):
-        return self.env.sample_params(key, params)
-
-    def augment(self, state: EnvState) -> EnvState:
-        """A state of the inner task as this env's state (``kind="rate"``: zero shift, observed)."""
-        if not self.stateful:
-            return state
-        shift = jnp.zeros(self.action_size, self.dtype)
-        return dataclasses.replace(state, sim=dict(state.sim, shift=shift), obs=jnp.concatenate([state.obs, shift]))
+        return self.env.markers(self.task_state(state))
 
     def reset(self, key, params=None) -> EnvState:
         return self.augment(self.env.reset(key, params))
@@ -111,19 +137,20 @@ class ResidualEnv(FunctionalEnv):
         return jnp.clip(u, 0.0, 1.0), jnp.where(inside, -1.0 / self.fade, 0.0)
 
     def task_action(self, state: EnvState, action):
-        """The inner task's action in [-1, 1] for the residual ``action`` in ``state``."""
+        """The task's action in [-1, 1] for the residual ``action`` in ``state`` (a state of this env)."""
         from jaxvm import control
 
         a, _ = sanitize_action(action, self.action_size, self.dtype)
         scale = jnp.asarray(self.scale, self.dtype)
+        task = self.task_state(state)
         if self.kind == "torque":
-            return jnp.clip(control.ship_arm_policy(self.env, True)(state) + scale * a, -1.0, 1.0)
+            return jnp.clip(control.ship_arm_policy(self.env, True)(task) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
-        f, df = self._fade(state.sim["t"], t_arrive)
+        f, df = self._fade(task.sim["t"], t_arrive)  # the task's time (s)
         if self.kind == "reference":
             shift, shift_rate = f * scale * a, 0.0
         else:
-            sigma = state.sim["shift"]
+            sigma = state.sim.shift
             shift, shift_rate = f * sigma, f * scale * a + df * sigma
 
         def path(params):
@@ -135,18 +162,17 @@ class ResidualEnv(FunctionalEnv):
 
             return ref
 
-        return control.ship_arm_policy(self.env, True, path=path)(state)
+        return control.ship_arm_policy(self.env, True, path=path)(task)
 
     def step(self, state: EnvState, action) -> EnvState:
         """The task's step under the corrected controller; a non-finite or out-of-range residual
         action is zeroed or clipped and flagged in ``info["bad_action"]``, as the task's own."""
         a, bad = sanitize_action(action, self.action_size, self.dtype)
-        nxt = self.env.step(state, self.task_action(state, a))
+        nxt = self.env.step(self.task_state(state), self.task_action(state, a))
         nxt = dataclasses.replace(nxt, info=dict(nxt.info, bad_action=nxt.info["bad_action"] | bad))
         if not self.stateful:
             return nxt
-        shift = state.sim["shift"] + self.dt * jnp.asarray(self.scale, self.dtype) * a
-        return dataclasses.replace(nxt, sim=dict(nxt.sim, shift=shift), obs=jnp.concatenate([nxt.obs, shift]))
+        return self.augment(nxt, state.sim.shift + self.dt * jnp.asarray(self.scale, self.dtype) * a)
 
 
 def wrap(env, kind: str = "none", scale=0.5, fade: float = 1.0):

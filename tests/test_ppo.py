@@ -259,7 +259,7 @@ def residual_acceleration(env, wrapped):
 
     @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
     def accel(state, a):
-        sim, params = state.sim, state.params
+        sim, params = wrapped.task_state(state).sim, state.params
         tau = params["torque_limit"] * wrapped.task_action(state, a)
         return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
                                        sim["q"], sim["qdot"], tau)
@@ -313,27 +313,29 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     rate = residual.ResidualEnv(env, "rate", scale)
     assert rate.observation_size == env.observation_size + 4
     s0 = rate.reset(jax.random.PRNGKey(0), dict(env.default_params(), roll_phase=jnp.asarray(0.7, jnp.float64)))
-    np.testing.assert_array_equal(s0.sim["shift"], 0.0)
+    np.testing.assert_array_equal(s0.sim.shift, 0.0)
     np.testing.assert_array_equal(s0.obs[:-4], env.reset(jax.random.PRNGKey(0), s0.params).obs)
-    np.testing.assert_allclose(rate.task_action(s0, jnp.zeros(4)), control.ship_arm_policy(env, True)(s0), atol=1e-12)
+    baseline = control.ship_arm_policy(env, True)(rate.task_state(s0))
+    np.testing.assert_allclose(rate.task_action(s0, jnp.zeros(4)), baseline, atol=1e-12)
     a = jnp.array([0.5, -0.3, 0.8, -0.6])
     step = jax.jit(rate.step, compiler_options=JIT_OPTIONS)
     s = s0
     for _ in range(3):
         s = step(s, a)
-    np.testing.assert_allclose(s.sim["shift"], 3 * env.dt * scale * np.asarray(a), rtol=1e-12)
-    np.testing.assert_array_equal(s.obs[-4:], s.sim["shift"])
+    np.testing.assert_allclose(s.sim.shift, 3 * env.dt * scale * np.asarray(a), rtol=1e-12)
+    np.testing.assert_array_equal(s.obs[-4:], s.sim.shift)
     sigma = jnp.array([0.1, 0.2, -0.3, 0.4])
 
     accel = residual_acceleration(env, rate)
-    shifted = dataclasses.replace(s0, sim=dict(s0.sim, shift=sigma))
+    shifted = rate.augment(rate.task_state(s0), sigma)
     np.testing.assert_allclose(accel(shifted, a), 16.0 * sigma + 8.0 * scale * np.asarray(a), atol=1e-9)
-    late = dataclasses.replace(shifted, sim=dict(shifted.sim, t=jnp.asarray(8.5, jnp.float64)))
+    task_late = rate.task_state(shifted)
+    late = rate.augment(dataclasses.replace(task_late, sim=dict(task_late.sim, t=jnp.asarray(8.5, jnp.float64))), sigma)
     np.testing.assert_array_equal(accel(late, a), accel(late, jnp.zeros(4)))
-    np.testing.assert_array_equal(rate.reset(jax.random.PRNGKey(1)).sim["shift"], 0.0)
+    np.testing.assert_array_equal(rate.reset(jax.random.PRNGKey(1)).sim.shift, 0.0)
     bad = step(s, jnp.array([jnp.nan, 0.0, 3.0, 0.0]))  # NaN -> 0, 3 -> 1, flagged; the shift stays finite
     assert bool(bad.info["bad_action"]) and not bool(s.info["bad_action"])
-    np.testing.assert_allclose(bad.sim["shift"], s.sim["shift"] + env.dt * scale * np.array([0, 0, 1, 0]), rtol=1e-12)
+    np.testing.assert_allclose(bad.sim.shift, s.sim.shift + env.dt * scale * np.array([0, 0, 1, 0]), rtol=1e-12)
     with pytest.raises(ValueError, match="residual"):
         residual.ResidualEnv(env, "bogus")
 
