@@ -268,7 +268,7 @@ def residual_acceleration(env, wrapped):
 
 
 def test_residual_ship_env_corrects_the_compensating_controller():
-    """training.residual on ShipArm (float64, the seed's roll): from rest at the start, a reference
+    """envs.residual on ShipArm (float64, the seed's roll): from rest at the start, a reference
     shift of ``scale a`` makes the compensating computed-torque law command the joint acceleration
     ``omega^2 scale a`` (omega = 4), which the forced-base forward dynamics (eq. 3.16, Cholesky of
     M_qq) reproduces to 1e-9; a zero action (the baseline itself) holds the arm still on the rolling ship;
