@@ -203,3 +203,20 @@ def test_sb3_bad_flags_are_rejected_up_front(argv, message, tmp_path, capsys):
         sb3.main(argv + ["--out", str(tmp_path / "run")])
     assert e.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_the_trainer_imports_no_task():
+    """No module of training/ppo imports a task, the residual wrapper or the task controllers."""
+    import ast
+    from pathlib import Path
+
+    forbidden = ("jaxvm.control", "envs.baselines", "envs.residual", "training.residual", "envs.ship_arm",
+                 "envs.space_arm", "envs.auv_arm")
+    found = []
+    for path in sorted((Path(__file__).resolve().parents[1] / "training" / "ppo").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"{path.name}: {n}" for n in names if n.startswith(forbidden)]
+    assert len(list((Path(__file__).resolve().parents[1] / "training" / "ppo").glob("*.py"))) >= 7
+    assert found == []
