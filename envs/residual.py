@@ -46,7 +46,7 @@ import numpy as np
 from envs.core import EnvState, FunctionalEnv, sanitize_action
 from envs.ship_arm import ShipArmEnv
 
-KINDS = ("none", "torque", "reference", "rate")
+KINDS = ("torque", "reference", "rate")
 
 
 @jax.tree_util.register_dataclass
@@ -67,8 +67,8 @@ class ResidualEnv(FunctionalEnv):
     task's view of a state, ``augment`` the way back)."""
 
     def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
-        if kind not in KINDS[1:]:
-            raise ValueError(f"residual kind must be one of {KINDS[1:]}, got {kind!r}")
+        if kind not in KINDS:
+            raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
         if not isinstance(env, ShipArmEnv):
             raise ValueError(f"residual policies need the ShipArm task (envs.ship_arm.ShipArmEnv), "
                              f"got {type(env).__name__}")
@@ -173,13 +173,6 @@ class ResidualEnv(FunctionalEnv):
         if not self.stateful:
             return nxt
         return self.augment(nxt, state.sim.shift + self.dt * jnp.asarray(self.scale, self.dtype) * a)
-
-
-def wrap(env, kind: str = "none", scale=0.5, fade: float = 1.0):
-    """``env`` itself for ``kind="none"``, else :class:`ResidualEnv`."""
-    if kind not in KINDS:
-        raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
-    return env if kind == "none" else ResidualEnv(env, kind, scale, fade)
 
 
 # the set-up of the committed ShipArm PPO result (benchmarks/results/ppo_ship_*)
