@@ -127,6 +127,7 @@ def test_resume_cuts_rows_past_the_checkpoint_and_accumulates_wall_clock(tmp_pat
         writer = csv.DictWriter(f, fieldnames=ppo.CSV_FIELDS)
         for i in (11, 12, 13):
             writer.writerow(dict(rows[-1], iteration=i))
+        f.write("1")  # the start of iteration 14's row: "14,..." cut after one character
     wall10 = ppo.read_meta(tmp_path / "checkpoints")[1]["wall_s"]
     runner, history = train_quietly(tmp_path, resume=True)
     assert int(runner.iteration) == 20 and [h["iteration"] for h in history] == list(range(11, 21))

@@ -226,7 +226,7 @@ def run(args, parser: argparse.ArgumentParser, train_fn=loop.train):
             write_summary(args.out, summary)
         sys.exit(EXIT_DIVERGED)
     except loop.TrainingInterrupted as e:
-        print(f"{e}; continue with --resume --out {args.out}", file=sys.stderr)
+        print(f"{e}: checkpoint written; continue with --resume --out {args.out}", file=sys.stderr)
         if lead:
             write_summary(args.out, dict(base_summary(config, "interrupted", e.iteration, e.history),
                                          eval_return=None, message=str(e)))

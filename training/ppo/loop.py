@@ -48,11 +48,12 @@ class RunError(ValueError):
 
 
 class TrainingInterrupted(Exception):
-    """SIGINT or SIGTERM during training; a checkpoint of ``iteration`` was written first."""
+    """SIGINT or SIGTERM during training; a checkpoint of ``iteration`` was written first (when the
+    run has a directory)."""
 
     def __init__(self, signum: int, iteration: int, history: list):
         self.signum, self.iteration, self.history = signum, iteration, history
-        super().__init__(f"{signal.Signals(signum).name} at iteration {iteration}: checkpoint written")
+        super().__init__(f"{signal.Signals(signum).name} at iteration {iteration}")
 
 
 class TrainingDiverged(RuntimeError):
@@ -112,11 +113,19 @@ def check_resume(ckpt_dir, config: PPOConfig, env) -> dict:
 
 
 def truncate_log(path, iteration: int) -> int:
-    """Keep the header and the rows up to ``iteration`` of a log.csv (rows a hard kill wrote past the
-    checkpoint go); returns the rows kept."""
+    """Keep the header and the complete rows up to ``iteration`` of a log.csv (rows a hard kill wrote
+    past the checkpoint go, and a line it cut short); returns the rows kept."""
+    def row_iteration(row):
+        if any(row.get(k) in (None, "") for k in CSV_FIELDS):  # a line cut short by the kill
+            return None
+        try:
+            return int(float(row["iteration"]))
+        except ValueError:
+            return None
+
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    kept = [r for r in rows if r.get("iteration") and int(float(r["iteration"])) <= iteration]
+    kept = [r for r in rows if row_iteration(r) is not None and row_iteration(r) <= iteration]
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
         writer.writeheader()
@@ -174,6 +183,8 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
                          f"{checkpoint_minutes}")
     if max_wall_s is not None and not float(max_wall_s) >= 0:
         raise ValueError(f"max_wall_s must be None or >= 0, got {max_wall_s}")
+    if resume and out is None:
+        raise ValueError("resume needs out, the run directory to continue")
     env = config_env(config) if env is None else env
     ckpt_dir = None if out is None else prepare_run_dir(out, resume, overwrite)
     record = check_resume(ckpt_dir, config, env) if resume and ckpt_dir is not None else None
@@ -250,8 +261,9 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
                 bar.set_postfix_str(f"return {last['episode_return']:.3g} sps {last['env_steps_per_s']:.3g}")
                 if caught["signum"] is not None:
                     save(runner, start + done)
-                    log(f"{signal.Signals(caught['signum']).name}: checkpoint of iteration {start + done} "
-                        f"in {ckpt_dir}")
+                    log(f"{signal.Signals(caught['signum']).name}: " + (
+                        f"checkpoint of iteration {start + done} in {ckpt_dir}" if ckpt_dir is not None
+                        else f"stopping at iteration {start + done} (no run directory: nothing saved)"))
                     raise TrainingInterrupted(caught["signum"], start + done, history)
                 if (checkpoint_every and (start + done) % checkpoint_every == 0) or (
                         checkpoint_minutes and now - last_save >= 60.0 * checkpoint_minutes):
