@@ -17,6 +17,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from training import evaluate, trajopt
 
 
@@ -31,13 +32,13 @@ def main(argv=None):
     ap.add_argument("--plan", default="benchmarks/results/trajopt_ship_cpu_plan.npz")
     args = ap.parse_args(argv)
     plan = np.load(args.plan)
-    if str(plan["mode"]) != "path" or str(plan["env"]) != "ship":
+    if str(plan["mode"]) != "path" or str(plan["env"]) != "ShipArm":
         raise SystemExit(f"{args.plan} is not a ShipArm path plan (mode {plan['mode']}, env {plan['env']})")
-    env = trajopt.make_env("ship")
+    env = envs.make_functional("ShipArm")
     theta = jnp.asarray(plan["path"])
     _, states0 = trajopt.scenarios(env, theta.shape[0], int(plan["seed"]))
     min_duration = float(plan["min_duration"])
-    baseline = trajopt.baselines("ship", env)["compensating CT"]
+    baseline = trajopt.baselines("ShipArm", env)["compensating CT"]
     rows = {"compensating CT (minimum-jerk path)": effort_and_error(env, states0, lambda s, k: baseline(s))}
     # each episode carries its plan in its parameters, so one vmapped rollout runs every (scenario, plan) pair
     act = lambda s, k: trajopt.path_policy(env, s.params["plan"], min_duration)(s)  # noqa: E731

@@ -5,7 +5,7 @@ the base pose lives on SE(3) or a subgroup, its velocity is a body-frame twist, 
 tree of 1-DoF joints. Everything is a pure function of pytrees: it jits, vmaps and differentiates.
 """
 
-from jaxvm import control, forced, fused, hydro, lie, plan, prediction, properties, waves
+from jaxvm import control, forced, fused, hydro, lie, prediction, properties, waves
 from jaxvm.dynamics import (
     bias_forces,
     coriolis_matrix,
@@ -53,6 +53,6 @@ __all__ = [
     "link_jacobians", "link_poses", "link_twists", "mass_matrix", "mass_matrix_derivatives",
     "potential_energy", "prediction", "properties", "rollout", "selection_matrix", "spatial_inertia",
     "spatial_momentum", "step", "system_momentum", "to_mjcf", "total_energy",
-    "waves", "world_link_poses", "forced", "plan",
+    "waves", "world_link_poses", "forced",
 ]
 __version__ = "0.1.0"

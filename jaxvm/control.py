@@ -61,55 +61,6 @@ class MinimumJerk:
         return self.q0 + dq * s, dq * ds, dq * dds
 
 
-def shape_basis(u, n_terms: int):
-    """(n_terms,) smooth bumps on [0, 1]: ``(4 u (1 - u))^3 T_k(2 u - 1)``, k = 0..n_terms-1 (Chebyshev
-    polynomials T_k), 0 outside [0, 1]. Each vanishes with its first two derivatives at both ends, so
-    a path plus any combination of them keeps its end points, velocities and accelerations."""
-    u = jnp.clip(u, 0.0, 1.0)
-    x = 2 * u - 1
-    cheb = [jnp.ones_like(x), x]
-    for _ in range(2, n_terms):
-        cheb.append(2 * x * cheb[-1] - cheb[-2])
-    return (4 * u * (1 - u)) ** 3 * jnp.stack(cheb[:n_terms])
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class WindowedPath:
-    """Rest-to-rest joint path with a motion window per joint and a free shape (a plan's path).
-
-    ``q_j(t) = q0_j + (q1_j - q0_j) s((t - t0_j) / duration_j) + sum_k coef_jk b_k(t / t_end)``
-
-    with ``s`` the minimum-jerk profile of :class:`MinimumJerk` and ``b_k`` the bumps of
-    :func:`shape_basis` over ``[0, t_end]``: joint j moves in its own window ``[t0_j, t0_j +
-    duration_j]`` (the windows of the seed's eqs. 3.26-3.27, with a C^2 profile instead of the
-    half sine) and the shape terms bend the whole path, which still starts at rest at q0 and is at
-    rest at q1 from ``t_end`` on when every window ends by then. ``coef`` (n, K); K = 0 gives the
-    windows alone. Velocity and acceleration are exact time derivatives (forward-mode ``jax.jvp``).
-    """
-
-    q0: jax.Array
-    q1: jax.Array
-    t0: jax.Array
-    duration: jax.Array
-    t_end: jax.Array
-    coef: jax.Array
-
-    def position(self, t):
-        u = (t - self.t0) / self.duration
-        u = jnp.clip(u, 0.0, 1.0)
-        s = u**3 * (10 - 15 * u + 6 * u**2)
-        shape = self.coef @ shape_basis(t / self.t_end, self.coef.shape[-1]) if self.coef.shape[-1] else 0.0
-        return self.q0 + (self.q1 - self.q0) * s + shape
-
-    def __call__(self, t):
-        """(q_d, qd_d, qdd_d) at time t."""
-        t = jnp.asarray(t, jnp.result_type(self.q0))
-        velocity = lambda s: jax.jvp(self.position, (s,), (jnp.ones_like(s),))  # noqa: E731
-        (q, qd), (_, qdd) = jax.jvp(velocity, (t,), (jnp.ones_like(t),))
-        return q, qd, qdd
-
-
 # -- tracking laws of eqs. 3.19-3.21 -------------------------------------------------------------
 def _base_at_rest(model: Model, state: State, R_nominal=None):
     """The state as the base-ignoring controller believes it: base at rest in its nominal attitude."""

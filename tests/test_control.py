@@ -260,36 +260,3 @@ def test_station_keeping_returns_to_the_reference(sc):
 def test_to_action_scales_and_clips():
     np.testing.assert_allclose(control.to_action(jnp.array([5.0, -30.0, 0.0]), jnp.array([10.0, 10.0, 1.0])),
                                [0.5, -1.0, 0.0])
-
-
-def test_windowed_path_derivatives_ends_and_windows():
-    """control.WindowedPath: velocity and acceleration are the central differences of the position
-    (1e-7), each joint rests outside its window and at q1 from t_end on, with the shape bumps too;
-    with full windows and no shape it is the closed-form minimum-jerk path."""
-    ev = jax.jit(lambda path, t: jax.vmap(path)(t), compiler_options=JIT_OPTIONS)
-    q0, q1 = jnp.array([-2.5, 0.0, 0.3]), jnp.array([2.5, 1.5, -0.6])
-    coef = jnp.array([[0.3, -0.2, 0.1], [0.0, 0.5, -0.4], [0.2, 0.0, 0.0]])
-    p = control.WindowedPath(q0, q1, t0=jnp.array([0.0, 3.0, 1.0]), duration=jnp.array([8.0, 4.0, 2.0]),
-                             t_end=jnp.asarray(8.0), coef=coef)
-    ts, h = jnp.linspace(0.05, 7.95, 23), 1e-4
-    (q, qd, qdd), plus, minus = ev(p, ts), ev(p, ts + h), ev(p, ts - h)
-    np.testing.assert_allclose(qd, (plus[0] - minus[0]) / (2 * h), atol=1e-7)
-    np.testing.assert_allclose(qdd, (plus[1] - minus[1]) / (2 * h), atol=1e-7)
-    qt, vt, at = ev(p, jnp.array([-1.0, 0.0, 8.0, 9.5]))
-    np.testing.assert_allclose(qt, jnp.stack([q0, q0, q1, q1]), atol=1e-14)
-    np.testing.assert_allclose(vt, 0.0, atol=1e-14)
-    np.testing.assert_allclose(at, 0.0, atol=1e-12)
-    # joint 3's window is [1, 3], but its shape term bends it until t_end
-    assert abs(float(ev(p, jnp.array([5.0]))[0][0, 2] - q1[2])) > 1e-3
-    no_shape = control.WindowedPath(q0, q1, jnp.array([0.0, 3.0, 1.0]), jnp.array([8.0, 4.0, 2.0]),
-                                    jnp.asarray(8.0), jnp.zeros((3, 0)))
-    q, qd, _ = ev(no_shape, jnp.array([2.9, 3.1]))
-    assert float(q[0, 1]) == 0.0 and float(qd[1, 1]) > 0  # joint 2 waits for its window
-    full = control.WindowedPath(q0, q1, jnp.zeros(3), jnp.full(3, 8.0), jnp.asarray(8.0), jnp.zeros((3, 0)))
-    for a, b in zip(ev(full, ts), ev(control.MinimumJerk(q0, q1, jnp.asarray(8.0)), ts), strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-13)
-    # the bumps vanish with two derivatives at 0 and 1 (d2 b / du2 = O(u) there: 384 u for k = 0)
-    basis = lambda u: control.shape_basis(u, 4)  # noqa: E731
-    ends = jnp.array([1e-9, 1 - 1e-9])
-    for f in (basis, jax.jacfwd(basis), jax.jacfwd(jax.jacfwd(basis))):
-        np.testing.assert_allclose(jax.jit(jax.vmap(f))(ends), 0.0, atol=1e-6)

@@ -1,5 +1,6 @@
-"""Inertia-aware planning (jaxvm.plan), float64: profiles against the seed's closed forms, the cost
-against a closed-form integral, gradients against finite differences, and the ordering of the
+"""The planning package (jaxvm.planning), float64: profiles against the seed's closed forms, the
+windowed path's derivatives and ends, the window parametrisation and the multi-start optimiser, the
+cost against a closed-form integral, gradients against finite differences, and the ordering of the
 algorithms of Table 4.1 on a small scenario."""
 
 import jax
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxvm
-from jaxvm import forced, plan, waves
+from jaxvm import control, forced, planning, waves
 
 Q0, Q1 = jnp.array([-1.0, 0.0]), jnp.array([1.0, np.pi / 2])
 D = 1e-4 * jnp.ones(2)
@@ -42,7 +43,7 @@ def test_sinusoid_profile_matches_eq_3_26():
     b = 2 * np.pi / (t1 - t0)
     a = (Q1 - Q0) * b**2 / (2 * np.pi)  # eq. (3.27)
     for t in (0.5, 1.7, 2.8, 3.9, 5.0):
-        q, qd, qdd = plan.sinusoid_profile(t, Q0, Q1, t0, t1)
+        q, qd, qdd = planning.sinusoid_profile(t, Q0, Q1, t0, t1)
         inside = (t > t0) & (t < t1)
         s = jnp.clip(t - t0, 0, t1 - t0)
         q_ref = jnp.where(t >= t1, Q1, Q0 + a / b * s - a / b**2 * jnp.sin(b * s))  # eq. (3.26)
@@ -53,7 +54,7 @@ def test_sinusoid_profile_matches_eq_3_26():
 
 def test_shape_profile_boundary_conditions_are_exact():
     c = jnp.asarray(np.random.default_rng(0).normal(size=(2, 6)))
-    prof = jax.jit(lambda t: plan.shape_profile(t, Q0, Q1, jnp.array([1.0, 0.0]), jnp.array([9.0, 10.0]), c, 0.0, 10.0))
+    prof = jax.jit(lambda t: planning.seed_path(Q0, Q1, jnp.array([1.0, 0.0]), jnp.array([9.0, 10.0]), c, 0.0, 10.0)(t))
     for t, q_end in ((0.0, Q0), (10.0, Q1)):
         q, qd, qdd = prof(t)
         np.testing.assert_allclose(q, q_end, atol=1e-12)
@@ -66,6 +67,88 @@ def test_shape_profile_boundary_conditions_are_exact():
     np.testing.assert_allclose(qdd, (prof(3.3 + h)[1] - prof(3.3 - h)[1]) / (2 * h), rtol=1e-6)
 
 
+def test_windowed_path_derivatives_ends_and_windows():
+    """planning.WindowedPath (minimum-jerk windows): velocity and acceleration are the central
+    differences of the position (1e-7), each joint rests outside its window and at q1 from t_end on,
+    with the shape bumps too; with full windows and no shape it is the closed-form minimum-jerk path."""
+    ev = jax.jit(lambda path, t: path.sample(t))
+    q0, q1 = jnp.array([-2.5, 0.0, 0.3]), jnp.array([2.5, 1.5, -0.6])
+    coef = jnp.array([[0.3, -0.2, 0.1], [0.0, 0.5, -0.4], [0.2, 0.0, 0.0]])
+    p = planning.WindowedPath(q0, q1, t0=jnp.array([0.0, 3.0, 1.0]), duration=jnp.array([8.0, 4.0, 2.0]),
+                              t_end=jnp.asarray(8.0), coef=coef)
+    ts, h = jnp.linspace(0.05, 7.95, 23), 1e-4
+    (q, qd, qdd), plus, minus = ev(p, ts), ev(p, ts + h), ev(p, ts - h)
+    np.testing.assert_allclose(qd, (plus[0] - minus[0]) / (2 * h), atol=1e-7)
+    np.testing.assert_allclose(qdd, (plus[1] - minus[1]) / (2 * h), atol=1e-7)
+    qt, vt, at = ev(p, jnp.array([-1.0, 0.0, 8.0, 9.5]))
+    np.testing.assert_allclose(qt, jnp.stack([q0, q0, q1, q1]), atol=1e-14)
+    np.testing.assert_allclose(vt, 0.0, atol=1e-14)
+    np.testing.assert_allclose(at, 0.0, atol=1e-12)
+    # joint 3's window is [1, 3], but its shape term bends it until t_end
+    assert abs(float(ev(p, jnp.array([5.0]))[0][0, 2] - q1[2])) > 1e-3
+    no_shape = planning.WindowedPath(q0, q1, jnp.array([0.0, 3.0, 1.0]), jnp.array([8.0, 4.0, 2.0]),
+                                     jnp.asarray(8.0), jnp.zeros((3, 0)))
+    q, qd, _ = ev(no_shape, jnp.array([2.9, 3.1]))
+    assert float(q[0, 1]) == 0.0 and float(qd[1, 1]) > 0  # joint 2 waits for its window
+    full = planning.WindowedPath(q0, q1, jnp.zeros(3), jnp.full(3, 8.0), jnp.asarray(8.0), jnp.zeros((3, 0)))
+    for a, b in zip(ev(full, ts), jax.vmap(control.MinimumJerk(q0, q1, jnp.asarray(8.0)))(ts), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+    # the bumps vanish with two derivatives at 0 and 1 (d2 b / du2 = O(u) there: 384 u for k = 0)
+    basis = lambda u: planning.shape_basis(u, 4)  # noqa: E731
+    ends = jnp.array([1e-9, 1 - 1e-9])
+    for f in (basis, jax.jacfwd(basis), jax.jacfwd(jax.jacfwd(basis))):
+        np.testing.assert_allclose(jax.jit(jax.vmap(f))(ends), 0.0, atol=1e-6)
+
+
+def test_seed_path_without_shape_is_the_sinusoid_profile():
+    """The seed's windows as a WindowedPath (no shape terms): exactly eqs. (3.26)-(3.27) of
+    planning.sinusoid_profile, and the same path with zero shape coefficients (derivatives by AD)."""
+    t0, t1 = jnp.array([1.0, 2.5]), jnp.array([4.0, 3.0])
+    ts = jnp.linspace(0.0, 5.0, 41)
+    path = planning.seed_path(Q0, Q1, t0, t1)
+    ref = jax.vmap(lambda t: planning.sinusoid_profile(t, Q0, Q1, t0, t1))(ts)
+    for a, b in zip(path.sample(ts), ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+    zero = planning.seed_path(Q0, Q1, t0, t1, jnp.zeros((2, 3)), 0.0, 5.0)
+    for a, b in zip(jax.jit(zero.sample)(ts), ref, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    with pytest.raises(ValueError, match="profile"):
+        planning.WindowedPath(Q0, Q1, t0, t1 - t0, 5.0, jnp.zeros((2, 0)), profile="cubic")
+
+
+def test_window_parametrisation_is_feasible_and_inverts():
+    """windows_from_params maps any logits into lo <= t0, t0 + min_duration <= t1 <= hi, and
+    params_from_windows inverts it (inside the clip)."""
+    lo, hi, m = jnp.array([0.0, 2.0]), 10.0, 1.5
+    u = jnp.asarray(np.random.default_rng(2).normal(scale=3.0, size=(50, 4)))
+    t0, t1 = jax.vmap(lambda x: planning.windows_from_params(x, lo, hi, m))(u)
+    assert bool(jnp.all((t0 >= lo) & (t1 - t0 >= m - 1e-12) & (t1 <= hi + 1e-12)))
+    back = jax.vmap(lambda a, b: planning.params_from_windows(a, b, lo, hi, m, clip=30.0))(t0, t1)
+    np.testing.assert_allclose(back, u, atol=1e-9)
+
+
+def test_minimise_keeps_the_best_point_of_every_start():
+    """The one multi-start optimiser: from each start the result is never worse than the start,
+    it finds the minimum of a quadratic, and a non-finite gradient entry does not poison the
+    iterate; adam's clipping and L-BFGS step through the same make_step."""
+    loss = lambda x: jnp.sum((x - 1.0) ** 2)  # noqa: E731
+    x0 = jnp.array([[1.0, 1.0], [5.0, -3.0], [0.0, 0.0]])
+    x, f = jax.jit(lambda x0: planning.minimise(loss, x0, 200, planning.Optimizer("adam", 0.1)))(x0)
+    np.testing.assert_allclose(x[0], 1.0)  # started at the optimum: kept
+    np.testing.assert_allclose(x, 1.0, atol=1e-3)
+    assert bool(jnp.all(f <= jax.vmap(loss)(x0)))
+    nan_grad = lambda x: jnp.sum(jnp.sqrt(x[:1] - 2.0 + jnp.abs(x[:1] - 2.0))) + (x[1] - 1.0) ** 2  # noqa: E731
+    x, f = planning.minimise(nan_grad, jnp.array([[2.0, 3.0]]), 50, planning.Optimizer("adam", 0.1))
+    assert bool(jnp.all(jnp.isfinite(x))) and float(f[0]) < nan_grad(jnp.array([2.0, 3.0]))
+    for opt in (planning.Optimizer("adam", 0.5, clip=1.0), planning.Optimizer("lbfgs")):
+        x, f = jax.jit(lambda x0, opt=opt: planning.minimise(loss, x0, 20, opt))(x0[1:2])
+        assert float(f[0]) < 1e-3 * float(loss(x0[1])), (opt, f)
+    with pytest.raises(ValueError, match="method"):
+        planning.Optimizer("sgd")
+    with pytest.raises(ValueError, match="lr"):
+        planning.Optimizer("adam", -1.0)
+
+
 def test_cost_against_closed_form(arm):
     """Level static base, boom held upright while the carriage moves: the rail torque is
     m_total qdd and the boom must resist m_b c qdd (its CoM sits c = 0.5 m above the pivot), so
@@ -73,7 +156,7 @@ def test_cost_against_closed_form(arm):
     times = jnp.linspace(0.0, 10.0, 1001)
     q1 = Q1.at[1].set(0.0)
     t0, t1 = jnp.array([2.0, 0.0]), jnp.array([7.0, 10.0])
-    cost = jax.jit(lambda b: plan.window_cost(arm, b, Q0, q1, t0, t1, D))(plan.static_base(times))
+    cost = jax.jit(lambda b: planning.window_cost(arm, b, Q0, q1, t0, t1, D))(planning.static_base(times))
     ref = D[0] * (25.0**2 + 2.5**2) * 2 * np.pi**2 * 2.0**2 / 5.0**3
     np.testing.assert_allclose(cost, ref, rtol=1e-6)
 
@@ -88,16 +171,16 @@ def test_cost_gradients_against_finite_differences(arm):
     has a kink wherever an edge crosses a grid time."""
     motion, times = _scenario(jax.random.PRNGKey(4))
     times = times[::2]
-    pred = plan.predict_base(motion, times, 0.0, 6.0, None, n_history=100, order=8)
+    pred = planning.predict_base(motion, times, 0.0, 6.0, None, n_history=100, order=8)
 
     def cost(x):
         t0, t1 = x[:2], x[2:]
-        return plan.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std * 50.0, 10.0)
+        return planning.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std * 50.0, 10.0)
 
     def shape_cost(c):
-        prof = jax.vmap(lambda t: plan.shape_profile(t, Q0, Q1, jnp.array([0.5, 1.0]), jnp.array([5.0, 4.0]),
-                                                     c.reshape(2, 3), 0.0, 6.0))(times)
-        return plan.trajectory_cost(arm, pred.base, *prof, D, tau_max=jnp.array([30.0, 20.0]))
+        prof = planning.seed_path(Q0, Q1, jnp.array([0.5, 1.0]), jnp.array([5.0, 4.0]), c.reshape(2, 3), 0.0,
+                                  6.0).sample(times)
+        return planning.trajectory_cost(arm, pred.base, *prof, D, tau_max=jnp.array([30.0, 20.0]))
 
     for f, x in ((cost, jnp.array([0.73, 1.27, 4.11, 5.33])), (shape_cost, 0.1 * jnp.arange(6.0))):
         f = jax.jit(f)
@@ -114,26 +197,27 @@ def test_algorithm_ordering_small_scenario(arm):
     tries the other plans) <= both (Table 4.8: Alg. 2 < Alg. 3 < Alg. 4 < Alg. 1); the full-shape
     optimiser <= Alg. 2; and under the prediction Alg. 4 has the smaller variance term."""
     motion, times = _scenario(jax.random.PRNGKey(7))
-    true = plan.sample_ship(motion, times)
+    true = planning.sample_ship(motion, times)
     key = jax.random.PRNGKey(0)
     opts = dict(n_starts=4, steps=60)
-    evaluate = jax.jit(lambda t0, t1: plan.evaluate(arm, true, *plan.window_profiles(times, Q0, Q1, t0, t1), D)["cost"])
+    evaluate = jax.jit(lambda t0, t1: planning.evaluate(arm, true, *planning.seed_path(Q0, Q1, t0, t1).sample(times),
+                                                        D)["cost"])
     base = evaluate(jnp.zeros(2), jnp.full(2, 6.0))
-    err_std = plan.prediction_error_std(motion, 0.1, 61, record_s=40.0, n_history=100, order=8, n_samples=8)
-    pred = plan.predict_base(motion, times, 0.0, 6.0, err_std, n_history=100, order=8)
-    p0, p1, _ = plan.optimise_windows(arm, pred.base, Q0, Q1, D, key, **opts)
+    err_std = planning.prediction_error_std(motion, 0.1, 61, record_s=40.0, n_history=100, order=8, n_samples=8)
+    pred = planning.predict_base(motion, times, 0.0, 6.0, err_std, n_history=100, order=8)
+    p0, p1, _ = planning.optimise_windows(arm, pred.base, Q0, Q1, D, key, **opts)
     kappa = 1e3  # large enough that the variance term moves this plan (eq. 4.25; the seed used 10)
-    v0, v1, _ = plan.optimise_windows(arm, pred.base, Q0, Q1, D, key, pred.std, kappa, init=(p0[None], p1[None]),
-                                      **opts)
-    k0, k1, known = plan.optimise_windows(arm, true, Q0, Q1, D, key, init=(jnp.stack([p0, v0]), jnp.stack([p1, v1])),
-                                          **opts)
-    _, _, _, shape = plan.optimise_shape(arm, true, Q0, Q1, D, key, k0, k1, n_basis=4, n_starts=2, steps=60)
+    v0, v1, _ = planning.optimise_windows(arm, pred.base, Q0, Q1, D, key, pred.std, kappa,
+                                          init=(p0[None], p1[None]), **opts)
+    k0, k1, known = planning.optimise_windows(arm, true, Q0, Q1, D, key,
+                                              init=(jnp.stack([p0, v0]), jnp.stack([p1, v1])), **opts)
+    _, _, _, shape = planning.optimise_shape(arm, true, Q0, Q1, D, key, k0, k1, n_basis=4, n_starts=2, steps=60)
     costs = dict(baseline=base, known=known, predicted=evaluate(p0, p1), variance=evaluate(v0, v1), shape=shape)
     print({k: round(float(v / base), 4) for k, v in costs.items()})
     assert max(costs["predicted"], costs["variance"]) < base
     assert costs["known"] <= min(costs["predicted"], costs["variance"]) * (1 + 1e-6)
     assert costs["shape"] <= costs["known"] * (1 + 1e-6)
-    on_pred = jax.jit(lambda t0, t1, kappa: plan.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std, kappa))
+    on_pred = jax.jit(lambda t0, t1, kappa: planning.window_cost(arm, pred.base, Q0, Q1, t0, t1, D, pred.std, kappa))
     torque3, torque4 = on_pred(p0, p1, 0.0), on_pred(v0, v1, 0.0)
     var3, var4 = on_pred(p0, p1, 1.0) - torque3, on_pred(v0, v1, 1.0) - torque4  # the variance integral
     print(f"under the prediction: Alg 3 torque {float(torque3):.5g} var {float(var3):.5g}; "
@@ -147,14 +231,14 @@ def test_algorithm_ordering_small_scenario(arm):
 
 def test_torque_jacobian_closed_form_columns_match_autodiff(arm):
     """The variance term's linearisation (eq. 4.25): the attitude columns -M_qV[:, :3] hat(R^T g)
-    and the acceleration columns M_qV of plan.torque_jacobian against forward-mode AD of the
+    and the acceleration columns M_qV of planning.torque_jacobian against forward-mode AD of the
     required torque under the perturbed base (15 channels)."""
     rng = np.random.default_rng(3)
     R = jaxvm.lie.so3_exp(jnp.asarray(rng.normal(size=3)))
     p, V, Vdot = (jnp.asarray(rng.normal(size=k)) for k in (3, 6, 6))
     q, qd, qdd = (jnp.asarray(rng.normal(size=2)) for _ in range(3))
-    J = jax.jit(lambda *a: plan.torque_jacobian(arm, *a))(R, p, V, Vdot, q, qd, qdd)
-    ref = jax.jit(jax.jacfwd(lambda d: plan._perturbed_torque(arm, R, p, V, Vdot, q, qd, qdd, d)))(jnp.zeros(15))
+    J = jax.jit(lambda *a: planning.torque_jacobian(arm, *a))(R, p, V, Vdot, q, qd, qdd)
+    ref = jax.jit(jax.jacfwd(lambda d: planning.perturbed_torque(arm, R, p, V, Vdot, q, qd, qdd, d)))(jnp.zeros(15))
     print("max |J - AD|", float(jnp.abs(J - ref).max()), "scale", float(jnp.abs(ref).max()))
     np.testing.assert_allclose(J, ref, rtol=1e-12, atol=1e-12 * float(jnp.abs(ref).max()))
 
@@ -167,8 +251,8 @@ def test_receding_horizon_traced_interval_skips_replans_past_the_window(arm):
     motion, times = _scenario(jax.random.PRNGKey(5))
     times = times[::2]
     key = jax.random.PRNGKey(0)
-    run = jax.jit(lambda h, iv: plan.receding_horizon(arm, motion, times, Q0, Q1, D, key, h, iv, 3, n_starts=2,
-                                                      steps=5, n_history=60, order=4))
+    run = jax.jit(lambda h, iv: planning.receding_horizon(arm, motion, times, Q0, Q1, D, key, h, iv, 3, n_starts=2,
+                                                          steps=5, n_history=60, order=4))
     once, far = run(6.0, 6.0), run(6.0, 600.0)
     np.testing.assert_array_equal(np.asarray(once), np.asarray(far))
     t0, t1 = run(6.0, 2.0)
@@ -179,11 +263,11 @@ def test_jit_vmap_over_sea_states(arm):
     """Known-motion window optimisation for several sea states at once (vmap of the jitted planner)."""
     keys = jax.random.split(jax.random.PRNGKey(1), 3)
     times = jnp.linspace(0.0, 6.0, 31)
-    bases = jax.vmap(lambda k: plan.sample_ship(_scenario(k)[0], times))(keys)
-    run = jax.vmap(lambda b: plan.optimise_windows(arm, b, Q0, Q1, D, jax.random.PRNGKey(0), n_starts=2, steps=10))
+    bases = jax.vmap(lambda k: planning.sample_ship(_scenario(k)[0], times))(keys)
+    run = jax.vmap(lambda b: planning.optimise_windows(arm, b, Q0, Q1, D, jax.random.PRNGKey(0), n_starts=2, steps=10))
     t0, t1, cost = run(bases)
     assert t0.shape == (3, 2) and bool(jnp.all(jnp.isfinite(cost)))
-    again = jax.jit(jax.vmap(lambda b, a, c: plan.window_cost(arm, b, Q0, Q1, a, c, D)))(bases, t0, t1)
+    again = jax.jit(jax.vmap(lambda b, a, c: planning.window_cost(arm, b, Q0, Q1, a, c, D)))(bases, t0, t1)
     np.testing.assert_allclose(cost, again, rtol=1e-6)  # each returned cost is that of its windows
     assert bool(jnp.all((t0 >= 0) & (t1 <= 6.0 + 1e-12) & (t1 - t0 >= 1.0 - 1e-9)))
 
@@ -191,7 +275,7 @@ def test_jit_vmap_over_sea_states(arm):
 def test_plan_errors(arm):
     fixed = jaxvm.build_model("fixed", [jaxvm.Link("a", None, "revolute", (0, 0, 1), 1.0, np.eye(3))])
     with pytest.raises(ValueError, match="SE3"):
-        plan.window_cost(fixed, plan.static_base(jnp.linspace(0, 1, 5)), Q0[:1], Q1[:1], jnp.zeros(1),
+        planning.window_cost(fixed, planning.static_base(jnp.linspace(0, 1, 5)), Q0[:1], Q1[:1], jnp.zeros(1),
                          jnp.ones(1), D[:1])
     assert forced.check_model(arm) is None
 

@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import envs
+from jaxvm import planning
 from training import trajopt
 
 HORIZON = 6
@@ -19,7 +21,7 @@ JIT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_
 
 
 def _problem(**kwargs):
-    env = trajopt.make_env("space", dtype=jnp.float64, max_episode_steps=HORIZON, substeps=1, dt=0.1,
+    env = envs.make_functional("SpaceArm", dtype=jnp.float64, max_episode_steps=HORIZON, substeps=1, dt=0.1,
                            integrator="euler", **kwargs)
     _, states0 = trajopt.scenarios(env, 2, seed=3)
     return env, states0
@@ -47,6 +49,10 @@ def test_interpolation_matrix_is_a_partition_of_unity():
         trajopt.interpolation_matrix(5, 1)
     with pytest.raises(ValueError, match="method"):
         trajopt.TrajoptConfig(method="sgd")
+    with pytest.raises(ValueError, match="lr"):
+        trajopt.TrajoptConfig(lr=0.0)
+    with pytest.raises(ValueError, match="task"):
+        trajopt.baselines("ship", None)  # the registry's names only (envs.TASKS)
 
 
 def test_gradient_matches_finite_differences(problem):
@@ -86,7 +92,7 @@ def test_optimizers_lower_the_cost_of_every_scenario(dem_problem, method, iters,
 @pytest.fixture(scope="module")
 def ship():
     """ShipArm on the seed's roll motion (eq. 3.28), float64 (no rollout: only its controller is compiled)."""
-    return trajopt.make_env("ship", motion="roll", dtype=jnp.float64)
+    return envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
 
 
 def ship_state(env, t=0.0, **params):
@@ -110,6 +116,11 @@ def test_path_plan_gradient_matches_finite_differences(ship):
     path = trajopt.path_from(theta, s0.params, t_end, config.min_duration)
     assert np.all(np.asarray(path.t0) >= 0) and np.all(np.asarray(path.t0 + path.duration) <= t_end + 1e-12)
     assert np.all(np.asarray(path.duration) >= config.min_duration * t_end - 1e-12)
+    # the planners' window parametrisation, scaled to [0, t_end]
+    t0, t1 = planning.windows_from_params(theta[:, :2].T.reshape(-1), jnp.zeros(4), t_end,
+                                          config.min_duration * t_end)
+    np.testing.assert_array_equal(path.t0, t0)
+    np.testing.assert_array_equal(path.duration, t1 - t0)
     q, qd, _ = path(s0.sim["t"])  # the arm on its path: the torque is mostly the path's feed-forward
     s0 = dataclasses.replace(s0, sim=dict(s0.sim, q=q + 0.01, qdot=qd))
     w = jnp.asarray(rng.normal(size=4))

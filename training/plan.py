@@ -23,13 +23,11 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from jaxvm import plan, presets, waves  # noqa: E402
+from jaxvm import planning, presets, waves
+from training import progress
 
 LABELS = {"baseline": "Alg. 1 baseline", "static": "static base", "known": "Alg. 2 known",
           "predicted": "Alg. 3 predicted", "variance": "Alg. 4 predicted+variance", "shape": "full shape (known)"}
@@ -56,30 +54,30 @@ def run_algorithms(model, motion, times, q0, q1, D, key, cfg, horizon=10.0, inte
     T0, T1 = float(times[0]), float(times[-1])
     dt = float(times[1] - times[0])
     n = q0.shape[0]
-    true = plan.sample_ship(motion, times)
+    true = planning.sample_ship(motion, times)
     opt = dict(n_starts=cfg["n_starts"], steps=cfg["steps"])
-    err_std = plan.prediction_error_std(motion, dt, times.shape[0], T0, cfg["record_s"], n_samples=cfg["n_samples"])
+    err_std = planning.prediction_error_std(motion, dt, times.shape[0], T0, cfg["record_s"], n_samples=cfg["n_samples"])
     n_replans = math.ceil((T1 - T0) / interval - 1e-9)
     rh = dict(horizon=horizon, interval=interval, n_replans=n_replans, err_std=err_std, kappa=kappa, **opt)
     w = {"baseline": (jnp.full(n, T0), jnp.full(n, T1))}
-    w["static"] = plan.optimise_windows(model, plan.static_base(times), q0, q1, D, key, **opt)[:2]
-    w["predicted"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, **rh)
-    w["variance"] = plan.receding_horizon(model, motion, times, q0, q1, D, key, with_variance=True, **rh)
+    w["static"] = planning.optimise_windows(model, planning.static_base(times), q0, q1, D, key, **opt)[:2]
+    w["predicted"] = planning.receding_horizon(model, motion, times, q0, q1, D, key, **rh)
+    w["variance"] = planning.receding_horizon(model, motion, times, q0, q1, D, key, with_variance=True, **rh)
     others = [w[k] for k in ("static", "predicted", "variance")]  # extra starts: Alg. 2 >= all of them
     init = (jnp.stack([a for a, _ in others]), jnp.stack([b for _, b in others]))
-    w["known"] = plan.optimise_windows(model, true, q0, q1, D, key, init=init, **opt)[:2]
+    w["known"] = planning.optimise_windows(model, true, q0, q1, D, key, init=init, **opt)[:2]
     # joint limits for the free shape: the rail ends at q0/q1 of joint 1, revolute joints +-pi
     q_lim = jnp.where(jnp.arange(n) == 0, jnp.maximum(jnp.abs(q0), jnp.abs(q1)), jnp.pi)
-    t0, t1, c, _ = plan.optimise_shape(model, true, q0, q1, D, key, *w["known"], n_basis=cfg["n_basis"],
+    t0, t1, c, _ = planning.optimise_shape(model, true, q0, q1, D, key, *w["known"], n_basis=cfg["n_basis"],
                                        n_starts=cfg["shape_starts"], steps=cfg["shape_steps"], q_min=-q_lim,
                                        q_max=q_lim)
     out = {}
     for name in ("baseline", "static", "known", "predicted", "variance"):
         a, b = w[name]
-        prof = plan.window_profiles(times, q0, q1, a, b)
-        out[name] = dict(t0=a, t1=b, profile=prof, **plan.evaluate(model, true, *prof, D))
-    prof = jax.vmap(lambda t: plan.shape_profile(t, q0, q1, t0, t1, c, T0, T1))(times)
-    out["shape"] = dict(t0=t0, t1=t1, coeffs=c, profile=prof, **plan.evaluate(model, true, *prof, D))
+        prof = planning.seed_path(q0, q1, a, b).sample(times)
+        out[name] = dict(t0=a, t1=b, profile=prof, **planning.evaluate(model, true, *prof, D))
+    prof = planning.seed_path(q0, q1, t0, t1, c, T0, T1).sample(times)
+    out["shape"] = dict(t0=t0, t1=t1, coeffs=c, profile=prof, **planning.evaluate(model, true, *prof, D))
     return out
 
 
@@ -155,17 +153,18 @@ def sensitivity(args):
     D, times, key = 1e-6 * jnp.ones(4), jnp.linspace(0.0, 10.0, 101), jax.random.PRNGKey(args.seed)
     opt = dict(n_starts=4 if args.quick else 8, steps=40 if args.quick else 100)
     n = len(variants)
-    static = jax.vmap(lambda m: plan.optimise_windows(m, plan.static_base(times), q0, q1, D, key, **opt)[:2])(models)
-    cost = jax.jit(jax.vmap(lambda m, b, a, c: plan.evaluate(m, b, *plan.window_profiles(times, q0, q1, a, c),
-                                                             D)["cost"], in_axes=(0, None, 0, 0)))
-    known = jax.jit(jax.vmap(lambda m, b, a, c: plan.optimise_windows(m, b, q0, q1, D, key, init=(a[None], c[None]),
-                                                                      **opt)[2], in_axes=(0, None, 0, 0)))
+    flat = planning.static_base(times)
+    static = jax.vmap(lambda m: planning.optimise_windows(m, flat, q0, q1, D, key, **opt)[:2])(models)
+    cost = jax.jit(jax.vmap(lambda m, b, a, c: planning.evaluate(m, b, *planning.seed_path(q0, q1, a, c).sample(times),
+                                                                 D)["cost"], in_axes=(0, None, 0, 0)))
+    known = jax.jit(jax.vmap(lambda m, b, a, c: planning.optimise_windows(m, b, q0, q1, D, key, init=(a[None], c[None]),
+                                                                          **opt)[2], in_axes=(0, None, 0, 0)))
     lines = ["| boom at q = 0 | arm mass scale | roll | baseline | static-base plan / baseline | "
              "known-motion plan / baseline |", "| --- | ---: | --- | ---: | ---: | ---: |"]
     for sign in (1.0, -1.0):
         A, B = sign * 5 / (4 * np.pi), 2 * np.pi / 5
-        true = plan.sample_ship(waves.sinusoidal_motion(jnp.array([0, 0, 0, A, 0, 0.0]),
-                                                        jnp.array([1, 1, 1, B, 1, 1.0])), times)
+        true = planning.sample_ship(waves.sinusoidal_motion(jnp.array([0, 0, 0, A, 0, 0.0]),
+                                                            jnp.array([1, 1, 1, B, 1, 1.0])), times)
         base = cost(models, true, jnp.zeros((n, 4)), jnp.full((n, 4), 10.0))
         st, kn = cost(models, true, *static), known(models, true, *static)
         for i, (layout, m) in enumerate(variants):
@@ -185,13 +184,14 @@ def static_local_optima(args):
     model = presets.ship_4dof(jnp.float64)
     q0, q1 = jnp.array(presets.SHIP4DOF_Q0), jnp.array(presets.SHIP4DOF_Q1)
     D, times, n, T1, min_duration = 1e-6 * jnp.ones(4), jnp.linspace(0.0, 10.0, 101), 4, 10.0, 1.0
-    true, static, lo = plan.sample_ship(roll_scenario(), times), plan.static_base(times), jnp.zeros(n)
-    windows = lambda u: plan.windows_from_params(u, lo, T1, min_duration)  # noqa: E731
-    cost = jax.jit(jax.vmap(lambda base, u: plan.window_cost(model, base, q0, q1, *windows(u), D), (None, 0)))
-    u0 = plan.initial_window_params(jax.random.PRNGKey(args.seed), args.starts, lo, T1, min_duration)
+    true, static, lo = planning.sample_ship(roll_scenario(), times), planning.static_base(times), jnp.zeros(n)
+    windows = lambda u: planning.windows_from_params(u, lo, T1, min_duration)  # noqa: E731
+    cost = jax.jit(jax.vmap(lambda base, u: planning.window_cost(model, base, q0, q1, *windows(u), D), (None, 0)))
+    u0 = planning.initial_window_params(jax.random.PRNGKey(args.seed), args.starts, lo, T1, min_duration)
     steps = 60 if args.quick else 300
-    u, _ = jax.jit(lambda x: plan.adam_best(lambda v: cost(static, v[None])[0], x, steps, 0.1))(u0)
-    full = plan.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration, clip=30.0)[None]
+    adam = planning.Optimizer("adam", lr=0.1)
+    u, _ = jax.jit(lambda x: planning.minimise(lambda v: cost(static, v[None])[0], x, steps, adam))(u0)
+    full = planning.params_from_windows(lo, jnp.full(n, T1), lo, T1, min_duration, clip=30.0)[None]
     base_static, base_true = float(cost(static, full)[0]), float(cost(true, full)[0])
     f_static, f_true = np.asarray(cost(static, u)), np.asarray(cost(true, u)) / base_true
     near = f_static <= 1.05 * f_static.min()
@@ -209,12 +209,6 @@ def static_local_optima(args):
 
 
 # -- the study of Tables 4.8-4.10 ---------------------------------------------------------------
-def _progress(i, n, t0, what):
-    frac = i / n
-    bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-    print(f"\r[{bar}] {i}/{n} {what:<28s} {time.time() - t0:6.0f} s", end="" if i < n else "\n", flush=True)
-
-
 def _study_settings(quick: bool) -> dict:
     """The study plans 8 times per sea state (Table 4.10's sweep included), so it runs leaner than
     ``--scenario``: plans on 51 grid times (dt 0.2 s; the AR(20) predictor runs at that rate on 40 s
@@ -257,29 +251,30 @@ def study(args):
     @jax.jit
     def setup(Hs, Tp, heading, keys):
         motions = jax.vmap(sea_state)(Hs, Tp, heading, keys)
-        truth = jax.vmap(lambda m: plan.sample_ship(m, times))(motions)
-        fine = jax.vmap(lambda m: plan.sample_ship(m, eval_times))(motions)
-        err_std = jax.vmap(lambda m: plan.prediction_error_std(m, dt, times.shape[0], T0, cfg["record_s"],
+        truth = jax.vmap(lambda m: planning.sample_ship(m, times))(motions)
+        fine = jax.vmap(lambda m: planning.sample_ship(m, eval_times))(motions)
+        err_std = jax.vmap(lambda m: planning.prediction_error_std(m, dt, times.shape[0], T0, cfg["record_s"],
                                                                cfg["n_history"], n_samples=cfg["n_samples"]))(motions)
         return motions, truth, fine, err_std
 
     @jax.jit
     def evaluate(fine, t0, t1):
         def one(b, a, c):
-            r = plan.evaluate(model, b, *plan.window_profiles(eval_times, q0, q1, a, c), D)
+            r = planning.evaluate(model, b, *planning.seed_path(q0, q1, a, c).sample(eval_times), D)
             return r["cost"], r["max_tau"], r["sq_tau"]
 
         return jax.vmap(one)(fine, t0, t1)
 
     # Alg. 2 also starts from every predicted plan (as in run_algorithms): the known-motion optimum
     # is then at least as good as each of them on the planning grid
-    known = jax.jit(jax.vmap(lambda b, a, c: plan.optimise_windows(model, b, q0, q1, D, key, init=(a, c), **opt)[:2]))
+    known = jax.jit(jax.vmap(lambda b, a, c: planning.optimise_windows(model, b, q0, q1, D, key, init=(a, c),
+                                                                       **opt)[:2]))
     rh = dict(kappa=10.0, var_stride=cfg["var_stride"], n_history=cfg["n_history"])
     predicted = jax.jit(jax.vmap(
-        lambda m, e, h, iv: plan.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, **rh, **opt),
+        lambda m, e, h, iv: planning.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, **rh, **opt),
         in_axes=(0, 0, None, None)))
     variance = jax.jit(jax.vmap(
-        lambda m, e, h, iv, a, b: plan.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, True,
+        lambda m, e, h, iv, a, b: planning.receding_horizon(model, m, times, q0, q1, D, key, h, iv, n_rep, e, True,
                                                         n_starts=cfg["var_starts"], steps=cfg["var_steps"],
                                                         init=(a[None], b[None]), **rh),
         in_axes=(0, 0, None, None, 0, 0)))
@@ -288,7 +283,7 @@ def study(args):
     results = {name: dict(cost=[], max_tau=[], sq_tau=[]) for name in names}
     chunk = min(cfg["chunk"], n_sc)
     n_chunks = math.ceil(n_sc / chunk)
-    steps_total, done, t_start = n_chunks * (len(names) - 1), 0, time.time()
+    bar, t_start = progress.bar(n_chunks * (len(names) - 1), unit="stage"), time.time()
     for c in range(n_chunks):
         idx = np.arange(c * chunk, (c + 1) * chunk) % n_sc  # the last chunk wraps (same shapes: no retrace)
         keep = (c * chunk + np.arange(chunk)) < n_sc
@@ -296,21 +291,21 @@ def study(args):
                                               keys[idx])
         plans = {"baseline": (jnp.zeros((chunk, 4)), jnp.full((chunk, 4), T1))}
         for name, h, iv, var in rh_stages:  # each Alg. 4 stage follows its Alg. 3 stage (warm start)
-            _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} {name}")
+            bar.set_postfix_str(f"chunk {c + 1}/{n_chunks} {name}")
             h, iv = jnp.asarray(h), jnp.asarray(iv)
             warm = plans[name.replace("variance", "predicted")] if var else None
             plans[name] = jax.block_until_ready(variance(motions, err_std, h, iv, *warm) if var else
                                                 predicted(motions, err_std, h, iv))
-            done += 1
-        _progress(done, steps_total, t_start, f"chunk {c + 1}/{n_chunks} known")
+            bar.update(1)
+        bar.set_postfix_str(f"chunk {c + 1}/{n_chunks} known")
         others = [plans[name] for name, *_ in rh_stages]
         plans["known"] = jax.block_until_ready(known(truth, jnp.stack([a for a, _ in others], 1),
                                                      jnp.stack([b for _, b in others], 1)))
-        done += 1
+        bar.update(1)
         for name, (t0, t1) in plans.items():
             for k, v in zip(("cost", "max_tau", "sq_tau"), evaluate(fine, t0, t1), strict=True):
                 results[name][k].append(np.asarray(v)[keep])
-    _progress(steps_total, steps_total, t_start, "done")
+    bar.close()
     results = {name: {k: np.concatenate(v) for k, v in r.items()} for name, r in results.items()}
     write_study(results, horizons, n_sc, args.out, time.time() - t_start,
                 dict(Hs=Hs, Tp=Tp, heading=heading, settings=cfg))
@@ -406,6 +401,7 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="plan_results")
     args = parser.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # the planners' validation runs are float64
     if args.static_local:
         return static_local_optima(args)
     study(args) if args.study else sensitivity(args) if args.sensitivity else single(args)

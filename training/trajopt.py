@@ -1,34 +1,34 @@
 """Batched gradient-based trajectory optimisation through the differentiable simulator.
 
-For any of the three tasks (``ship`` = envs.ship_arm, ``space`` = envs.space_arm, ``auv`` =
-envs.auv_arm) and a batch of seeded scenarios (``env.reset(key)`` for ``--scenarios`` keys), find
-open-loop action sequences that maximise the episode return (the env's own reward: for ShipArm the
-effort integral ``dt tau^T D tau`` of eq. 3.25 plus the goal terms, i.e. the planning problem of
-eqs. 3.22-3.24 solved on the exact dynamics instead of the seed's start/stop-time search):
+For any task of ``envs.TASKS`` (``ShipArm``, ``SpaceArm``, ``AUVArm``) and a batch of seeded
+scenarios (``env.reset(key)`` for ``--scenarios`` keys), find open-loop action sequences that
+maximise the episode return (the env's own reward: for ShipArm the effort integral
+``dt tau^T D tau`` of eq. 3.25 plus the goal terms, i.e. the planning problem of eqs. 3.22-3.24
+solved on the exact dynamics instead of the seed's start/stop-time search):
 
     minimise  J(u) = -sum_t r_t(s_t, a_t),   a = tanh(W u),   s_{t+1} = env.step(s_t, a_t)
 
 ``u`` are ``--knots`` values per action channel (0: one per step), ``W`` (T x K) a fixed
 piecewise-linear interpolation matrix (smooth plans, fewer unknowns), ``tanh`` keeps the actions
-inside [-1, 1] with non-zero gradients. ``--mode residual`` (space, auv default) optimises a plan added
-to the task's first baseline controller, ``a_t = clip(controller(s_t) + (W u)_t)``: it starts as
-the controller (u = 0) and stays stabilised, where a pure open-loop plan of an unstable arm over a
-long horizon is ill-conditioned (single shooting); the gradient flows through the controller too.
-``--mode path`` (ShipArm's default) optimises instead the joint path that the compensating
-controller tracks: per joint a motion window and ``--shape-terms`` smooth shape coefficients
-(:func:`path_from`, ``jaxvm.control.WindowedPath``), a path that starts at rest and is at the goal
-when the goal window opens; ``--exclude`` drops reward terms from the cost (ShipArm: its shaping
-term, which pays for arriving early). The rollout is a ``lax.scan`` whose body is rematerialised
-(``jax.checkpoint``) so the backward pass stores one env state per step, not every intermediate.
-Every scenario has its own optimiser state: the update is ``vmap``-ed over the batch (one compile
-for all). Optimisers: ``adam`` (optax, with per-scenario ``clip_by_global_norm``) or ``lbfgs``
-(``optax.lbfgs`` with a backtracking Armijo line search; no clipping, the line search controls the
-step).
+inside [-1, 1] with non-zero gradients. ``--mode residual`` (the SpaceArm and AUVArm default)
+optimises a plan added to the task's first baseline controller, ``a_t = clip(controller(s_t) +
+(W u)_t)``: it starts as the controller (u = 0) and stays stabilised, where a pure open-loop plan
+of an unstable arm over a long horizon is ill-conditioned (single shooting); the gradient flows
+through the controller too. ``--mode path`` (ShipArm's default) optimises instead the joint path
+that the compensating controller tracks: per joint a motion window and ``--shape-terms`` smooth
+shape coefficients (:func:`path_from`, ``jaxvm.planning.WindowedPath``), a path that starts at rest
+and is at the goal when the goal window opens; ``--exclude`` drops reward terms from the cost
+(ShipArm: its shaping term, which pays for arriving early). The rollout is a ``lax.scan`` whose
+body is rematerialised (``jax.checkpoint``) so the backward pass stores one env state per step, not
+every intermediate. Every scenario has its own optimiser state: the update is ``vmap``-ed over the
+batch (one compile for all). The optimiser is the planners' (``jaxvm.planning.make_step``): ``adam``
+(with per-scenario ``clip_by_global_norm``) or ``lbfgs`` (``optax.lbfgs`` with a backtracking
+Armijo line search; no clipping, the line search controls the step).
 
 CLI (progress bar, CSV log, plot)::
 
-    python -m training.trajopt --env ship --scenarios 128 --iters 60 --lr 0.1 --out runs/trajopt_ship
-    python -m training.trajopt --env space --method lbfgs --iters 100 --quick
+    python -m training.trajopt --env ShipArm --scenarios 128 --iters 60 --lr 0.1 --out runs/trajopt_ship
+    python -m training.trajopt --env SpaceArm --method lbfgs --iters 100 --quick
 
 writes ``trajopt.csv`` (iteration, wall time, best/mean/median/worst cost, mean gradient norm),
 ``trajopt.png`` (cost curves, best plan's actions) and ``plan.npz`` (the scenarios' keys and
@@ -41,20 +41,19 @@ import argparse
 import csv
 import dataclasses
 import os
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-# short name -> (task name in envs.TASKS, constructor kwargs of the CLI's default configuration)
-SYSTEMS = {"ship": ("ShipArm", {}), "space": ("SpaceArm", {}), "auv": ("AUVArm", {})}
-ALIASES = {task: short for short, (task, _) in SYSTEMS.items()}  # the task names of training.ppo --env
+import envs
+from jaxvm import control, planning
+from training import progress as progress_lib
+
 # reward terms the CLI leaves out of the cost: ShipArm's shaping (-0.1 dt |q - q_goal| at every step) pays
 # for arriving early, about as much as the whole effort integral, against the task's goal window
-DEFAULT_EXCLUDE = {"ship": ("shaping",)}
+DEFAULT_EXCLUDE = {"ShipArm": ("shaping",)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,28 +68,21 @@ class TrajoptConfig:
     remat: bool = True  # jax.checkpoint the scan body
     horizon: int | None = None  # steps; default env.max_episode_steps
     exclude: tuple[str, ...] = ()  # reward terms left out of the cost (info["reward_<name>"])
-    shape_terms: int = 4  # path mode: shape coefficients per joint (control.WindowedPath)
+    shape_terms: int = 4  # path mode: shape coefficients per joint (planning.WindowedPath)
     min_duration: float = 0.1  # path mode: shortest joint window, fraction of the arrival time
 
     def __post_init__(self):
-        if self.method not in ("adam", "lbfgs"):
-            raise ValueError(f"method must be 'adam' or 'lbfgs', got {self.method!r}")
-        if self.iters < 1 or self.knots == 1 or self.knots < 0 or self.lr <= 0 or self.clip <= 0:
-            raise ValueError(f"need iters >= 1, knots = 0 or >= 2, lr > 0, clip > 0; got {self}")
+        _ = self.optimizer  # validates method, lr and clip
+        if self.iters < 1 or self.knots == 1 or self.knots < 0:
+            raise ValueError(f"need iters >= 1, knots = 0 or >= 2; got {self}")
         if self.shape_terms < 0 or not 0 < self.min_duration <= 1:
             raise ValueError(f"need shape_terms >= 0 and 0 < min_duration <= 1; got {self}")
         object.__setattr__(self, "exclude", tuple(self.exclude))
 
-
-def make_env(system: str, **kwargs):
-    """The functional env of a short system name (``ship``, ``space``, ``auv``)."""
-    import envs
-
-    system = ALIASES.get(system, system)
-    if system not in SYSTEMS:
-        raise ValueError(f"system must be one of {sorted(SYSTEMS)}, got {system!r}")
-    task, defaults = SYSTEMS[system]
-    return envs.make_functional(task, **{**defaults, **kwargs})
+    @property
+    def optimizer(self) -> planning.Optimizer:
+        """The planners' optimiser: adam with per-scenario global-norm clipping, or L-BFGS."""
+        return planning.Optimizer(self.method, self.lr, self.clip if self.method == "adam" else None)
 
 
 def interpolation_matrix(horizon: int, knots: int, dtype=np.float32) -> np.ndarray:
@@ -146,33 +138,30 @@ def make_objective(env, W, remat: bool = True, feedback=None, exclude=()):
 
 # -- ShipArm path plans: joint windows + shape, tracked by the compensating controller ----------------
 def path_from(theta, params, t_end, min_duration: float = 0.1):
-    """The :class:`jaxvm.control.WindowedPath` of plan parameters ``theta`` (n, 2 + K) for one episode:
-    per joint a window ``duration = t_end (f + (1 - f) sigmoid(theta_1))`` (f = ``min_duration``) that
-    starts at ``t0 = (t_end - duration) sigmoid(theta_0)``, so it ends by ``t_end``, and K shape
-    coefficients ``theta_2:`` (m, rad). The path goes from ``q_start`` to ``q_goal``."""
-    from jaxvm import control
-
+    """The :class:`jaxvm.planning.WindowedPath` (minimum-jerk windows) of plan parameters ``theta``
+    (n, 2 + K) for one episode, from ``q_start`` to ``q_goal``: per joint the window
+    ``planning.windows_from_params(theta_:2)`` in ``[0, t_end]``, at least ``min_duration t_end``
+    long, and K shape coefficients ``theta_2:`` (m, rad) over ``[0, t_end]``."""
     t_end = jnp.asarray(t_end, theta.dtype)
-    duration = t_end * (min_duration + (1 - min_duration) * jax.nn.sigmoid(theta[:, 1]))
-    t0 = (t_end - duration) * jax.nn.sigmoid(theta[:, 0])
-    return control.WindowedPath(params["q_start"], params["q_goal"], t0, duration, t_end, theta[:, 2:])
+    lo = jnp.zeros(theta.shape[0], theta.dtype)
+    t0, t1 = planning.windows_from_params(theta[:, :2].T.reshape(-1), lo, t_end, min_duration * t_end)
+    return planning.WindowedPath(params["q_start"], params["q_goal"], t0, t1 - t0, t_end, theta[:, 2:])
 
 
 def path_policy(env, theta, min_duration: float = 0.1):
     """``act(env_state) -> action``: the compensating computed torque (``control.ship_arm_policy``)
     tracking the path of ``theta``, which arrives when the goal window opens."""
-    from jaxvm import control
-
     t_end = env.episode_time - env.window
     return control.ship_arm_policy(env, True, path=lambda params: path_from(theta, params, t_end, min_duration))
 
 
 def initial_path_params(env, batch: int, config: TrajoptConfig, dtype=jnp.float32):
-    """theta (B, n, 2 + K) close to the baseline: every window spans (almost) the whole approach
-    (sigmoid(-4) = 0.018 start, sigmoid(4) = 0.98 of the time), no shape."""
+    """theta (B, n, 2 + K): the baseline's guess of the planners (``planning.initial_window_params``),
+    every window over the whole approach (logits clipped to +-4), and no shape."""
     n = env.action_size
-    window = jnp.stack([jnp.full(n, -4.0, dtype), jnp.full(n, 4.0, dtype)], 1)
-    theta = jnp.concatenate([window, jnp.zeros((n, config.shape_terms), dtype)], 1)
+    lo, hi = jnp.zeros(n, dtype), jnp.asarray(1.0, dtype)  # windows_from_params scales with t_end
+    u = planning.params_from_windows(lo, jnp.full(n, hi), lo, hi, jnp.asarray(config.min_duration, dtype))
+    theta = jnp.concatenate([u.reshape(2, n).T, jnp.zeros((n, config.shape_terms), dtype)], 1)
     return jnp.broadcast_to(theta, (batch,) + theta.shape)
 
 
@@ -186,31 +175,6 @@ def make_path_objective(env, config: TrajoptConfig):
         return episode_cost(rewards, info, config.exclude)
 
     return cost
-
-
-def make_update(cost, config: TrajoptConfig, compiler_options=None):
-    """``(init, update)``: ``init(u) -> opt_state`` and a jitted, batch-``vmap``-ed
-    ``update(u, opt_state, state0) -> (u, opt_state, cost, grad_norm)`` (cost before the step)."""
-    if config.method == "adam":
-        opt = optax.chain(optax.clip_by_global_norm(config.clip), optax.adam(config.lr))
-
-        def one(u, st, s0):
-            value, g = jax.value_and_grad(cost)(u, s0)
-            upd, st = opt.update(g, st, u)
-            return optax.apply_updates(u, upd), st, value, optax.tree.norm(g)
-    else:
-        # backtracking (Armijo) line search that keeps the gradient of the accepted point: one
-        # value-and-grad trace inside its loop (the default zoom search traces several)
-        opt = optax.lbfgs(linesearch=optax.scale_by_backtracking_linesearch(max_backtracking_steps=15,
-                                                                            store_grad=True))
-
-        def one(u, st, s0):
-            f = lambda x: cost(x, s0)  # noqa: E731
-            value, g = optax.value_and_grad_from_state(f)(u, state=st)
-            upd, st = opt.update(g, st, u, value=value, grad=g, value_fn=f)
-            return optax.apply_updates(u, upd), st, value, optax.tree.norm(g)
-
-    return jax.vmap(opt.init), jax.jit(jax.vmap(one), compiler_options=compiler_options)
 
 
 @dataclasses.dataclass
@@ -279,45 +243,42 @@ def path_actions(env, states0, theta, min_duration: float = 0.1, steps=None):
 
 def descend(cost, u0, states0, config: TrajoptConfig, progress: bool = True, log_every: int = 10, log=None,
             compiler_options=None):
-    """Run ``config.iters`` vmapped optimiser steps of ``cost(u, state0)`` from ``u0`` (one compile);
-    returns each scenario's best iterate (u0 included), its initial and best costs and the history."""
-    init, update = make_update(cost, config, compiler_options)
-    u, st = u0, init(u0)
-    bar = _progress_bar(config.iters, progress)
-    history, t0 = [], time.perf_counter()
-    initial, best_u, best = None, u, None
+    """Run ``config.iters`` steps of the planners' optimiser (:func:`jaxvm.planning.make_step`, jitted
+    and vmapped over the scenarios: one compile) on ``cost(u, state0)`` from ``u0``, logging every
+    ``log_every`` iterations; returns each scenario's best iterate (u0 included), its initial and
+    best costs and the history. The final iterate's cost comes from one more (discarded) step."""
+    opt = config.optimizer
+    step = jax.jit(jax.vmap(planning.make_step(cost, opt)), compiler_options=compiler_options)
+    d = jax.vmap(lambda x: planning.start(opt, x))(u0)
+    bar = progress_lib.bar(config.iters, progress, unit="it")
+    history, t0, initial = [], time.perf_counter(), None
     for it in range(config.iters + 1):
-        u_prev = u
-        u, st, values, gnorm = update(u, st, states0)  # values: the cost of u_prev
-        if initial is None:
-            initial, best = values, values
-        better = values < best  # keep each scenario's best iterate (adam is not monotone)
-        best = jnp.where(better, values, best)
-        best_u = jnp.where(better[:, None, None], u_prev, best_u)
+        d, values, gnorm = step(d, states0)  # values: the cost before the step
+        initial = values if initial is None else initial
         if it == config.iters:  # the last call only evaluated the final iterate
             break
         if it % log_every == 0 or it == config.iters - 1:
             v = np.asarray(values)
             row = dict(iteration=it, wall_s=time.perf_counter() - t0, best=float(v.min()), mean=float(v.mean()),
                        median=float(np.median(v)), worst=float(v.max()), grad_norm=float(np.mean(np.asarray(gnorm))),
-                       best_so_far_mean=float(np.mean(np.asarray(best))))
+                       best_so_far_mean=float(np.mean(np.asarray(d.best_f))))
             history.append(row)
             if log is not None:
                 log(row)
-            bar(it + 1, f"mean cost {row['mean']:.4g} (best so far {row['best_so_far_mean']:.4g})")
-    bar(None, "")
-    return best_u, initial, best, history
+            bar.update(it + 1 - bar.n)
+            bar.set_postfix_str(f"mean cost {row['mean']:.4g} (best so far {row['best_so_far_mean']:.4g})")
+    bar.close()
+    return d.best_x, initial, d.best_f, history
 
 
-def baselines(system: str, env) -> dict:
-    """name -> ``act(env_state) -> action`` for the system's baseline controllers (jaxvm.control)."""
-    from jaxvm import control
-
-    system = ALIASES.get(system, system)
-    if system == "ship":
+def baselines(task: str, env) -> dict:
+    """name -> ``act(env_state) -> action`` for the baseline controllers of ``task`` (``envs.TASKS``)."""
+    if task not in envs.TASKS:
+        raise ValueError(f"task must be one of {sorted(envs.TASKS)}, got {task!r}")
+    if task == "ShipArm":
         return {"compensating CT": control.ship_arm_policy(env, True),
                 "CT ignoring base": control.ship_arm_policy(env, False)}
-    if system == "space":
+    if task == "SpaceArm":
         return {"resolved rate": control.space_arm_policy(env)}
     return {"PD station keeping": control.auv_arm_policy(env)}
 
@@ -336,44 +297,15 @@ def closed_loop_actions(env, states0, act, steps=None):
     return jax.jit(jax.vmap(one))(states0)
 
 
-def warm_start(env, states0, system: str, config: TrajoptConfig):
+def warm_start(env, states0, task: str, config: TrajoptConfig):
     """Initial knots u0 (B, K, A) that reproduce the first baseline's closed-loop actions:
     ``u0 = W^+ artanh(a)`` (exact for ``knots=0``), so the optimiser starts from a feasible plan
     and looks for one with less effort nearby."""
     horizon = config.horizon or env.max_episode_steps
-    act = next(iter(baselines(system, env).values()))
+    act = next(iter(baselines(task, env).values()))
     a = closed_loop_actions(env, states0, act, horizon)
     W = jnp.asarray(interpolation_matrix(horizon, config.knots), a.dtype)
     return jnp.linalg.pinv(W) @ jnp.arctanh(jnp.clip(a, -0.995, 0.995))
-
-
-def _progress_bar(total, enabled):
-    """A minimal progress callback: tqdm when installed, else a text bar on stderr."""
-    if not enabled:
-        return lambda n, text: None
-    try:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="it", dynamic_ncols=True)
-    except ImportError:
-        bar = None
-    state = {"n": 0}
-
-    def update(n, text):
-        if n is None:
-            if bar is not None:
-                bar.close()
-            else:
-                sys.stderr.write("\n")
-            return
-        if bar is not None:
-            bar.update(n - state["n"])
-            bar.set_postfix_str(text)
-        else:
-            sys.stderr.write(f"\r[{'#' * int(30 * n / total):<30}] {n}/{total} {text}")
-        state["n"] = n
-
-    return update
 
 
 def scenarios(env, n: int, seed: int = 0):
@@ -411,7 +343,7 @@ def save_plot(result: Result, path: str, env):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    parser.add_argument("--env", default="ship", choices=sorted(SYSTEMS) + sorted(ALIASES))
+    parser.add_argument("--env", default="ShipArm", choices=sorted(envs.TASKS))
     parser.add_argument("--scenarios", type=int, default=128, help="seeded scenarios optimised at once (vmap)")
     parser.add_argument("--seed", type=int, default=0, help="scenario seed (training.evaluate uses the same)")
     parser.add_argument("--method", default="adam", choices=("adam", "lbfgs"))
@@ -419,7 +351,7 @@ def main(argv=None):
     parser.add_argument("--lr", type=float, default=0.005, help="adam step (residual plans are in action units)")
     parser.add_argument("--knots", type=int, default=0, help="knots per action channel (0: one per step)")
     parser.add_argument("--mode", default=None, choices=("path", "residual", "open-loop", "random"),
-                        help="path (ship, the default there): joint windows + shape tracked by the "
+                        help="path (ShipArm, the default there): joint windows + shape tracked by the "
                              "compensating controller; residual (default otherwise): a plan added to the first "
                              "baseline controller (starts as the controller, stays stabilised); open-loop: "
                              "actions warm-started from the controller's; random: open-loop from small random knots")
@@ -427,7 +359,7 @@ def main(argv=None):
     parser.add_argument("--min-duration", type=float, default=0.1,
                         help="path mode: shortest joint window (fraction of the time to the goal window)")
     parser.add_argument("--exclude", nargs="*", default=None,
-                        help="reward terms left out of the cost (default: shaping for ship, none otherwise)")
+                        help="reward terms left out of the cost (default: shaping for ShipArm, none otherwise)")
     parser.add_argument("--clip", type=float, default=10.0)
     parser.add_argument("--no-remat", action="store_true", help="store every intermediate (more memory)")
     parser.add_argument("--horizon", type=int, default=None, help="steps (default: the episode length)")
@@ -437,15 +369,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.scenarios, args.iters = 4, 10
-    args.env = ALIASES.get(args.env, args.env)
-    args.mode = args.mode or ("path" if args.env == "ship" else "residual")
-    if args.mode == "path" and args.env != "ship":
-        raise ValueError("--mode path is for ShipArm (--env ship)")
+    args.mode = args.mode or ("path" if args.env == "ShipArm" else "residual")
+    if args.mode == "path" and args.env != "ShipArm":
+        raise ValueError(f"--mode path is for ShipArm, got --env {args.env}")
     exclude = DEFAULT_EXCLUDE.get(args.env, ()) if args.exclude is None else tuple(args.exclude)
     config = TrajoptConfig(method=args.method, iters=args.iters, lr=args.lr, knots=args.knots, clip=args.clip,
                            remat=not args.no_remat, horizon=args.horizon, exclude=exclude,
                            shape_terms=args.shape_terms, min_duration=args.min_duration)
-    env = make_env(args.env)
+    env = envs.make_functional(args.env)
     os.makedirs(args.out, exist_ok=True)
     keys, states0 = scenarios(env, args.scenarios, args.seed)
     csv_path = os.path.join(args.out, "trajopt.csv")
