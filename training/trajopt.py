@@ -159,7 +159,7 @@ def initial_path_params(env, batch: int, config: TrajoptConfig, dtype=jnp.float3
     """theta (B, n, 2 + K): the baseline's guess of the planners (``planning.initial_window_params``),
     every window over the whole approach (logits clipped to +-4), and no shape."""
     n = env.action_size
-    lo, hi = jnp.zeros(n, dtype), jnp.asarray(1.0, dtype)  # windows_from_params scales with t_end
+    lo, hi = jnp.zeros(n, dtype), jnp.asarray(1.0, dtype)  # the logits do not depend on the length t_end
     u = planning.params_from_windows(lo, jnp.full(n, hi), lo, hi, jnp.asarray(config.min_duration, dtype))
     theta = jnp.concatenate([u.reshape(2, n).T, jnp.zeros((n, config.shape_terms), dtype)], 1)
     return jnp.broadcast_to(theta, (batch,) + theta.shape)
