@@ -70,6 +70,14 @@ SYSTEMS = {"bluerov2_alpha5": marine.bluerov2_alpha5, "rexrov_arm6": marine.rexr
 _NOMINAL_Q0 = {"bluerov2_alpha5": (0.0, 0.3, 0.6, 0.0), "rexrov_arm6": (0.0, 0.3, 0.6, 0.3, 0.0, 0.0)}
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class AUVArmSim:
+    """AUVArm's physics state (``EnvState.sim``): the vehicle-manipulator's jaxvm.State."""
+
+    physics: jaxvm.State
+
+
 class AUVArmEnv(tc.ArmTask):
     """Station keeping under a current while reaching (see the module docstring)."""
 
@@ -83,12 +91,13 @@ class AUVArmEnv(tc.ArmTask):
                  max_joint_speed: float = 10.0, randomization=None):
         if (model is None) != (hydro is None):
             raise ValueError("pass both model and hydro (a custom system), or neither (a preset)")
+        tc.check_dtype(dtype)
         if model is None:
-            if system not in SYSTEMS:
-                raise ValueError(f"system must be one of {sorted(SYSTEMS)}, got {system!r}")
-            model, hydro = SYSTEMS[system](dtype)
+            model, hydro = SYSTEMS[tc.check_choice("system", system, SYSTEMS)](dtype)
             q0 = _NOMINAL_Q0[system] if q0 is None else q0
-        model = model.astype(dtype)
+        if not isinstance(hydro, hydro_lib.Hydro):
+            raise ValueError(f"hydro must be a jaxvm.hydro.Hydro, got {type(hydro).__name__}")
+        model = tc.check_model(model).astype(dtype)
         hydro = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), hydro)
         if model.base != "SE3":
             raise ValueError(f"AUVArm needs an SE3 vehicle base, got base {model.base!r}")
@@ -98,7 +107,15 @@ class AUVArmEnv(tc.ArmTask):
             raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
         if not model.is_revolute.all():
             raise ValueError("AUVArm needs revolute joints (the observation uses sin/cos of q)")
-        tc.check_timing(dt, substeps, max_episode_steps)
+        dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
+        joint_accel = tc.check_number("joint_accel", joint_accel, tc.POSITIVE)
+        hold_margin = tc.check_number("hold_margin", hold_margin, tc.NONNEGATIVE)
+        hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
+        tc.check_weights(w_station=w_station, w_attitude=w_attitude, w_distance=w_distance, w_hold=w_hold,
+                         w_effort=w_effort)
+        max_station_error = tc.check_number("max_station_error", max_station_error, tc.POSITIVE)
+        max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
+        max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         self.model, self.hydro, self.end_effector, self.dtype = model, hydro, end_effector, dtype
         self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
         n, k = model.n, hydro.thruster_matrix.shape[1]
@@ -125,6 +142,16 @@ class AUVArmEnv(tc.ArmTask):
         self.n_thrusters = k
         self.action_size = k + n
         self.observation_size = 24 + 3 * n
+        self.check_params(self.default_params())
+
+    def param_ranges(self) -> dict:
+        """The allowed parameter values: the start within the station and attitude limits (per axis),
+        positive torque limits, non-negative added-mass and drag scales, finite currents and target."""
+        station = tc.Range(-self.max_station_error, self.max_station_error)
+        attitude = tc.Range(-self.max_attitude_error, self.max_attitude_error)
+        return dict(current=tc.FINITE, current_bias=tc.FINITE, q0=tc.FINITE, base_offset=station,
+                    base_rotvec=attitude, target=tc.FINITE, torque_limit=tc.POSITIVE,
+                    added_mass_scale=tc.NONNEGATIVE, drag_scale=tc.NONNEGATIVE)
 
     def observation_bounds(self):
         """(low, high) of the observation, derived from the task (see the module docstring)."""
@@ -133,11 +160,15 @@ class AUVArmEnv(tc.ArmTask):
                                   (n, self.max_joint_speed), (6, np.inf), (3, self.max_station_error), (3, np.inf))
 
     # -- parameters ----------------------------------------------------------------------------
-    def _hydro(self, params):
+    def episode_hydro(self, params):
+        """The hydrodynamic parameters of an episode: added mass and damping scaled by ``added_mass_scale``
+        and ``drag_scale``."""
         h = self.hydro
         return dataclasses.replace(h, added_mass=h.added_mass * params["added_mass_scale"],
                                    drag_linear=h.drag_linear * params["drag_scale"],
                                    drag_quadratic=h.drag_quadratic * params["drag_scale"])
+
+    _hydro = episode_hydro  # the name _physics_step uses
 
     def _target_at(self, q):
         s = jaxvm.State.make(self.model, q=q)
@@ -165,7 +196,7 @@ class AUVArmEnv(tc.ArmTask):
                                                     current=params["current"]), s, self.substeps)
 
     def _evaluate(self, sim, params, action):
-        s = sim["physics"]
+        s = sim.physics
         R, p = s.R, s.p
         p_ee = jaxvm.end_effector_pose(self.model, s, self.end_effector)[1]
         err = p_ee - params["target"]
@@ -190,13 +221,13 @@ class AUVArmEnv(tc.ArmTask):
         params = tc.cast_params(params, self.dtype)
         s = jaxvm.State(R=lie.so3_exp(params["base_rotvec"]), p=params["base_offset"], q=params["q0"],
                         v=jnp.zeros(self.model.nv, self.dtype))
-        sim = dict(physics=s)
+        sim = AUVArmSim(physics=s)
         obs, terms, metrics, _ = self._evaluate(sim, params, jnp.zeros(self.action_size, self.dtype))
         return tc.initial_state(sim, obs, terms, metrics, key, params)
 
     def step(self, state: EnvState, action) -> EnvState:
         a, bad = sanitize_action(action, self.action_size, self.dtype)
         params = state.params
-        physics = self._physics_step(params, state.sim["physics"], self.generalized_forces(params, a))
-        return tc.finish_step(state, dict(physics=physics), lambda s: self._evaluate(s, params, a), bad,
+        physics = self._physics_step(params, state.sim.physics, self.generalized_forces(params, a))
+        return tc.finish_step(state, AUVArmSim(physics=physics), lambda s: self._evaluate(s, params, a), bad,
                               self.max_episode_steps)

@@ -8,7 +8,8 @@ functions:
 
 `EnvState` carries the physics state, the observation, the reward and the episode flags, so a
 batch of environments is `jax.vmap(env.step)(states, actions)`. `step` never autoresets: the
-wrappers in `envs.wrappers` do that on device. A non-finite physics state terminates the episode
+wrappers in `envs.wrappers` do that on device; a terminated state stepped again stays terminated
+until reset. A non-finite physics state terminates the episode
 with `info["nonfinite"] = True`; non-finite actions are replaced by zeros and flagged in
 `info["bad_action"]`.
 """
@@ -53,6 +54,10 @@ class FunctionalEnv:
     def sample_params(self, key, params=None):
         """Domain randomisation: parameters for one episode drawn around `params`."""
         return self.default_params() if params is None else params
+
+    def check_params(self, params, randomize: bool = True) -> None:
+        """Raise ValueError for a parameter (or, with ``randomize``, one of its draws) outside the
+        task's allowed values. The base class has no parameter table: every finite value is allowed."""
 
     def reset(self, key, params=None) -> EnvState:
         """A new episode; ``params=None`` draws them with ``sample_params`` from part of ``key``."""

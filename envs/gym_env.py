@@ -18,7 +18,9 @@ parameters exactly (see ``envs.wrappers.params_from_options``).
 by the task and flagged in ``info["bad_action"]``; a non-finite physics state ends the episode
 with ``info["nonfinite"]``. The episode is truncated at the task's ``max_episode_steps``.
 Compiled functions are shared by every env of the same task object (``envs.make_functional``),
-so ``gymnasium.make`` twice does not recompile.
+so ``gymnasium.make`` twice does not recompile. The env pickles (``pickle.dumps(env)``): the
+compiled functions and the renderer are left out and rebuilt on unpickling. Stepping an ended
+episode again without ``reset()`` keeps reporting ``terminated`` (or ``truncated``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import jax
 import numpy as np
 
 from envs import make_functional
+from envs import tasks_common as tc
 from envs.core import FunctionalEnv
 from envs.wrappers import compiled, params_from_options
 
@@ -84,6 +87,7 @@ class JaxvmEnv(gym.Env):
 
     def __init__(self, task="SpaceArm", render_mode: str | None = None, width: int = 480, height: int = 360,
                  camera=None, **task_kwargs):
+        width, height = tc.check_int("width", width), tc.check_int("height", height)
         self.task = resolve_task(task, task_kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -95,6 +99,14 @@ class JaxvmEnv(gym.Env):
         self._state = None
         self._render_args = (width, height, camera)
         self._renderer = None
+
+    def __getstate__(self):
+        """Pickle without the compiled functions and the renderer; unpickling rebuilds them from the task."""
+        return dict(self.__dict__, _fns=None, _renderer=None)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._fns = compiled(self.task)
 
     def _obs(self):
         return np.clip(np.asarray(self._state.obs, np.float32), self._low, self._high)

@@ -75,6 +75,20 @@ MOTIONS = ("sea_state", "roll")
 PREDICTIONS = ("none", "oracle", "ar")
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ShipArmSim:
+    """ShipArm's physics state (``EnvState.sim``): the time ``t`` (s), the arm's joints ``q`` (n,)
+    and rates ``qdot`` (n,) (eq. 3.16: the base is the ship, prescribed by ``motion``), the episode's
+    ship motion and, with ``prediction="ar"``, the AR model fitted at reset (else None)."""
+
+    t: jax.Array
+    q: jax.Array
+    qdot: jax.Array
+    motion: waves.ShipMotion
+    ar: prediction.ARModel | None = None
+
+
 class ShipArmEnv(tc.ArmTask):
     """Start-to-goal motion with minimal effort on a moving ship (see the module docstring)."""
 
@@ -86,22 +100,26 @@ class ShipArmEnv(tc.ArmTask):
                  w_effort: float = 1.0, w_goal: float = 1.0, w_rest: float = 0.5, w_shaping: float = 0.1,
                  w_failure: float = 10.0,
                  rail_limit: float = 4.0, max_joint_speed: float = 5.0, randomization=None):
-        if motion not in MOTIONS:
-            raise ValueError(f"motion must be one of {MOTIONS}, got {motion!r}")
-        if prediction not in PREDICTIONS:
-            raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")
-        model = (ship.ship_4dof(dtype) if model is None else model).astype(dtype)
+        tc.check_choice("motion", motion, MOTIONS)
+        tc.check_choice("prediction", prediction, PREDICTIONS)
+        tc.check_dtype(dtype)
+        model = (ship.ship_4dof(dtype) if model is None else tc.check_model(model)).astype(dtype)
         forced.check_model(model)
         if end_effector not in model.site_names and end_effector not in model.body_names:
             raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
+        dt = tc.check_number("dt", dt, tc.POSITIVE)
+        episode_time = tc.check_number("episode_time", episode_time, tc.Range(dt))
         max_episode_steps = int(round(episode_time / dt))
-        tc.check_timing(dt, substeps, max_episode_steps)
-        if not 0 < window <= episode_time:
-            raise ValueError(f"window must be in (0, episode_time = {episode_time}], got {window}")
-        if prediction != "none" and (horizon < 1 or horizon_dt <= 0):
-            raise ValueError(f"prediction needs horizon >= 1 and horizon_dt > 0, got {horizon}, {horizon_dt}")
-        if prediction == "ar" and ar_history < 3 * ar_order:
-            raise ValueError(f"ar_history must be at least 3 * ar_order = {3 * ar_order}, got {ar_history}")
+        dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
+        window = tc.check_number("window", window, tc.Range(0.0, episode_time, low_open=True))
+        horizon = tc.check_int("horizon", horizon)
+        horizon_dt = tc.check_number("horizon_dt", horizon_dt, tc.POSITIVE)
+        ar_order = tc.check_int("ar_order", ar_order)
+        ar_history = tc.check_int("ar_history", ar_history, tc.Range(3 * ar_order))
+        n_components = tc.check_int("n_components", n_components)
+        tc.check_weights(w_effort=w_effort, w_goal=w_goal, w_rest=w_rest, w_shaping=w_shaping, w_failure=w_failure)
+        rail_limit = tc.check_number("rail_limit", rail_limit, tc.POSITIVE)
+        max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         n = model.n
         self.model, self.end_effector, self.dtype = model, end_effector, dtype
         self.motion, self.prediction = motion, prediction
@@ -130,6 +148,22 @@ class ShipArmEnv(tc.ArmTask):
                                 relative=("torque_limit", "payload_scale", "roll_amplitude", "roll_frequency"))
         self.action_size = n
         self.observation_size = tc.joint_feature_size(model) + 2 * n + 1 + 21 + 6 * self.horizon
+        self.check_params(self.default_params())
+
+    def param_ranges(self) -> dict:
+        """The allowed parameter values: the carriage (a prismatic first joint) within ``rail_limit``,
+        positive torque limits, payload scale, significant wave height, peak period and roll
+        frequency, a non-negative roll amplitude and an integer wave seed."""
+        first_prismatic = not bool(np.asarray(self.model.is_revolute)[0])
+        rail = np.where(np.arange(self.model.n) == 0, self.rail_limit, np.inf) if first_prismatic else np.inf
+        joints = tc.Range(-rail, rail)
+        out = dict(q_start=joints, q_goal=joints, torque_limit=tc.POSITIVE, payload_scale=tc.POSITIVE)
+        if self.motion == "sea_state":
+            out.update(Hs=tc.POSITIVE, Tp=tc.POSITIVE, heading=tc.FINITE,
+                       wave_seed=tc.Range(0, 2**31 - 1, integer=True))
+        else:
+            out.update(roll_amplitude=tc.NONNEGATIVE, roll_frequency=tc.POSITIVE, roll_phase=tc.FINITE)
+        return out
 
     def observation_bounds(self):
         """(low, high) of the observation, derived from the task (see the module docstring)."""
@@ -164,9 +198,8 @@ class ShipArmEnv(tc.ArmTask):
     def ship_motion(self, params) -> waves.ShipMotion:
         """The episode's ship motion (a ShipMotion pytree) from its parameters."""
         if self.motion == "sea_state":
-            m = waves.sea_state_motion(self.rao, jnp.maximum(params["Hs"], 1e-3), jnp.maximum(params["Tp"], 1.0),
-                                       params["heading"], jax.random.PRNGKey(params["wave_seed"]),
-                                       n_components=self.n_components)
+            m = waves.sea_state_motion(self.rao, params["Hs"], params["Tp"], params["heading"],
+                                       jax.random.PRNGKey(params["wave_seed"]), n_components=self.n_components)
         else:
             z = jnp.zeros((), self.dtype)
             m = waves.sinusoidal_motion(jnp.stack([z, z, z, params["roll_amplitude"], z, z]),
@@ -174,7 +207,8 @@ class ShipArmEnv(tc.ArmTask):
                                         jnp.stack([z, z, z, params["roll_phase"], z, z]))
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), m)
 
-    def _model(self, params):
+    def episode_model(self, params):
+        """The arm's model for an episode's parameters (the forearm scaled by ``payload_scale``)."""
         return dataclasses.replace(self.model, inertia=self.model.inertia.at[-1].multiply(params["payload_scale"]))
 
     # -- physics ---------------------------------------------------------------------------------
@@ -196,19 +230,23 @@ class ShipArmEnv(tc.ArmTask):
     def _predicted_eta(self, sim):
         if self.prediction == "none":
             return jnp.zeros(0, self.dtype)
-        eta = lambda t: waves.motion_eta(sim["motion"], t)[0]  # noqa: E731
+        eta = lambda t: waves.motion_eta(sim.motion, t)[0]  # noqa: E731
         if self.prediction == "oracle":
-            future = jax.vmap(eta)(sim["t"] + self.horizon_dt * jnp.arange(1, self.horizon + 1, dtype=self.dtype))
+            future = jax.vmap(eta)(sim.t + self.horizon_dt * jnp.arange(1, self.horizon + 1, dtype=self.dtype))
         else:
-            past = jax.vmap(eta)(sim["t"] - self.horizon_dt * jnp.arange(self.ar_order - 1, -1, -1, dtype=self.dtype))
-            future = prediction.ar_predict(sim["ar"], past, self.horizon)[0]
+            past = jax.vmap(eta)(sim.t - self.horizon_dt * jnp.arange(self.ar_order - 1, -1, -1, dtype=self.dtype))
+            future = prediction.ar_predict(sim.ar, past, self.horizon)[0]
         return future.reshape(-1)
 
     def physics_state(self, state: EnvState) -> jaxvm.State:
         """The arm's jaxvm.State with the ship's pose and twist at the state's time."""
-        sim = state.sim
-        R, p, V, _ = waves.base_motion(sim["motion"], sim["t"])
-        return jaxvm.State(R=R, p=p, q=sim["q"], v=jnp.concatenate([V, sim["qdot"]]))
+        return self.arm_state(state.sim)[0]
+
+    def arm_state(self, sim: ShipArmSim):
+        """``(state, Vdot)``: the arm's jaxvm.State with the ship's pose and body twist at ``sim.t``,
+        and the ship's body acceleration (``waves.base_motion``, eq. 4.4)."""
+        R, p, V, Vdot = waves.base_motion(sim.motion, sim.t)
+        return jaxvm.State(R=R, p=p, q=sim.q, v=jnp.concatenate([V, sim.qdot])), Vdot
 
     def markers(self, state: EnvState) -> dict:
         """The end effector's goal position for the ship's current pose (inertial frame)."""
@@ -217,8 +255,8 @@ class ShipArmEnv(tc.ArmTask):
         return {"target": np.asarray(goal[1])}
 
     def _evaluate(self, sim, params, tau):
-        q, qdot, t = sim["q"], sim["qdot"], sim["t"]
-        R, p, V, Vdot = waves.base_motion(sim["motion"], t)
+        q, qdot, t = sim.q, sim.qdot, sim.t
+        R, p, V, Vdot = waves.base_motion(sim.motion, t)
         err = params["q_goal"] - q
         e, speed = tc.safe_norm(err), tc.safe_norm(qdot)
         effort_rate = jnp.sum(jnp.asarray(self.effort_weights, self.dtype) * tau**2)
@@ -238,12 +276,13 @@ class ShipArmEnv(tc.ArmTask):
         params = self.sample_params(k_params) if params is None else params
         params = tc.cast_params(params, self.dtype)
         n = self.model.n
-        sim = dict(t=jnp.zeros((), self.dtype), q=params["q_start"], qdot=jnp.zeros(n, self.dtype),
-                   motion=self.ship_motion(params))
+        motion, ar = self.ship_motion(params), None
         if self.prediction == "ar":
             times = -self.horizon_dt * jnp.arange(self.ar_history - 1, -1, -1, dtype=self.dtype)
-            history = jax.vmap(lambda t: waves.motion_eta(sim["motion"], t)[0])(times)
-            sim["ar"] = prediction.ar_fit(history, self.ar_order)
+            history = jax.vmap(lambda t: waves.motion_eta(motion, t)[0])(times)
+            ar = prediction.ar_fit(history, self.ar_order)
+        sim = ShipArmSim(t=jnp.zeros((), self.dtype), q=params["q_start"], qdot=jnp.zeros(n, self.dtype),
+                         motion=motion, ar=ar)
         obs, terms, metrics, _ = self._evaluate(sim, params, jnp.zeros(n, self.dtype))
         return tc.initial_state(sim, obs, terms, metrics, key, params)
 
@@ -251,5 +290,9 @@ class ShipArmEnv(tc.ArmTask):
         a, bad = sanitize_action(action, self.action_size, self.dtype)
         params = state.params
         tau = params["torque_limit"] * a
-        sim = self._joint_step(self._model(params), state.sim, tau)
+        sim = state.sim
+        # _joint_step integrates the arm on the fields of the sim, by name
+        arm = self._joint_step(self.episode_model(params), dict(t=sim.t, q=sim.q, qdot=sim.qdot, motion=sim.motion),
+                               tau)
+        sim = dataclasses.replace(sim, t=arm["t"], q=arm["q"], qdot=arm["qdot"])
         return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, tau), bad, self.max_episode_steps)

@@ -71,6 +71,16 @@ _NOMINAL_Q0 = {"sc_3dof": (0.0, 0.6, 1.2), "iiwa7": (0.0, 0.5, 0.0, -1.0, 0.0, 0
 _TORQUE_LIMIT = {"sc_3dof": (5.0, 5.0, 5.0), "iiwa7": (5.0, 5.0, 1.0, 1.0, 0.05, 0.05, 0.005)}
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SpaceArmSim:
+    """SpaceArm's physics state (``EnvState.sim``): the jaxvm.State of the full free-floating model
+    (``dem=True``: of the DEM, eq. 2.82) and the base attitude ``R0`` at reset."""
+
+    physics: jaxvm.State
+    R0: jax.Array
+
+
 class SpaceArmEnv(tc.ArmTask):
     """Free-floating reach-and-hold (see the module docstring for observation, reward, params)."""
 
@@ -80,13 +90,13 @@ class SpaceArmEnv(tc.ArmTask):
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 1.0,
                  w_hold: float = 1.0, w_attitude: float = 10.0, w_effort: float = 0.01,
                  max_attitude_error: float = 0.5, max_joint_speed: float = 10.0, randomization=None):
+        tc.check_dtype(dtype)
+        dem = tc.check_bool("dem", dem)
         if model is None:
-            if arm not in ARMS:
-                raise ValueError(f"arm must be one of {sorted(ARMS)}, got {arm!r}")
-            model = ARMS[arm](dtype)
+            model = ARMS[tc.check_choice("arm", arm, ARMS)](dtype)
             q0 = _NOMINAL_Q0[arm] if q0 is None else q0
             torque_limit = _TORQUE_LIMIT[arm] if torque_limit is None else torque_limit
-        model = model.astype(dtype)
+        model = tc.check_model(model).astype(dtype)
         if model.base != "SE3":
             raise ValueError(f"SpaceArm needs a free-floating SE3 base, got base {model.base!r}")
         if np.any(np.asarray(model.gravity) != 0):
@@ -95,8 +105,12 @@ class SpaceArmEnv(tc.ArmTask):
             raise ValueError(f"end_effector {end_effector!r} is neither a site nor a body of the model")
         if not model.is_revolute.all():
             raise ValueError("SpaceArm needs revolute joints (the observation uses sin/cos of q)")
-        tc.check_timing(dt, substeps, max_episode_steps)
-        self.model, self.dem, self.end_effector, self.dtype = model, bool(dem), end_effector, dtype
+        dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
+        hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
+        tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort)
+        max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
+        max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
+        self.model, self.dem, self.end_effector, self.dtype = model, dem, end_effector, dtype
         self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
         self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
         n = model.n
@@ -113,6 +127,16 @@ class SpaceArmEnv(tc.ArmTask):
         self._set_randomization(defaults, randomization, relative=("torque_limit", "base_inertia_scale"))
         self.action_size = n
         self.observation_size = 21 + 3 * n
+        self.check_params(self.default_params())
+
+    def param_ranges(self) -> dict:
+        """The allowed parameter values: initial joint rates within ``max_joint_speed``, positive torque
+        limits and base inertia scale, finite angles and positions."""
+        out = dict(q0=tc.FINITE, qdot0=tc.Range(-self.max_joint_speed, self.max_joint_speed), base_rotvec=tc.FINITE,
+                   target=tc.FINITE, torque_limit=tc.POSITIVE)
+        if not self.dem:
+            out["base_inertia_scale"] = tc.POSITIVE
+        return out
 
     def observation_bounds(self):
         """(low, high) of the observation, derived from the task (see the module docstring)."""
@@ -151,7 +175,7 @@ class SpaceArmEnv(tc.ArmTask):
 
     def _full_state(self, sim):
         """Full-model state of a sim (in DEM mode mapped back from the DEM's, eq. 2.82)."""
-        return dem_lib.from_dem_state(self.model, sim["physics"]) if self.dem else sim["physics"]
+        return dem_lib.from_dem_state(self.model, sim.physics) if self.dem else sim.physics
 
     def _physics_step(self, params, s, tau_q):
         h = self.dt / self.substeps
@@ -168,7 +192,7 @@ class SpaceArmEnv(tc.ArmTask):
         p_ee = jaxvm.end_effector_pose(model, full, self.end_effector)[1]
         err = p_ee - params["target"]
         dist = tc.safe_norm(err)
-        att = tc.attitude_error(sim["R0"], R)
+        att = tc.attitude_error(sim.R0, R)
         att2 = jnp.sum(att**2)
         q, qdot = full.q, full.v[6:]
         obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
@@ -188,13 +212,13 @@ class SpaceArmEnv(tc.ArmTask):
         s0 = jaxvm.State(R=R0, p=jnp.zeros(3, self.dtype), q=params["q0"], v=jnp.zeros(model.nv, self.dtype))
         com, _ = space.system_com(model, s0)  # place the system centre of mass at the origin
         full = space.free_floating_state(model, R0, -com, params["q0"], params["qdot0"])
-        sim = dict(physics=dem_lib.to_dem_state(model, full) if self.dem else full, R0=R0)
+        sim = SpaceArmSim(physics=dem_lib.to_dem_state(model, full) if self.dem else full, R0=R0)
         obs, terms, metrics, _ = self._evaluate(sim, params, jnp.zeros(self.action_size, self.dtype))
         return tc.initial_state(sim, obs, terms, metrics, key, params)
 
     def step(self, state: EnvState, action) -> EnvState:
         a, bad = sanitize_action(action, self.action_size, self.dtype)
         params = state.params
-        physics = self._physics_step(params, state.sim["physics"], params["torque_limit"] * a)
-        sim = dict(state.sim, physics=physics)
+        physics = self._physics_step(params, state.sim.physics, params["torque_limit"] * a)
+        sim = dataclasses.replace(state.sim, physics=physics)
         return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, a), bad, self.max_episode_steps)

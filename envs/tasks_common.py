@@ -3,6 +3,8 @@ of every `step` (non-finite guard, termination, truncation, info dict with fixed
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -133,6 +135,7 @@ def finish_step(state: EnvState, new_sim, evaluate, bad_action, max_episode_step
     A non-finite physics state (or observation, or reward) terminates the episode with
     ``info["nonfinite"]``; the state then keeps the previous (finite) physics, a zero reward and
     an observation with non-finite entries replaced by 0, so nothing downstream sees a NaN.
+    Stepping a terminated state again (no reset) keeps ``terminated`` True.
     """
     finite = tree_all_finite(new_sim)
     sim = tree_select(finite, new_sim, state.sim)
@@ -142,7 +145,7 @@ def finish_step(state: EnvState, new_sim, evaluate, bad_action, max_episode_step
     finite = finite & jnp.all(jnp.isfinite(obs)) & jnp.isfinite(reward)
     terms = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
     failure = finite & failure
-    terminated = ~finite | failure
+    terminated = state.terminated | ~finite | failure  # an ended episode stays ended until reset
     steps = state.steps + 1
     truncated = (steps >= max_episode_steps) & ~terminated
     return EnvState(sim=sim, obs=_clean(obs, dtype), reward=_clean(jnp.where(finite, reward, 0.0), dtype),
@@ -156,25 +159,167 @@ def substeps(fn, x, n: int):
     return jax.lax.fori_loop(0, n, lambda _, y: fn(y), x)
 
 
-def positive_vector(value, n, what):
-    """``value`` broadcast to (n,) floats, or ValueError naming ``what`` unless positive and finite."""
-    arr = np.broadcast_to(np.asarray(value, float), (n,)).copy()
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{what} must be positive and finite, got {arr.tolist()}")
+# -- validation of task options and parameters ----------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The allowed values of an option or parameter: the interval from ``low`` to ``high`` (scalars,
+    or arrays for per-entry bounds), each end excluded where ``low_open``/``high_open`` (infinite
+    ends are always open); ``integer``: whole numbers only."""
+
+    low: float | np.ndarray = -np.inf
+    high: float | np.ndarray = np.inf
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False
+
+    def __str__(self):
+        def end(x):
+            x = np.asarray(x, float)
+            return f"{float(x):.10g}" if x.ndim == 0 else "[" + ", ".join(f"{v:.10g}" for v in x.ravel()) + "]"
+
+        lo = "(" if self.low_open or np.all(np.isneginf(self.low)) else "["
+        hi = ")" if self.high_open or np.all(np.isposinf(self.high)) else "]"
+        return f"{lo}{end(self.low)}, {end(self.high)}{hi}" + (" (integers)" if self.integer else "")
+
+    def contains(self, x) -> np.ndarray:
+        """Elementwise: is ``x`` (floats, broadcast against the bounds) inside?"""
+        x = np.asarray(x, float)
+        above = x > self.low if self.low_open else x >= self.low
+        below = x < self.high if self.high_open else x <= self.high
+        return above & below
+
+
+FINITE = Range()
+POSITIVE = Range(0.0, low_open=True)
+NONNEGATIVE = Range(0.0)
+COUNT = Range(1, integer=True)
+
+
+def _numeric_array(name, value, where):
+    """``value`` as a float64 array, or ValueError naming ``name`` (booleans and strings are not numbers)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.asarray(value).dtype.kind in "bUSO":
+        raise ValueError(f"{where}{name} must be a number, got {value!r}")
+    try:
+        return np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}{name} must be a number, got {value!r}") from None
+
+
+def check_value(name: str, value, rng: Range = FINITE, where: str = "") -> np.ndarray:
+    """``value`` (a number or an array) as float64 after checking it against ``rng``: ValueError
+    naming ``name``, the first offending entry and the range for a non-finite value, a value out of
+    range or (``rng.integer``) a fractional one."""
+    at = f"{where}: " if where else ""
+    arr = _numeric_array(name, value, at)
+    try:
+        inside = np.broadcast_to(rng.contains(arr) & np.isfinite(arr), np.broadcast_shapes(arr.shape, np.shape(rng.low),
+                                                                                          np.shape(rng.high)))
+    except ValueError:
+        raise ValueError(f"{at}{name} has shape {arr.shape}, which does not match its bounds {rng}") from None
+    if rng.integer:
+        inside = inside & (arr == np.round(arr))
+    if not np.all(inside):
+        idx = tuple(int(i) for i in np.argwhere(~inside)[0])
+        entry = f"{name}[{', '.join(map(str, idx))}]" if idx else name
+        bad = float(np.broadcast_to(arr, inside.shape)[idx])
+        raise ValueError(f"{at}{entry} = {bad:.10g} is outside its range {rng}")
     return arr
 
 
+def check_number(name: str, value, rng: Range = FINITE, where: str = "") -> float:
+    """A scalar option checked by :func:`check_value`; returns it as a float."""
+    arr = check_value(name, value, rng, where)
+    if arr.ndim:
+        raise ValueError(f"{where + ': ' if where else ''}{name} must be a single number, got shape {arr.shape}")
+    return float(arr)
+
+
+def check_int(name: str, value, rng: Range = COUNT, where: str = "") -> int:
+    """A whole-number option (``5`` or ``5.0``, not ``5.5``, ``True`` or ``"5"``) in ``rng``; returns an int."""
+    return int(check_number(name, value, dataclasses.replace(rng, integer=True), where))
+
+
+def check_bool(name: str, value, where: str = "") -> bool:
+    """A boolean option: ``True``/``False`` (or a numpy bool) only; ``"False"``, 0 and 1 are errors."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{where + ': ' if where else ''}{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def check_choice(name: str, value, choices, where: str = ""):
+    """``value`` if it is one of ``choices``, else ValueError listing them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{where + ': ' if where else ''}{name} must be one of {sorted(choices)}, got {value!r}")
+    return value
+
+
+def positive_vector(value, n, what):
+    """``value`` broadcast to (n,) floats, or ValueError naming ``what`` unless positive and finite."""
+    arr = check_value(what, value, POSITIVE)
+    try:
+        return np.broadcast_to(arr, (n,)).copy()
+    except ValueError:
+        raise ValueError(f"{what} must be one value or {n}, got shape {arr.shape}") from None
+
+
 def check_timing(dt, substeps, max_episode_steps):
-    if not (dt > 0 and substeps >= 1 and max_episode_steps >= 1):
-        raise ValueError(f"need dt > 0, substeps >= 1, max_episode_steps >= 1; got {dt}, {substeps}, "
-                         f"{max_episode_steps}")
+    """``(dt, substeps, max_episode_steps)`` as (float > 0, int >= 1, int >= 1), or ValueError naming the bad one."""
+    return (check_number("dt", dt, POSITIVE), check_int("substeps", substeps),
+            check_int("max_episode_steps", max_episode_steps))
+
+
+def check_weights(**weights) -> None:
+    """Reward weights must be finite and >= 0 (each reward term's sign is part of the task)."""
+    for name, w in weights.items():
+        check_number(name, w, NONNEGATIVE)
+
+
+def check_dtype(dtype):
+    """A floating dtype for the task's arrays (float32 or float64)."""
+    try:
+        d = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"dtype must be a floating dtype (float32, float64), got {dtype!r}") from None
+    if d.kind != "f":
+        raise ValueError(f"dtype must be a floating dtype (float32, float64), got {dtype!r}")
+    return dtype
+
+
+def check_model(model):
+    """``model`` if it is a :class:`jaxvm.Model`, else ValueError."""
+    if not isinstance(model, jaxvm.Model):
+        raise ValueError(f"model must be a jaxvm.Model, got {type(model).__name__}")
+    return model
+
+
+def check_params(task, params, randomize: bool = True) -> None:
+    """Check a parameter dict of ``task`` (host values) against ``task.param_ranges()``: each value
+    in its range, and with ``randomize`` every draw of ``task.sample_params`` too (the nominal value
+    plus or minus ``task.randomization``'s half-width, relative where ``task.relative_keys``).
+    Values may carry leading per-env axes. ValueError names the key, the entry and the range."""
+    ranges = task.param_ranges()
+    for name, value in params.items():
+        if name not in ranges:
+            continue
+        rng = ranges[name]
+        x = check_value(f"parameter {name}", value, rng)
+        w = np.asarray(task.randomization.get(name, 0.0), float) if randomize else np.zeros(())
+        if not np.any(w):
+            continue
+        relative = name in task.relative_keys
+        for sign in (-1.0, 1.0):
+            draw = x * (1 + sign * w) if relative else x + sign * w
+            if not np.all(rng.contains(draw)):
+                raise ValueError(f"parameter {name}: draws of {name} +- {'relative ' if relative else ''}half-width "
+                                 f"{w.tolist()} (env.randomization[{name!r}]) reach {draw.tolist()}, outside its "
+                                 f"range {rng}; narrow the randomization or reset with randomize=False")
 
 
 class ArmTask(FunctionalEnv):
     """Shared parts of the arm tasks: randomisation table, MuJoCo rendering hooks, reach terms.
 
     Subclasses set ``self.model`` (a jaxvm Model with an SE3 base), ``self.randomization`` and
-    implement ``physics_state`` if ``state.sim["physics"]`` is not already the model's State.
+    implement ``physics_state`` if ``state.sim.physics`` is not already the model's State.
     """
 
     model: jaxvm.Model
@@ -185,10 +330,23 @@ class ArmTask(FunctionalEnv):
         self.relative_keys = tuple(relative)
         self.randomization = dict(defaults)
         if overrides is not None:
+            if not isinstance(overrides, dict):
+                raise ValueError(f"randomization must be a dict of half-widths by parameter name, got {overrides!r}")
             unknown = set(overrides) - set(defaults)
             if unknown:
                 raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(defaults)}")
             self.randomization.update(overrides)
+        for name, w in self.randomization.items():
+            top = Range(0.0, 1.0, high_open=True) if name in self.relative_keys else NONNEGATIVE
+            check_value(f"randomization[{name!r}]", w, top, "half-width")
+
+    def param_ranges(self) -> dict:
+        """Parameter name -> :class:`Range` of its allowed values (the task's parameter table)."""
+        raise NotImplementedError
+
+    def check_params(self, params, randomize: bool = True) -> None:
+        """ValueError unless every parameter (with ``randomize``, every draw) is in range (:func:`check_params`)."""
+        check_params(self, params, randomize)
 
     def sample_params(self, key, params=None):
         """Each parameter drawn uniformly around ``params`` (default: the nominal ones) with the
@@ -198,7 +356,7 @@ class ArmTask(FunctionalEnv):
 
     def physics_state(self, state: EnvState) -> jaxvm.State:
         """The jaxvm.State of ``self.model`` in an (unbatched or batched) env state."""
-        return state.sim["physics"]
+        return state.sim.physics
 
     def mjcf_model(self) -> str:
         """MJCF of ``self.model`` (free joint at the root), for MuJoCo's renderer."""

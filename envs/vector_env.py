@@ -16,7 +16,7 @@ episode ended. ``reset(seed=s)`` is deterministic; ``reset(options=...)`` sets n
 parameters (per env with a leading ``num_envs`` axis) and ``randomize``, and
 ``options["reset_mask"]`` resets only the masked envs (Gymnasium's partial reset, for DISABLED).
 A step computes resets only for the envs that need one (``reset_chunk``: see
-``envs.wrappers.AutoReset``).
+``envs.wrappers.AutoReset``). The env pickles; its compiled functions are rebuilt on unpickling.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from envs import tasks_common as tc
 from envs.gym_env import resolve_task, task_spaces
 from envs.wrappers import compiled, params_from_options
 
@@ -59,8 +60,11 @@ class JaxvmVectorEnv(gym.vector.VectorEnv):
                  array_type: str = "numpy", render_mode: str | None = None, render_envs: int = 1,
                  width: int = 480, height: int = 360, camera=None, reset_chunk: int | None = None,
                  **task_kwargs):
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        num_envs = tc.check_int("num_envs", num_envs)
+        render_envs, width, height = (tc.check_int(k, v) for k, v in
+                                      (("render_envs", render_envs), ("width", width), ("height", height)))
+        if reset_chunk is not None:
+            reset_chunk = tc.check_int("reset_chunk", reset_chunk)
         if array_type not in ARRAY_TYPES:
             raise ValueError(f"array_type must be one of {ARRAY_TYPES}, got {array_type!r}")
         if render_mode not in (None, "rgb_array"):
@@ -75,12 +79,21 @@ class JaxvmVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._low = jnp.asarray(self.single_observation_space.low)
         self._high = jnp.asarray(self.single_observation_space.high)
+        self._reset_chunk = reset_chunk
         self._fns = compiled(self.task, self.autoreset_mode, reset_chunk)
         self._vs = None
         self._render = (max(1, min(int(render_envs), self.num_envs)), width, height, camera)
         self._renderer = None
 
     # -- conversion --------------------------------------------------------------------------------
+    def __getstate__(self):
+        """Pickle without the compiled functions and the renderer; unpickling rebuilds them from the task."""
+        return dict(self.__dict__, _fns=None, _renderer=None)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._fns = compiled(self.task, self.autoreset_mode, self._reset_chunk)
+
     def _out(self, tr, with_step: bool):
         obs, info = jnp.clip(tr.obs, self._low, self._high), dict(tr.info)
         if "final_obs" in info:

@@ -103,11 +103,15 @@ def params_from_options(env: FunctionalEnv, options: dict | None, num_envs: int 
 
     Any key of ``env.default_params()`` (a dict or a dataclass) sets that nominal parameter (for a
     vector env a leading ``num_envs`` axis sets it per env); ``options["randomize"] = False`` uses
-    the parameters exactly instead of drawing around them with ``env.sample_params``.
+    the parameters exactly instead of drawing around them with ``env.sample_params`` (it must be a
+    bool). Values are checked by ``env.check_params`` (ranges, and with ``randomize`` the draws too).
     Returns ``(params, randomize)``, batched to ``num_envs`` when given.
     """
     options = dict(options or {})
-    randomize = bool(options.pop("randomize", True))
+    randomize = options.pop("randomize", True)
+    if not isinstance(randomize, (bool, np.bool_)):
+        raise ValueError(f"reset option 'randomize' must be True or False, got {randomize!r}")
+    randomize = bool(randomize)
     options.pop("reset_mask", None)
     base = env.default_params()
     fields = base if isinstance(base, dict) else {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
@@ -120,15 +124,22 @@ def params_from_options(env: FunctionalEnv, options: dict | None, num_envs: int 
     for name, nominal in fields.items():
         nominal = jnp.asarray(nominal)
         value = options.get(name, nominal)
-        arr = np.asarray(value, dtype=nominal.dtype)
-        if not np.all(np.isfinite(arr)) and np.issubdtype(arr.dtype, np.inexact):
-            raise ValueError(f"reset option {name!r} must be finite, got {arr.tolist()}")
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "biuf" or (raw.dtype.kind == "b") != (nominal.dtype.kind == "b"):
+            raise ValueError(f"reset option {name!r} must be {'a boolean' if nominal.dtype.kind == 'b' else 'numeric'}"
+                             f", got {value!r}")
+        if not np.all(np.isfinite(raw)):
+            raise ValueError(f"reset option {name!r} must be finite, got {raw.tolist()}")
+        if np.issubdtype(nominal.dtype, np.integer) and not np.all(raw == np.round(raw)):
+            raise ValueError(f"reset option {name!r} must be a whole number, got {raw.tolist()}")
+        arr = raw.astype(nominal.dtype)
         try:
             new[name] = jnp.broadcast_to(jnp.asarray(arr), batch + nominal.shape)
         except ValueError:
             raise ValueError(f"reset option {name!r} has shape {arr.shape}; expected {nominal.shape}"
                              + (f" or {batch + nominal.shape}" if batch else "")) from None
     params = new if isinstance(base, dict) else dataclasses.replace(base, **new)
+    env.check_params(jax.device_get(params), randomize)
     return params, jnp.full(batch, randomize)
 
 

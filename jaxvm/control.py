@@ -20,7 +20,8 @@ linear first; torques are collocated with ``v = [V_b, qdot]``; the arm's torques
 
 Each has a uniform ``controller(params, state, t) -> tau`` face built by :func:`tracking_controller`,
 :func:`resolved_rate_controller` and :func:`station_keeping_controller`, and :func:`to_action`
-maps a torque to an environment's normalised action in [-1, 1].
+maps a torque to an environment's normalised action in [-1, 1]. The policies that apply these
+controllers to the jaxvm tasks live with the tasks (``envs.baselines``): this module knows no task.
 """
 
 from __future__ import annotations
@@ -300,83 +301,3 @@ def station_keeping_controller(model: Model):
 def to_action(tau, scale):
     """A torque as an environment's normalised action: ``clip(tau / scale, -1, 1)``."""
     return jnp.clip(tau / scale, -1.0, 1.0)
-
-
-# -- adapters to the jaxvm tasks (envs.ship_arm, envs.space_arm, envs.auv_arm) ---------------------
-# Each returns ``policy(env_state) -> action`` in [-1, 1]: pure, jittable, vmappable over env states.
-# The env objects are used duck-typed (jaxvm does not import envs).
-def ship_arm_policy(env, compensate: bool = True, law: str = "computed_torque", omega: float = 4.0, path=None):
-    """Tracking controller on envs.ship_arm: a minimum-jerk path from ``q_start`` to ``q_goal`` that
-    arrives when the goal window opens (``episode_time - window``), followed by :func:`computed_torque`
-    (gains ``omega^2``, ``2 omega``; the env's randomised model, measured ship motion and acceleration)
-    or :func:`augmented_pd`; ``compensate=False`` ignores the ship's motion (level, at rest).
-    ``path(env_params) -> callable t -> (q_d, qd_d, qdd_d)`` replaces the minimum-jerk path (e.g. a
-    planned :class:`WindowedPath`)."""
-    from jaxvm import waves
-
-    laws = {"computed_torque": computed_torque, "augmented_pd": augmented_pd}
-    fn = laws[law]
-
-    def policy(state):
-        sim, params = state.sim, state.params
-        model = env._model(params)
-        R, p, V, Vdot = waves.base_motion(sim["motion"], sim["t"])
-        s = State(R=R, p=p, q=sim["q"], v=jnp.concatenate([V, sim["qdot"]]))
-        ref = (MinimumJerk(params["q_start"], params["q_goal"], jnp.asarray(env.episode_time - env.window))
-               if path is None else path(params))
-        if law == "computed_torque":
-            kp, kd = omega**2, 2 * omega
-        else:  # the same bandwidth in torque units: the joint inertias at the goal
-            Mq = jnp.diag(dynamics.mass_matrix(model, params["q_goal"])[6:, 6:])
-            kp, kd = omega**2 * Mq, 2 * omega * Mq
-        tau = fn(model, s, ref(sim["t"]), kp, kd, Vdot, compensate)
-        return to_action(tau, params["torque_limit"])
-
-    return policy
-
-
-def space_arm_policy(env, gain: float = 1.0, kv: float = 10.0, max_rate: float = 0.5, damping: float = 1e-2):
-    """Generalized-Jacobian resolved rate (:func:`resolved_rate_controller`) on envs.space_arm."""
-    ctrl = resolved_rate_controller(env.model, env.end_effector, damping)
-
-    def policy(state):
-        params = state.params
-        s = env.physics_state(state)
-        p = ResolvedRateParams(params["target"], jnp.asarray(gain, s.q.dtype), jnp.asarray(kv, s.q.dtype),
-                               jnp.asarray(max_rate, s.q.dtype))
-        return to_action(ctrl(p, s), params["torque_limit"])
-
-    return policy
-
-
-def auv_arm_policy(env, kp_pos: float = 1000.0, kd_pos: float = 300.0, kp_att: float = 20.0, kd_att: float = 5.0,
-                   gain: float = 1.0, kv: float = 4.0, max_rate: float = 0.5):
-    """Station keeping (:func:`station_keeping`, PD on the pose at the station: origin, level) plus a
-    resolved-rate arm with the fixed-base Jacobian on envs.auv_arm, both with the static restoring
-    forces (weight and buoyancy, eq. 2.49) fed forward. The body wrench goes to the thrusters by
-    least squares on the thruster matrix B (``u = B^+ F``), the joint torques
-    ``M_qq kv (qdot_cmd - qdot) + n_q`` (M_qq with added mass) to the joint channels. Default gains
-    suit the BlueROV2-Alpha at the env's 20 Hz control rate (attitude gains above ~40/8 oscillate)."""
-    from jaxvm import hydro as hydro_lib
-
-    model, h = env.model, env.hydro
-    B_pinv = jnp.linalg.pinv(jnp.asarray(h.thruster_matrix))
-    kp = jnp.stack([kp_pos] * 3 + [kp_att] * 3)
-    kd = jnp.stack([kd_pos] * 3 + [kd_att] * 3)
-
-    def policy(state):
-        params = state.params
-        s = state.sim["physics"]
-        dt = s.q.dtype
-        hyd = env._hydro(params)
-        static = hydro_lib.inverse_dynamics(model, hyd, dataclasses.replace(s, v=jnp.zeros_like(s.v)),
-                                            jnp.zeros_like(s.v))
-        F = station_keeping(model, s, jnp.eye(3, dtype=dt), jnp.zeros(3, dt), s.q, kp, kd, 0.0, 0.0)[:6] + static[:6]
-        u = B_pinv @ F
-        a_thr = jnp.where(u >= 0, u / h.thruster_upper, -u / h.thruster_lower)
-        qdot = resolved_rate(model, s, params["target"], env.end_effector, gain, max_rate=max_rate, jacobian="fixed")
-        Mqq = hydro_lib.mass_matrix(model, hyd, s.q)[6:, 6:]
-        tau_q = rate_servo(model, s, qdot, kv, Mqq) + static[6:]
-        return jnp.clip(jnp.concatenate([a_thr, tau_q / params["torque_limit"]]), -1.0, 1.0)
-
-    return policy

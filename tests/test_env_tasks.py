@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from envs.auv_arm import AUVArmEnv
+from envs.auv_arm import AUVArmEnv, AUVArmSim
 from envs.core import EnvState
 from envs.ship_arm import ShipArmEnv
 from envs.space_arm import SpaceArmEnv
@@ -222,15 +222,16 @@ def block(layout, name):
 def beyond_limits(name, env, s):
     """Copies of state s each pushed past one termination limit: {block: state}."""
     def physics(**kw):
-        return dataclasses.replace(s, sim=dict(s.sim, physics=dataclasses.replace(s.sim["physics"], **kw)))
+        return dataclasses.replace(s, sim=dataclasses.replace(s.sim, physics=dataclasses.replace(s.sim.physics, **kw)))
     fast = 2.0 * env.max_joint_speed
     if name == "ship":
-        return {"qdot": dataclasses.replace(s, sim=dict(s.sim, qdot=s.sim["qdot"].at[1].set(fast))),
-                "rail": dataclasses.replace(s, sim=dict(s.sim, q=s.sim["q"].at[0].set(1.5 * env.rail_limit)))}
-    out = {"qdot": physics(v=s.sim["physics"].v.at[6].set(fast))}
+        def sim(**kw):
+            return dataclasses.replace(s, sim=dataclasses.replace(s.sim, **kw))
+        return {"qdot": sim(qdot=s.sim.qdot.at[1].set(fast)), "rail": sim(q=s.sim.q.at[0].set(1.5 * env.rail_limit))}
+    out = {"qdot": physics(v=s.sim.physics.v.at[6].set(fast))}
     if name == "space":
         turn = jnp.array([0.0, 0.0, 1.5 * env.max_attitude_error], jnp.float32)
-        out["attitude"] = physics(R=s.sim["R0"] @ lie.so3_exp(turn))
+        out["attitude"] = physics(R=s.sim.R0 @ lie.so3_exp(turn))
     else:
         out["station"] = physics(p=jnp.array([1.5 * env.max_station_error, 0.0, 0.0], jnp.float32))
     return out
@@ -438,18 +439,18 @@ def test_auv_arm_current_is_galilean():
     run = jax.jit(lambda s: rollout(env, s, actions)[1])
     s_c = env.reset(jax.random.PRNGKey(0), dict(params, current=c))
     s0 = env.reset(jax.random.PRNGKey(0), still)
-    phys = s0.sim["physics"]
-    s0 = dataclasses.replace(s0, sim=dict(physics=dataclasses.replace(phys, v=phys.v.at[:3].add(-phys.R.T @ c))))
+    phys = s0.sim.physics
+    s0 = dataclasses.replace(s0, sim=AUVArmSim(physics=dataclasses.replace(phys, v=phys.v.at[:3].add(-phys.R.T @ c))))
     traj_c, traj_0 = run(s_c), run(s0)
     t = env.dt * jnp.arange(1, 31)[:, None]
-    pc, p0 = traj_c.sim["physics"].p, traj_0.sim["physics"].p
+    pc, p0 = traj_c.sim.physics.p, traj_0.sim.physics.p
     assert float(jnp.abs(pc - pc[0]).max()) > 0.05  # it does move
     # exact for the flow; RKMK4's SE(3) exponential at h = 0.0125 s breaks it at ~1e-7 (a current
     # applied in the wrong frame or as an absolute velocity would be off by ~c t ~ 0.1 m)
     print(f"Galilean: max position difference {float(jnp.abs(pc - p0 - c * t).max()):.1e}")
     np.testing.assert_allclose(pc, p0 + c * t, atol=1e-6)
-    np.testing.assert_allclose(traj_c.sim["physics"].R, traj_0.sim["physics"].R, atol=1e-6)
-    np.testing.assert_allclose(traj_c.sim["physics"].q, traj_0.sim["physics"].q, atol=1e-6)
+    np.testing.assert_allclose(traj_c.sim.physics.R, traj_0.sim.physics.R, atol=1e-6)
+    np.testing.assert_allclose(traj_c.sim.physics.q, traj_0.sim.physics.q, atol=1e-6)
 
 
 # -- ShipArm: reward terms, ship motion, prediction and physics ------------------------------------
@@ -465,7 +466,7 @@ def test_ship_arm_reward_terms_and_ship_observation():
     a = jnp.array([0.6, -0.4, 0.9, -1.0])
     env, s = run_actions("ship", 16, [a] * 4)  # the last 2 of the 4 steps are in the window
     tau = np.asarray(a) * np.asarray(s.params["torque_limit"], float)
-    q, qdot = np.asarray(s.sim["q"], float), np.asarray(s.sim["qdot"], float)
+    q, qdot = np.asarray(s.sim.q, float), np.asarray(s.sim.qdot, float)
     e = np.linalg.norm(np.asarray(s.params["q_goal"], float) - q)
     failed = abs(q[0]) > env.rail_limit or np.any(np.abs(qdot) > env.max_joint_speed)
     expected = dict(effort=-env.w_effort * env.dt * np.sum(1e-6 * tau**2), goal=-env.w_goal * env.dt * e,
@@ -474,9 +475,9 @@ def test_ship_arm_reward_terms_and_ship_observation():
     for k, v in expected.items():
         np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, err_msg=k)
     # the ship block of the observation: pose from eta with scipy's zyx Euler angles
-    t = float(s.sim["t"])
+    t = float(s.sim.t)
     np.testing.assert_allclose(t, 0.4, rtol=1e-6)
-    eta, eta_d, _ = eta_numpy(s.sim["motion"], t)
+    eta, eta_d, _ = eta_numpy(s.sim.motion, t)
     R = Rotation.from_euler("ZYX", eta[[5, 4, 3]]).as_matrix()
     nj = 7 + 4 + 4 + 1
     np.testing.assert_allclose(s.obs[nj:nj + 6], np.concatenate([R[:, 0], R[:, 1]]), atol=1e-5)
@@ -498,7 +499,7 @@ def test_ship_arm_predictions():
     oracle, ar = ShipArmEnv(prediction="oracle", **kw), ShipArmEnv(prediction="ar", **kw)
     params = oracle.sample_params(jax.random.PRNGKey(17))
     so, sa = jax.jit(oracle.reset)(jax.random.PRNGKey(0), params), jax.jit(ar.reset)(jax.random.PRNGKey(0), params)
-    truth = np.stack([eta_numpy(so.sim["motion"], 0.5 * k)[0] for k in range(1, 6)])
+    truth = np.stack([eta_numpy(so.sim.motion, 0.5 * k)[0] for k in range(1, 6)])
     assert np.abs(truth[:, 3]).max() > 0.1
     np.testing.assert_allclose(so.obs[-30:].reshape(5, 6), truth, atol=1e-12)
     np.testing.assert_allclose(sa.obs[-30:].reshape(5, 6), truth, atol=1e-7)
@@ -516,7 +517,7 @@ def test_ship_arm_dynamics_against_mujoco():
          ("yaw", "hinge", "0 0 1"), ("pitch", "hinge", "0 1 0"), ("roll", "hinge", "1 0 0"))))
     mj = mujoco.MjModel.from_xml_string(xml)
     d = mujoco.MjData(mj)
-    motion = s.sim["motion"]
+    motion = s.sim.motion
     M = np.zeros((mj.nv, mj.nv))
 
     def qdd(t, q, qd, tau):
@@ -529,14 +530,14 @@ def test_ship_arm_dynamics_against_mujoco():
         return np.linalg.solve(M[6:, 6:], tau - d.qfrc_bias[6:] - M[6:, :6] @ base_acc)
 
     # the joint chain reproduces the ship's pose R = Rz(yaw) Ry(pitch) Rx(roll), p = (surge, sway, heave)
-    qdd(0.3, np.asarray(s.sim["q"]), np.zeros(4), np.zeros(4))
+    qdd(0.3, np.asarray(s.sim.q), np.zeros(4), np.zeros(4))
     R_env, p_env, _, _ = jax.jit(lambda m: waves.base_motion(m, 0.3))(motion)
     np.testing.assert_allclose(d.xmat[1].reshape(3, 3), R_env, atol=1e-12)
     np.testing.assert_allclose(d.xpos[1], p_env, atol=1e-12)
 
     step = jax.jit(env.step)
     actions = np.array([[0.2, -0.3, 0.9, 0.4], [-0.5, 0.1, 0.7, -0.2], [0.3, 0.6, 0.8, 0.1]])
-    t, q, qd = 0.0, np.asarray(s.sim["q"], float), np.zeros(4)
+    t, q, qd = 0.0, np.asarray(s.sim.q, float), np.zeros(4)
     h = env.dt / env.substeps
     for a in actions:
         s = step(s, jnp.asarray(a))
@@ -551,7 +552,7 @@ def test_ship_arm_dynamics_against_mujoco():
                      qd + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
             t += h
     assert np.abs(qd).max() > 0.1
-    dq, dqd = np.abs(s.sim["q"] - q).max(), np.abs(s.sim["qdot"] - qd).max()
+    dq, dqd = np.abs(s.sim.q - q).max(), np.abs(s.sim.qdot - qd).max()
     print(f"ShipArm vs MuJoCo: max |dq| {dq:.1e}, |dqdot| {dqd:.1e}")
-    np.testing.assert_allclose(s.sim["q"], q, rtol=1e-9, atol=1e-10)
-    np.testing.assert_allclose(s.sim["qdot"], qd, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(s.sim.q, q, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(s.sim.qdot, qd, rtol=1e-9, atol=1e-10)

@@ -47,6 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs import baselines
 from training import trajopt
 
 
@@ -111,10 +112,10 @@ def hold_floor(env, states0, n_points: int = 201):
     D = jnp.asarray(env.effort_weights, states0.obs.dtype)
 
     def one(s0):
-        params, motion = s0.params, s0.sim["motion"]
-        q = params["q_goal"]
+        params, motion = s0.params, s0.sim.motion
+        q, model = params["q_goal"], env.episode_model(params)
         z = jnp.zeros_like(q)
-        tau = jax.vmap(lambda t: forced.required_torque(env._model(params), lambda s: waves.base_motion(motion, s),
+        tau = jax.vmap(lambda t: forced.required_torque(model, lambda s: waves.base_motion(motion, s),
                                                         t, q, z, z).total)(times)
         return jnp.trapezoid(jnp.sum(D * tau**2, -1), times)
 
@@ -136,7 +137,7 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
         raise ValueError("path plans are for ShipArm (--env ship)")
     keys, states0 = trajopt.scenarios(env, episodes, seed)
     results = {}
-    for name, act in trajopt.baselines(system, env).items():
+    for name, act in baselines.task_baselines(env).items():
         log(f"running {name} ...")
         results[name] = episode_metrics(system, env, states0, *run_episodes(env, states0, lambda s, k, f=act: f(s)),
                                         tol=tol)
@@ -145,7 +146,7 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
         policy_env, policy_states0, act = policy_runner(env, states0, policy)
         results["PPO"] = episode_metrics(system, env, states0,
                                          *run_episodes(policy_env, policy_states0, lambda s, k: act(s.obs)), tol=tol)
-    feedback = next(iter(trajopt.baselines(system, env).values())) if mode == "residual" else None
+    feedback = next(iter(baselines.task_baselines(env).values())) if mode == "residual" else None
     min_duration = trajopt_config.min_duration if trajopt_config is not None else trajopt.TrajoptConfig.min_duration
     if plan is None and trajopt_config is not None:
         log(f"optimising {episodes} trajopt plans ({trajopt_config.method}, {trajopt_config.iters} iterations, "
