@@ -108,6 +108,7 @@ class AUVArmEnv(tc.ArmTask):
         if not model.is_revolute.all():
             raise ValueError("AUVArm needs revolute joints (the observation uses sin/cos of q)")
         dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
+        tc.check_choice("integrator", integrator, jaxvm.INTEGRATORS)
         joint_accel = tc.check_number("joint_accel", joint_accel, tc.POSITIVE)
         hold_margin = tc.check_number("hold_margin", hold_margin, tc.NONNEGATIVE)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)

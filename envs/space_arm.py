@@ -106,6 +106,7 @@ class SpaceArmEnv(tc.ArmTask):
         if not model.is_revolute.all():
             raise ValueError("SpaceArm needs revolute joints (the observation uses sin/cos of q)")
         dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
+        tc.check_choice("integrator", integrator, jaxvm.INTEGRATORS)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
         tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort)
         max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)

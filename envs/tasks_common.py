@@ -222,7 +222,7 @@ def check_value(name: str, value, rng: Range = FINITE, where: str = "") -> np.nd
         idx = tuple(int(i) for i in np.argwhere(~inside)[0])
         entry = f"{name}[{', '.join(map(str, idx))}]" if idx else name
         bad = float(np.broadcast_to(arr, inside.shape)[idx])
-        raise ValueError(f"{at}{entry} = {bad:.10g} is outside its range {rng}")
+        raise ValueError(f"{at}{entry} = {bad:.7g} is outside its range {rng}")
     return arr
 
 

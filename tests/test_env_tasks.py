@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import pickle
 
 import jax
 import jax.numpy as jnp
@@ -18,8 +19,9 @@ from scipy.spatial.transform import Rotation
 
 from envs.auv_arm import AUVArmEnv, AUVArmSim
 from envs.core import EnvState
-from envs.ship_arm import ShipArmEnv
-from envs.space_arm import SpaceArmEnv
+from envs.ship_arm import ShipArmEnv, ShipArmSim
+from envs.space_arm import SpaceArmEnv, SpaceArmSim
+from envs.wrappers import params_from_options
 from jaxvm import lie, waves
 
 # Small, fast configurations for the interface tests (float32, the default dtype).
@@ -556,3 +558,148 @@ def test_ship_arm_dynamics_against_mujoco():
     print(f"ShipArm vs MuJoCo: max |dq| {dq:.1e}, |dqdot| {dqd:.1e}")
     np.testing.assert_allclose(s.sim.q, q, rtol=1e-9, atol=1e-10)
     np.testing.assert_allclose(s.sim.qdot, qd, rtol=1e-9, atol=1e-10)
+
+
+# -- typed task state, ended episodes, pickling --------------------------------------------------
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_task_state_is_a_typed_pytree(name):
+    """EnvState.sim is the task's dataclass (ShipArmSim, SpaceArmSim, AUVArmSim), after reset and step."""
+    env, reset, step = make(name)
+    kind = {"space": SpaceArmSim, "auv": AUVArmSim, "ship": ShipArmSim}[name]
+    s = reset(jax.random.PRNGKey(30))
+    out = step(s, jnp.zeros(env.action_size))
+    assert type(s.sim) is kind and type(out.sim) is kind
+    assert jax.tree_util.tree_structure(s.sim) == jax.tree_util.tree_structure(out.sim)
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_an_ended_episode_stays_terminated(name):
+    """Stepping a terminated state again (no reset) reports terminated=True, even where the physics
+    is back inside every limit (here: the fresh reset physics under the terminated flags)."""
+    env, reset, step = make(name)
+    s = reset(jax.random.PRNGKey(21))
+    for what, pushed in beyond_limits(name, env, s).items():
+        out = step(pushed, jnp.zeros(env.action_size))
+        assert bool(out.terminated), what
+        back = dataclasses.replace(out, sim=s.sim)  # inside the limits again
+        again = step(back, jnp.zeros(env.action_size))
+        assert bool(again.terminated) and not bool(again.truncated), what
+        assert not bool(step(s, jnp.zeros(env.action_size)).terminated)
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_functional_envs_pickle(name):
+    env, reset, _ = make(name)
+    clone = pickle.loads(pickle.dumps(env))
+    key = jax.random.PRNGKey(31)
+    a = jnp.full(env.action_size, 0.4, jnp.float32)
+    assert_trees_equal(jax.jit(clone.step)(jax.jit(clone.reset)(key), a), make(name)[2](reset(key), a))
+
+
+# -- option and parameter validation (issue 21.8) --------------------------------------------------
+BAD_OPTIONS = [  # (task, kwargs, the key the error must name)
+    (ShipArmEnv, dict(motion="waves"), "motion"), (ShipArmEnv, dict(prediction="perfect"), "prediction"),
+    (ShipArmEnv, dict(dt=0.0), "dt"), (ShipArmEnv, dict(dt=-0.1), "dt"),
+    (ShipArmEnv, dict(substeps=0), "substeps"), (ShipArmEnv, dict(substeps=2.5), "substeps"),
+    (ShipArmEnv, dict(substeps=True), "substeps"), (ShipArmEnv, dict(episode_time=0.0), "episode_time"),
+    (ShipArmEnv, dict(window=0.0), "window"), (ShipArmEnv, dict(window=20.0), "window"),
+    (ShipArmEnv, dict(prediction="oracle", horizon=0), "horizon"),
+    (ShipArmEnv, dict(prediction="oracle", horizon_dt=0.0), "horizon_dt"),
+    (ShipArmEnv, dict(prediction="ar", ar_order=0), "ar_order"),
+    (ShipArmEnv, dict(prediction="ar", ar_history=5), "ar_history"),
+    (ShipArmEnv, dict(n_components=0), "n_components"), (ShipArmEnv, dict(w_effort=-1.0), "w_effort"),
+    (ShipArmEnv, dict(w_failure=float("nan")), "w_failure"), (ShipArmEnv, dict(rail_limit=0.0), "rail_limit"),
+    (ShipArmEnv, dict(max_joint_speed=-1.0), "max_joint_speed"),
+    (ShipArmEnv, dict(torque_limit=(3000.0, -300.0, 1500.0, 300.0)), "torque_limit"),
+    (ShipArmEnv, dict(effort_weights=0.0), "effort_weights"),
+    (ShipArmEnv, dict(q_start=(5.0, 0.0, 0.0, 0.0)), r"q_start\[0\]"),
+    (ShipArmEnv, dict(randomization={"Hs": -1.0}), "Hs"),
+    (ShipArmEnv, dict(randomization={"Hs": 3.0}), "Hs"),  # 2.5 +- 3 m reaches a negative wave height
+    (ShipArmEnv, dict(randomization={"torque_limit": 1.5}), "torque_limit"),  # relative: flips the sign
+    (ShipArmEnv, dict(randomization=[("Hs", 1.0)]), "randomization"),
+    (ShipArmEnv, dict(dtype=jnp.int32), "dtype"), (ShipArmEnv, dict(model="ship_4dof"), "model"),
+    (SpaceArmEnv, dict(dem="False"), "dem"), (SpaceArmEnv, dict(dem=1), "dem"),
+    (SpaceArmEnv, dict(max_episode_steps=0), "max_episode_steps"), (SpaceArmEnv, dict(hold_radius=0.0), "hold_radius"),
+    (SpaceArmEnv, dict(w_attitude=-10.0), "w_attitude"),
+    (SpaceArmEnv, dict(max_attitude_error=0.0), "max_attitude_error"),
+    (SpaceArmEnv, dict(max_joint_speed=0.0), "max_joint_speed"),
+    (SpaceArmEnv, dict(randomization={"base_inertia_scale": 1.0}), "base_inertia_scale"),
+    (SpaceArmEnv, dict(randomization={"qdot0": 20.0}), "qdot0"),
+    (SpaceArmEnv, dict(integrator="rk45"), "integrator"), (AUVArmEnv, dict(integrator="leapfrog"), "integrator"),
+    (AUVArmEnv, dict(system="nautilus"), "system"), (AUVArmEnv, dict(joint_accel=0.0), "joint_accel"),
+    (AUVArmEnv, dict(hold_margin=-1.0), "hold_margin"), (AUVArmEnv, dict(hold_radius=-0.1), "hold_radius"),
+    (AUVArmEnv, dict(w_station=-1.0), "w_station"), (AUVArmEnv, dict(max_station_error=0.0), "max_station_error"),
+    (AUVArmEnv, dict(randomization={"drag_scale": -0.1}), "drag_scale"),
+    (AUVArmEnv, dict(randomization={"base_offset": 2.0}), "base_offset"),
+]
+
+
+@pytest.mark.parametrize("task,kwargs,key", BAD_OPTIONS,
+                         ids=[f"{t.__name__}-{'-'.join(k)}-{i}" for i, (t, k, _) in enumerate(BAD_OPTIONS)])
+def test_bad_task_options_raise_naming_the_key(task, kwargs, key):
+    with pytest.raises(ValueError, match=key):
+        task(**kwargs)
+
+
+def options_error(env, options):
+    """The message of the ValueError that Gymnasium reset options raise (envs.wrappers.params_from_options)."""
+    with pytest.raises(ValueError) as err:
+        params_from_options(env, options)
+    return str(err.value)
+
+
+def test_bad_ship_arm_parameters_are_errors_not_clamped():
+    env = ShipArmEnv(substeps=1, episode_time=0.4, window=0.2)
+    fixed = dict(randomize=False)
+    assert "Tp = 0 is outside its range (0, inf)" in options_error(env, dict(fixed, Tp=0.0))
+    assert "Tp = -2 is outside its range (0, inf)" in options_error(env, dict(fixed, Tp=-2.0))
+    assert "Hs = -1 is outside its range (0, inf)" in options_error(env, dict(fixed, Hs=-1.0))
+    assert "wave_seed" in options_error(env, dict(fixed, wave_seed=1.7))
+    assert "wave_seed = -1 is outside" in options_error(env, dict(fixed, wave_seed=-1))
+    assert "payload_scale = -1 is outside its range (0, inf)" in options_error(env, dict(fixed, payload_scale=-1.0))
+    assert "payload_scale = 0 is outside" in options_error(env, dict(fixed, payload_scale=0.0))
+    assert "torque_limit[1] = -300 is outside" in options_error(env, dict(fixed, torque_limit=[3e3, -300, 1.5e3, 300]))
+    assert "q_goal[0] = 6 is outside" in options_error(env, dict(fixed, q_goal=[6.0, 0.0, 0.0, 0.0]))
+    # with randomisation the draws must stay in range too: Hs 1 +- 1.5 m reaches -0.5 m
+    assert "draws of Hs" in options_error(env, dict(Hs=1.0))
+    params, _ = params_from_options(env, dict(fixed, Tp=4.0, Hs=0.5, wave_seed=7))  # good values pass as given
+    assert float(params["Tp"]) == 4.0 and float(params["Hs"]) == 0.5 and int(params["wave_seed"]) == 7
+    roll = make("ship")[0]
+    assert "roll_amplitude = -0.1 is outside its range [0, inf)" in options_error(
+        roll, dict(fixed, roll_amplitude=-0.1))
+    assert "roll_frequency = 0 is outside" in options_error(roll, dict(fixed, roll_frequency=0.0))
+
+
+def test_bad_space_and_auv_parameters_are_errors():
+    space, auv = make("space")[0], make("auv")[0]
+    fixed = dict(randomize=False)
+    assert "base_inertia_scale = 0 is outside its range (0, inf)" in options_error(
+        space, dict(fixed, base_inertia_scale=0.0))
+    assert "torque_limit[2] = -1 is outside" in options_error(space, dict(fixed, torque_limit=[1.0, 1.0, -1.0]))
+    assert "qdot0[0] = 20 is outside" in options_error(space, dict(fixed, qdot0=[20.0, 0.0, 0.0]))
+    assert "drag_scale = -1 is outside its range [0, inf)" in options_error(auv, dict(fixed, drag_scale=-1.0))
+    assert "added_mass_scale = -0.5 is outside its range [0, inf)" in options_error(
+        auv, dict(fixed, added_mass_scale=-0.5))
+    assert "torque_limit[0] = -2 is outside" in options_error(auv, dict(fixed, torque_limit=[-2.0, 1.0, 1.0, 1.0]))
+    assert "base_offset[0] = 2 is outside" in options_error(auv, dict(fixed, base_offset=[2.0, 0.0, 0.0]))
+    # the draws of a randomised nominal value: added_mass_scale 0.1 (1 +- 0.2) stays >= 0, drag_scale 0 too
+    params_from_options(auv, dict(added_mass_scale=0.1, drag_scale=0.0))
+
+
+@pytest.mark.parametrize("value", ["False", 0, 1, None, np.array([True, False])])
+def test_randomize_must_be_a_boolean(value):
+    env = make("space")[0]
+    assert "'randomize' must be True or False" in options_error(env, dict(randomize=value))
+    assert "must be numeric" in options_error(env, dict(q0="0.1"))
+    assert "must be numeric" in options_error(env, dict(torque_limit=True))
+
+
+def test_reset_rotations_are_orthonormal_for_any_rotation_option():
+    """The envs take no State from the user: the base attitude is a rotation-vector parameter,
+    mapped by the exponential map (orthonormal for any finite value, even |r| >> pi)."""
+    for name in ("space", "auv"):
+        env, reset, _ = make(name)
+        params = dict(env.default_params(), base_rotvec=jnp.array([0.3, -0.2, 0.5 if name == "auv" else 9.0]))
+        R = np.asarray(env.physics_state(reset(jax.random.PRNGKey(0), params)).R, float)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-6)
+        assert np.linalg.det(R) > 0

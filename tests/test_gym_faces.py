@@ -443,3 +443,67 @@ def test_render_rgb_array_and_video(tmp_path):
     assert len(frames) == 2 and frames[0].shape == (48, 64, 3) and frames[0].std() > 1
     env.close()
     vec.close()
+
+
+# ----------------------------------------------------------------- pickling, ended episodes, options
+def test_gym_and_vector_envs_pickle_and_continue_the_same_episode():
+    """pickle.dumps works for the single, vector and SB3 faces (the compiled functions are left out
+    and rebuilt on unpickling); the copy continues the episode exactly."""
+    import pickle
+
+    from envs.sb3 import JaxvmVecEnv
+
+    a = np.full(3, 0.3, np.float32)
+    env = gym.make("jaxvm/SpaceArm-v0", **SPACE_KW).unwrapped
+    env.reset(seed=2)
+    env.step(a)
+    clone = pickle.loads(pickle.dumps(env))
+    for x, y in zip(env.step(a)[:4], clone.step(a)[:4], strict=True):
+        np.testing.assert_array_equal(x, y)
+    vec = gym.make_vec("jaxvm/SpaceArm-v0", num_envs=N, **SPACE_KW)
+    vec.reset(seed=3)
+    vclone = pickle.loads(pickle.dumps(vec))
+    b = np.full((N, 3), -0.2, np.float32)
+    for x, y in zip(vec.step(b)[:4], vclone.step(b)[:4], strict=True):
+        np.testing.assert_array_equal(x, y)
+    sb = JaxvmVecEnv("SpaceArm", N, **SPACE_KW)
+    sb.seed(4)
+    sb.reset()
+    sclone = pickle.loads(pickle.dumps(sb))
+    sb.step_async(b)
+    sclone.step_async(b)
+    np.testing.assert_array_equal(sb.step_wait()[0], sclone.step_wait()[0])
+    vec.close()
+
+
+def test_stepping_an_ended_episode_keeps_reporting_it():
+    """The single env after termination (no reset): terminated stays True on every further step."""
+    env = gym.make("jaxvm/SpaceArm-v0", **REF_KW).unwrapped
+    env.reset(seed=0)
+    flags = [env.step(np.ones(3, np.float32))[2] for _ in range(REF_KW["max_episode_steps"])]
+    first = flags.index(True)  # full torque breaks the 0.12 rad/s joint-speed limit early
+    assert first < len(flags) - 1 and all(flags[first:])
+    env.reset(seed=0)
+    assert not env.step(np.zeros(3, np.float32))[2]
+
+
+def test_face_options_are_validated():
+    env = gym.make("jaxvm/SpaceArm-v0", **SPACE_KW).unwrapped
+    for bad in ("False", 0, None):
+        with pytest.raises(ValueError, match="'randomize' must be True or False"):
+            env.reset(options={"randomize": bad})
+    with pytest.raises(ValueError, match="base_inertia_scale = 0 is outside its range"):
+        env.reset(options={"base_inertia_scale": 0.0, "randomize": False})
+    vec = gym.make_vec("jaxvm/SpaceArm-v0", num_envs=N, **SPACE_KW)
+    with pytest.raises(ValueError, match="'randomize' must be True or False"):
+        vec.reset(options={"randomize": "False"})
+    scales = np.array([1.0, 0.5, -0.5, 1.0])  # per env: the third is an error
+    with pytest.raises(ValueError, match=r"base_inertia_scale\[2\] = -0.5 is outside"):
+        vec.reset(options={"base_inertia_scale": scales, "randomize": False})
+    vec.close()
+    for kwargs, key in ((dict(num_envs=2.5), "num_envs"), (dict(num_envs=0), "num_envs"),
+                        (dict(num_envs=2, width=0), "width"), (dict(num_envs=2, reset_chunk=0), "reset_chunk")):
+        with pytest.raises(ValueError, match=key):
+            JaxvmVectorEnv("SpaceArm", **kwargs, **SPACE_KW)
+    with pytest.raises(ValueError, match="height"):
+        gym.make("jaxvm/SpaceArm-v0", height=-1, **SPACE_KW)
