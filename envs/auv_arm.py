@@ -47,6 +47,12 @@ joint's diagonal of M = M_RB + M_A at q0 plus ``hold_margin`` times the static w
 load at q0, capped by the preset's limit); ``added_mass_scale`` ()
 and ``drag_scale`` () scaling every body's added mass and damping (relative +-0.2).
 
+Allowed values (``env.param_ranges()``): torque_limit > 0, added_mass_scale and drag_scale >= 0,
+base_offset within +-max_station_error and base_rotvec within +-max_attitude_error per axis; values
+outside raise ValueError naming the key and its range (``env.check_params``, Gymnasium reset
+options; with randomisation the draws must stay inside too). The physics state ``EnvState.sim`` is
+an :class:`AUVArmSim`; ``env.episode_hydro(params)`` is the episode's hydrodynamics.
+
 Rendering: ``env.mjcf_model()``, ``env.render_qpos(state)``, ``env.markers(state)`` (target) as in
 :mod:`envs.space_arm`; the MJCF carries no fluid forces (it is for drawing).
 """

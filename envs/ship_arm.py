@@ -53,6 +53,13 @@ the shoulder and elbow torques that hold the arm out at the example's roll, rela
 (phases and frequencies; drawn uniformly); for ``"roll"``: ``roll_amplitude`` () (rad, relative
 +-0.3), ``roll_frequency`` () (rad/s, relative +-0.3) and ``roll_phase`` () (rad, +-pi).
 
+Allowed values (``env.param_ranges()``): Hs, Tp, payload_scale, roll_frequency and torque_limit
+positive, roll_amplitude >= 0, wave_seed an integer in [0, 2^31 - 1], the carriage within +-rail_limit;
+options and nominal values outside them raise ValueError naming the key and its range
+(``env.check_params``, Gymnasium reset options; with randomisation the draws must stay inside too).
+The physics state ``EnvState.sim`` is a :class:`ShipArmSim`; ``env.episode_model(params)`` is the
+episode's arm model and ``env.arm_state(sim)`` the arm's jaxvm.State with the ship's acceleration.
+
 Rendering: ``env.mjcf_model()`` (the arm on a free-floating ship body) and ``env.render_qpos(state)``
 (the ship's pose at the state's time), ``env.markers(state)`` (the goal end-effector position).
 """

@@ -44,6 +44,11 @@ attitude and the system centre of mass at the origin, where it stays (zero momen
 the nominal masses), ``base_inertia_scale`` () scaling the spacecraft body's mass and inertia
 (relative +-0.2).
 
+Allowed values (``env.param_ranges()``): torque_limit and base_inertia_scale > 0, |qdot0| <=
+max_joint_speed; values outside raise ValueError naming the key and its range (``env.check_params``,
+Gymnasium reset options; with randomisation the draws must stay inside too). The physics state
+``EnvState.sim`` is a :class:`SpaceArmSim`.
+
 Rendering (for the Gymnasium face): ``env.mjcf_model()`` is the MJCF of ``env.model`` (a free
 joint at the root) and ``env.render_qpos(state)`` the matching ``MjData.qpos`` of one (unbatched)
 state; ``env.physics_state(state)`` is the full jaxvm.State (jit/vmap-able) and
