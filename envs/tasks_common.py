@@ -212,17 +212,20 @@ def check_value(name: str, value, rng: Range = FINITE, where: str = "") -> np.nd
     at = f"{where}: " if where else ""
     arr = _numeric_array(name, value, at)
     try:
-        inside = np.broadcast_to(rng.contains(arr) & np.isfinite(arr), np.broadcast_shapes(arr.shape, np.shape(rng.low),
-                                                                                          np.shape(rng.high)))
+        shape = np.broadcast_shapes(arr.shape, np.shape(rng.low), np.shape(rng.high))
     except ValueError:
         raise ValueError(f"{at}{name} has shape {arr.shape}, which does not match its bounds {rng}") from None
-    if rng.integer:
-        inside = inside & (arr == np.round(arr))
-    if not np.all(inside):
-        idx = tuple(int(i) for i in np.argwhere(~inside)[0])
+    inside = np.broadcast_to(rng.contains(arr) & np.isfinite(arr), shape)
+    whole = np.broadcast_to(arr == np.round(arr), shape) if rng.integer else np.ones(shape, bool)
+    if not np.all(inside & whole):
+        idx = tuple(int(i) for i in np.argwhere(~(inside & whole))[0])
         entry = f"{name}[{', '.join(map(str, idx))}]" if idx else name
-        bad = float(np.broadcast_to(arr, inside.shape)[idx])
-        raise ValueError(f"{at}{entry} = {bad:.7g} is outside its range {rng}")
+        bad = float(np.broadcast_to(arr, shape)[idx])
+        # the range of this entry (per-entry bounds, e.g. the rail joint's, as scalars)
+        here = dataclasses.replace(rng, low=float(np.broadcast_to(rng.low, shape)[idx]),
+                                   high=float(np.broadcast_to(rng.high, shape)[idx]))
+        what = "is not a whole number in" if inside[idx] else "is outside its range"
+        raise ValueError(f"{at}{entry} = {bad:.7g} {what} {here}")
     return arr
 
 
@@ -337,8 +340,9 @@ class ArmTask(FunctionalEnv):
                 raise ValueError(f"unknown randomization keys {sorted(unknown)}; known: {sorted(defaults)}")
             self.randomization.update(overrides)
         for name, w in self.randomization.items():
-            top = Range(0.0, 1.0, high_open=True) if name in self.relative_keys else NONNEGATIVE
-            check_value(f"randomization[{name!r}]", w, top, "half-width")
+            relative = name in self.relative_keys
+            check_value(f"randomization[{name!r}]", w, Range(0.0, 1.0, high_open=True) if relative else NONNEGATIVE,
+                        "relative half-width" if relative else "half-width")
 
     def param_ranges(self) -> dict:
         """Parameter name -> :class:`Range` of its allowed values (the task's parameter table)."""
