@@ -18,12 +18,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
+from envs import baselines
 from training import evaluate, trajopt
 
 
 def effort_and_error(env, states0, act):
     """Per-episode effort and final goal error, as ``training.evaluate`` reports them."""
-    m = evaluate.episode_metrics("ship", env, states0, *evaluate.run_episodes(env, states0, act))
+    m = evaluate.episode_metrics("ShipArm", env, states0, *evaluate.run_episodes(env, states0, act))
     return np.asarray(m["effort"]), np.asarray(m["goal_error"])
 
 
@@ -38,7 +39,7 @@ def main(argv=None):
     theta = jnp.asarray(plan["path"])
     _, states0 = trajopt.scenarios(env, theta.shape[0], int(plan["seed"]))
     min_duration = float(plan["min_duration"])
-    baseline = trajopt.baselines("ShipArm", env)["compensating CT"]
+    baseline = baselines.task_baselines(env)["compensating CT"]
     rows = {"compensating CT (minimum-jerk path)": effort_and_error(env, states0, lambda s, k: baseline(s))}
     # each episode carries its plan in its parameters, so one vmapped rollout runs every (scenario, plan) pair
     act = lambda s, k: trajopt.path_policy(env, s.params["plan"], min_duration)(s)  # noqa: E731

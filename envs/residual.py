@@ -1,7 +1,7 @@
 """Residual policies: a learned correction on top of a baseline controller (ShipArm), as an env wrapper.
 
 ``ResidualEnv(env, kind, scale, fade)`` is the same functional task whose action is a correction of
-the compensating computed-torque controller of ``jaxvm.control.ship_arm_policy`` (thesis eqs.
+the compensating computed-torque controller of ``envs.baselines.ship_arm_policy`` (thesis eqs.
 3.19-3.21, a minimum-jerk path that arrives when the goal window opens). The registered task
 ``ShipArmResidual`` (``envs.TASKS``, ``jaxvm/ShipArmResidual-v0``) is this wrapper around
 ``envs.make_functional("ShipArm", **task_kwargs)``, configured by its kwargs ``residual`` (the
@@ -43,8 +43,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs import baselines
 from envs.core import EnvState, FunctionalEnv, sanitize_action
 from envs.ship_arm import ShipArmEnv
+from jaxvm import control
 
 KINDS = ("torque", "reference", "rate")
 
@@ -138,15 +140,13 @@ class ResidualEnv(FunctionalEnv):
 
     def task_action(self, state: EnvState, action):
         """The task's action in [-1, 1] for the residual ``action`` in ``state`` (a state of this env)."""
-        from jaxvm import control
-
         a, _ = sanitize_action(action, self.action_size, self.dtype)
         scale = jnp.asarray(self.scale, self.dtype)
         task = self.task_state(state)
         if self.kind == "torque":
-            return jnp.clip(control.ship_arm_policy(self.env, True)(task) + scale * a, -1.0, 1.0)
+            return jnp.clip(baselines.ship_arm_policy(self.env, True)(task) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
-        f, df = self._fade(task.sim["t"], t_arrive)  # the task's time (s)
+        f, df = self._fade(task.sim.t, t_arrive)  # the task's time (s)
         if self.kind == "reference":
             shift, shift_rate = f * scale * a, 0.0
         else:
@@ -162,7 +162,7 @@ class ResidualEnv(FunctionalEnv):
 
             return ref
 
-        return control.ship_arm_policy(self.env, True, path=path)(task)
+        return baselines.ship_arm_policy(self.env, True, path=path)(task)
 
     def step(self, state: EnvState, action) -> EnvState:
         """The task's step under the corrected controller; a non-finite or out-of-range residual

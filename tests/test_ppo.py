@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from envs import baselines
 from envs.core import EnvState, FunctionalEnv, sanitize_action, tree_all_finite
 from training import ppo
 
@@ -261,8 +262,8 @@ def residual_acceleration(env, wrapped):
     def accel(state, a):
         sim, params = wrapped.task_state(state).sim, state.params
         tau = params["torque_limit"] * wrapped.task_action(state, a)
-        return forced.forward_dynamics(env._model(params), lambda t: waves.base_motion(sim["motion"], t), sim["t"],
-                                       sim["q"], sim["qdot"], tau)
+        return forced.forward_dynamics(env.episode_model(params), lambda t: waves.base_motion(sim.motion, t), sim.t,
+                                       sim.q, sim.qdot, tau)
 
     return accel
 
@@ -284,7 +285,8 @@ def test_residual_ship_env_corrects_the_compensating_controller():
     accel = residual_acceleration(env, ref)
     qdd = jax.vmap(accel, (None, 0))(s, actions)
     np.testing.assert_allclose(qdd, 16.0 * 0.5 * actions, atol=1e-9)
-    late = dataclasses.replace(s, sim=dict(s.sim, t=jnp.asarray(8.5, jnp.float64)))  # same shapes: no recompile
+    # same shapes: no recompile
+    late = dataclasses.replace(s, sim=dataclasses.replace(s.sim, t=jnp.asarray(8.5, jnp.float64)))
     qdd_late = np.asarray(jax.vmap(accel, (None, 0))(late, actions))
     np.testing.assert_array_equal(qdd_late[0], qdd_late[1])
     assert ref.observation_size == env.observation_size
@@ -306,7 +308,6 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     shift; in the goal window the shift has faded out."""
     import envs
     from envs import residual
-    from jaxvm import control
 
     env = envs.make_functional("ShipArm", motion="roll", dtype=jnp.float64)
     scale = np.array([0.2, 1.0, 1.0, 2.0])
@@ -315,7 +316,7 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     s0 = rate.reset(jax.random.PRNGKey(0), dict(env.default_params(), roll_phase=jnp.asarray(0.7, jnp.float64)))
     np.testing.assert_array_equal(s0.sim.shift, 0.0)
     np.testing.assert_array_equal(s0.obs[:-4], env.reset(jax.random.PRNGKey(0), s0.params).obs)
-    baseline = control.ship_arm_policy(env, True)(rate.task_state(s0))
+    baseline = baselines.ship_arm_policy(env, True)(rate.task_state(s0))
     np.testing.assert_allclose(rate.task_action(s0, jnp.zeros(4)), baseline, atol=1e-12)
     a = jnp.array([0.5, -0.3, 0.8, -0.6])
     step = jax.jit(rate.step, compiler_options=JIT_OPTIONS)
@@ -330,7 +331,8 @@ def test_rate_residual_integrates_the_shift_and_keeps_it_in_the_observation():
     shifted = rate.augment(rate.task_state(s0), sigma)
     np.testing.assert_allclose(accel(shifted, a), 16.0 * sigma + 8.0 * scale * np.asarray(a), atol=1e-9)
     task_late = rate.task_state(shifted)
-    late = rate.augment(dataclasses.replace(task_late, sim=dict(task_late.sim, t=jnp.asarray(8.5, jnp.float64))), sigma)
+    late_sim = dataclasses.replace(task_late.sim, t=jnp.asarray(8.5, jnp.float64))
+    late = rate.augment(dataclasses.replace(task_late, sim=late_sim), sigma)
     np.testing.assert_array_equal(accel(late, a), accel(late, jnp.zeros(4)))
     np.testing.assert_array_equal(rate.reset(jax.random.PRNGKey(1)).sim.shift, 0.0)
     bad = step(s, jnp.array([jnp.nan, 0.0, 3.0, 0.0]))  # NaN -> 0, 3 -> 1, flagged; the shift stays finite
@@ -357,7 +359,7 @@ def test_rate_residual_policy_of_a_config_runs_on_the_task_scenarios():
     assert policy_env.observation_size == env.observation_size + 4
     info, _, _ = evaluate.run_episodes(policy_env, jax.vmap(policy_env.augment)(states0),
                                        lambda s, k: jnp.zeros(4))
-    baseline = trajopt.baselines("ship", env)["compensating CT"]
+    baseline = baselines.task_baselines(env)["compensating CT"]
     info_ct, _, _ = evaluate.run_episodes(env, states0, lambda s, k: baseline(s))
     np.testing.assert_allclose(info["effort_rate"], info_ct["effort_rate"], rtol=1e-5)  # float32
     np.testing.assert_allclose(info["goal_error"], info_ct["goal_error"], rtol=1e-5, atol=1e-6)

@@ -51,8 +51,6 @@ def test_interpolation_matrix_is_a_partition_of_unity():
         trajopt.TrajoptConfig(method="sgd")
     with pytest.raises(ValueError, match="lr"):
         trajopt.TrajoptConfig(lr=0.0)
-    with pytest.raises(ValueError, match="task"):
-        trajopt.baselines("ship", None)  # the registry's names only (envs.TASKS)
 
 
 def test_gradient_matches_finite_differences(problem):
@@ -98,7 +96,7 @@ def ship():
 def ship_state(env, t=0.0, **params):
     """A reset ShipArm state at time t with some parameters overridden."""
     s = env.reset(jax.random.PRNGKey(0), dict(env.default_params(), **params))
-    return dataclasses.replace(s, sim=dict(s.sim, t=jnp.asarray(t, jnp.float64)))
+    return dataclasses.replace(s, sim=dataclasses.replace(s.sim, t=jnp.asarray(t, jnp.float64)))
 
 
 def test_path_plan_gradient_matches_finite_differences(ship):
@@ -121,8 +119,8 @@ def test_path_plan_gradient_matches_finite_differences(ship):
                                           config.min_duration * t_end)
     np.testing.assert_array_equal(path.t0, t0)
     np.testing.assert_array_equal(path.duration, t1 - t0)
-    q, qd, _ = path(s0.sim["t"])  # the arm on its path: the torque is mostly the path's feed-forward
-    s0 = dataclasses.replace(s0, sim=dict(s0.sim, q=q + 0.01, qdot=qd))
+    q, qd, _ = path(s0.sim.t)  # the arm on its path: the torque is mostly the path's feed-forward
+    s0 = dataclasses.replace(s0, sim=dataclasses.replace(s0.sim, q=q + 0.01, qdot=qd))
     w = jnp.asarray(rng.normal(size=4))
     # the torque (unclipped action) of the controller, weighted: its gradient flows through everything
     def f(th):

@@ -4,21 +4,21 @@ Every method runs the same ``--episodes`` scenarios (``env.reset(key)`` with the
 ``training.trajopt.scenarios(env, n, seed)``), one jitted ``vmap`` over episodes of a ``lax.scan``
 over steps, and one table is printed (mean over episodes, +- one standard deviation):
 
-* ``ship`` (envs.ship_arm): success = goal error |q - q_goal| < ``--tol`` at the end and no
+* ``ShipArm`` (envs.ship_arm): success = goal error |q - q_goal| < ``--tol`` at the end and no
   failure; effort = ``integral tau^T D tau dt`` (eq. 3.25, the env's D); saving = 1 - effort /
   effort of the compensating controller (the thesis's claim: >= 30 % with the same success).
   Baselines: the computed-torque controller that compensates the ship's motion (eqs. 3.19-3.21)
   on a minimum-jerk path, and the same controller ignoring the ship's motion.
-* ``space`` (envs.space_arm): success = end-effector distance < hold radius at the end and no
+* ``SpaceArm`` (envs.space_arm): success = end-effector distance < hold radius at the end and no
   failure; base attitude disturbance = max |log(R0^T R)| over the episode; effort with D = I.
   Baseline: generalized-Jacobian resolved rate.
-* ``auv`` (envs.auv_arm): success as for space; station-keeping error = mean |p - p_station|;
+* ``AUVArm`` (envs.auv_arm): success as for SpaceArm; station-keeping error = mean |p - p_station|;
   attitude error; final reach error; effort with D = I on the generalised forces.
   Baseline: PD station keeping + resolved-rate arm.
 
 Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``;
-a residual policy, ``training.residual``, acts through the compensating controller as in
-training); ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes)
+a policy trained on a wrapped task, e.g. ``ShipArmResidual`` (``envs.residual``), acts through
+its wrapper, as in training); ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes)
 or ``--trajopt-iters N`` to optimise plans here on the same scenarios. ``--trajopt-mode``:
 ``path`` (ShipArm: per-joint motion windows and a smooth shape, ``trajopt.path_from``, tracked
 by the compensating controller: the path arrives at the goal when the window opens and is exact
@@ -33,7 +33,7 @@ eq. 3.16 at ``q = q_goal``, ``qdot = qddot = 0``), which no plan that holds the 
 can avoid: ``1 - floor / effort(compensating)`` bounds the possible saving.
 Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
 
-    python -m training.evaluate --env ship --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
+    python -m training.evaluate --env ShipArm --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
 """
 
 from __future__ import annotations
@@ -47,8 +47,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from envs import baselines
 from training import trajopt
+
+TASKS = ("ShipArm", "SpaceArm", "AUVArm")
+"""The tasks (``envs.TASKS`` names) whose metrics :func:`episode_metrics` knows."""
 
 
 def run_episodes(env, states0, act, steps=None):
@@ -75,7 +79,7 @@ def run_episodes(env, states0, act, steps=None):
 
 def generalized_torque(system: str, env, params, a):
     """The generalised forces of a normalised action (joint torques; AUV: thrusters' wrench too)."""
-    if system == "auv":
+    if system == "AUVArm":
         return env.generalized_forces(params, a)
     return params["torque_limit"] * a
 
@@ -86,7 +90,7 @@ def episode_metrics(system: str, env, states0, info, actions, term, tol: float =
     params = states0.params
     tau = np.asarray(jax.vmap(jax.vmap(lambda p, a: generalized_torque(system, env, p, a), (None, 0)))(
         params, jnp.asarray(actions)))
-    if system == "ship":
+    if system == "ShipArm":
         effort = info["effort_rate"].sum(1) * env.dt
         err = info["goal_error"][:, -1]
         window = np.asarray(info["time"]) > env.episode_time - env.window + 1e-3 * env.dt
@@ -96,7 +100,7 @@ def episode_metrics(system: str, env, states0, info, actions, term, tol: float =
     effort = (tau**2).sum((1, 2)) * env.dt
     dist = info["distance"][:, -1]
     success = (dist < env.hold_radius) & ~failed
-    if system == "space":
+    if system == "SpaceArm":
         return dict(success=success, effort=effort, attitude_max=info["attitude_error"].max(1), reach_error=dist,
                     failed=failed)
     return dict(success=success, effort=effort, station_error=info["station_error"].mean(1),
@@ -133,8 +137,8 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
     parameters (B, n, 2 + K) with ``mode="path"``."""
     if mode not in PLAN_NAMES:
         raise ValueError(f"mode must be one of {sorted(PLAN_NAMES)}, got {mode!r}")
-    if mode == "path" and system != "ship":
-        raise ValueError("path plans are for ShipArm (--env ship)")
+    if mode == "path" and system != "ShipArm":
+        raise ValueError("path plans are for ShipArm (--env ShipArm)")
     keys, states0 = trajopt.scenarios(env, episodes, seed)
     results = {}
     for name, act in baselines.task_baselines(env).items():
@@ -154,7 +158,7 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
         if mode == "path":
             plan = trajopt.optimize_paths(env, states0, trajopt_config).u
         else:
-            u0 = None if mode == "residual" else trajopt.warm_start(env, states0, system, trajopt_config)
+            u0 = None if mode == "residual" else trajopt.warm_start(env, states0, trajopt_config)
             plan = trajopt.optimize(env, states0, trajopt_config, u0=u0, feedback=feedback).actions
     if plan is not None:
         plan = jnp.asarray(plan, states0.obs.dtype)
@@ -168,24 +172,25 @@ def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, 
         info, actions, term = jax.device_get(jax.jit(jax.vmap(one))(states0, plan))
         results[PLAN_NAMES[mode]] = episode_metrics(system, env, states0, info, np.asarray(actions),
                                                     np.asarray(term), tol=tol)
-    if system == "ship":
+    if system == "ShipArm":
         results["hold floor (lower bound)"] = dict(effort=hold_floor(env, states0))
     return results
 
 
 def policy_runner(env, states0, policy):
-    """``(env, states0, policy(obs))`` to roll out ``policy(obs)`` or ``(policy, PPOConfig)``: with
-    ``config.residual`` the residual env of its training (training.residual: the action corrects the
-    baseline controller) on the same scenarios; its info (effort, goal error) is the task's own."""
+    """``(env, states0, policy(obs))`` to roll out ``policy(obs)`` or ``(policy, PPOConfig)`` on the
+    scenarios ``states0`` of ``env``: a policy trained on a wrapped task (``config.env``, e.g.
+    ``ShipArmResidual``, whose action corrects the baseline controller) runs in that wrapper around
+    the same task states; its info (effort, goal error) is the task's own."""
     if not isinstance(policy, tuple):
         return env, states0, policy
-    from training import residual
+    from training.ppo import config_env
 
     fn, cfg = policy
-    if cfg.residual == "none":
+    policy_env = config_env(cfg)
+    if policy_env is env:
         return env, states0, fn
-    wrapped = residual.wrap(env, cfg.residual, cfg.residual_scale, cfg.residual_fade)
-    return wrapped, jax.vmap(wrapped.augment)(states0), fn
+    return policy_env, jax.vmap(policy_env.augment)(states0), fn
 
 
 def run_plan(env, s0, plan, feedback=None):
@@ -225,7 +230,7 @@ def format_table(header, rows) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    parser.add_argument("--env", default="ship", choices=sorted(trajopt.SYSTEMS) + sorted(trajopt.ALIASES))
+    parser.add_argument("--env", default="ShipArm", choices=TASKS)
     parser.add_argument("--episodes", type=int, default=128)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default=None, help="PPO checkpoint directory (training.ppo --out)")
@@ -234,7 +239,7 @@ def main(argv=None):
     parser.add_argument("--trajopt-method", default="adam", choices=("adam", "lbfgs"))
     parser.add_argument("--trajopt-lr", type=float, default=0.005, help="adam step (the plans start feasible)")
     parser.add_argument("--trajopt-mode", default=None, choices=sorted(PLAN_NAMES),
-                        help="plan family (default: path for ship, residual otherwise)")
+                        help="plan family (default: path for ShipArm, residual otherwise)")
     parser.add_argument("--shape-terms", type=int, default=4, help="path mode: shape coefficients per joint")
     parser.add_argument("--tol", type=float, default=0.05, help="ShipArm goal tolerance (m and rad)")
     parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 episodes, 5 trajopt iterations")
@@ -243,20 +248,22 @@ def main(argv=None):
     if args.quick:
         args.episodes = 4
         args.trajopt_iters = min(args.trajopt_iters, 5) if args.trajopt_iters else 5
-    args.env = trajopt.ALIASES.get(args.env, args.env)
-    mode = args.trajopt_mode or ("path" if args.env == "ship" else "residual")
-    policy, task_kwargs = None, {}
+    mode = args.trajopt_mode or ("path" if args.env == "ShipArm" else "residual")
+    policy = None
     if args.policy:
-        from training.ppo import load_config, load_policy
+        from training.ppo import config_env, load_config, load_policy
 
         cfg = load_config(args.policy)
-        if trajopt.ALIASES.get(cfg.env, cfg.env) != args.env:
-            raise ValueError(f"{args.policy} was trained on {cfg.env}, not {args.env}")
         policy = (load_policy(args.policy), cfg)
-        # the policy's task arguments (e.g. its observation's motion prediction); the seeded
-        # scenarios and the metrics do not depend on them
-        task_kwargs = json.loads(cfg.env_kwargs)
-    env = trajopt.make_env(args.env, **task_kwargs)
+        # the task the policy was trained on, with its arguments (e.g. its observation's motion
+        # prediction), inside its wrapper if it had one; the seeded scenarios and the metrics do
+        # not depend on them
+        policy_env = config_env(cfg)
+        env = getattr(policy_env, "env", policy_env)
+        if type(env) is not type(envs.make_functional(args.env)):
+            raise ValueError(f"{args.policy} was trained on {cfg.env}, a {type(env).__name__}, not {args.env}")
+    else:
+        env = envs.make_functional(args.env)
     plan, config = None, None
     if args.plan:
         data = np.load(args.plan)

@@ -48,7 +48,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from jaxvm import control, planning
+from envs import baselines
+from jaxvm import planning
 from training import progress as progress_lib
 
 # reward terms the CLI leaves out of the cost: ShipArm's shaping (-0.1 dt |q - q_goal| at every step) pays
@@ -149,10 +150,10 @@ def path_from(theta, params, t_end, min_duration: float = 0.1):
 
 
 def path_policy(env, theta, min_duration: float = 0.1):
-    """``act(env_state) -> action``: the compensating computed torque (``control.ship_arm_policy``)
+    """``act(env_state) -> action``: the compensating computed torque (``envs.baselines.ship_arm_policy``)
     tracking the path of ``theta``, which arrives when the goal window opens."""
     t_end = env.episode_time - env.window
-    return control.ship_arm_policy(env, True, path=lambda params: path_from(theta, params, t_end, min_duration))
+    return baselines.ship_arm_policy(env, True, path=lambda params: path_from(theta, params, t_end, min_duration))
 
 
 def initial_path_params(env, batch: int, config: TrajoptConfig, dtype=jnp.float32):
@@ -271,18 +272,6 @@ def descend(cost, u0, states0, config: TrajoptConfig, progress: bool = True, log
     return d.best_x, initial, d.best_f, history
 
 
-def baselines(task: str, env) -> dict:
-    """name -> ``act(env_state) -> action`` for the baseline controllers of ``task`` (``envs.TASKS``)."""
-    if task not in envs.TASKS:
-        raise ValueError(f"task must be one of {sorted(envs.TASKS)}, got {task!r}")
-    if task == "ShipArm":
-        return {"compensating CT": control.ship_arm_policy(env, True),
-                "CT ignoring base": control.ship_arm_policy(env, False)}
-    if task == "SpaceArm":
-        return {"resolved rate": control.space_arm_policy(env)}
-    return {"PD station keeping": control.auv_arm_policy(env)}
-
-
 def closed_loop_actions(env, states0, act, steps=None):
     """Actions (B, T, A) of the feedback law ``act(env_state) -> action`` from every start state."""
     steps = steps or env.max_episode_steps
@@ -297,12 +286,12 @@ def closed_loop_actions(env, states0, act, steps=None):
     return jax.jit(jax.vmap(one))(states0)
 
 
-def warm_start(env, states0, task: str, config: TrajoptConfig):
+def warm_start(env, states0, config: TrajoptConfig):
     """Initial knots u0 (B, K, A) that reproduce the first baseline's closed-loop actions:
     ``u0 = W^+ artanh(a)`` (exact for ``knots=0``), so the optimiser starts from a feasible plan
     and looks for one with less effort nearby."""
     horizon = config.horizon or env.max_episode_steps
-    act = next(iter(baselines(task, env).values()))
+    act = next(iter(baselines.task_baselines(env).values()))
     a = closed_loop_actions(env, states0, act, horizon)
     W = jnp.asarray(interpolation_matrix(horizon, config.knots), a.dtype)
     return jnp.linalg.pinv(W) @ jnp.arctanh(jnp.clip(a, -0.995, 0.995))
@@ -398,8 +387,8 @@ def main(argv=None):
         if args.mode == "path":
             result = optimize_paths(env, states0, config, progress=not args.no_progress, log=log)
         else:
-            feedback = next(iter(baselines(args.env, env).values())) if args.mode == "residual" else None
-            u0 = warm_start(env, states0, args.env, config) if args.mode == "open-loop" else None
+            feedback = next(iter(baselines.task_baselines(env).values())) if args.mode == "residual" else None
+            u0 = warm_start(env, states0, config) if args.mode == "open-loop" else None
             result = optimize(env, states0, config, u0=u0, key=jax.random.PRNGKey(args.seed + 1),
                               progress=not args.no_progress, log=log, feedback=feedback)
     first, last = result.history[0], result.history[-1]
