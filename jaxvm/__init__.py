@@ -44,9 +44,10 @@ from jaxvm.model import (
     selection_matrix,
     spatial_inertia,
 )
+from jaxvm.system import System
 
 __all__ = [
-    "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State",
+    "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State", "System",
     "base_twist", "bias_forces", "body_jacobian", "build_model", "control", "coriolis_matrix",
     "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf", "fused",
     "geometric_jacobians", "gravity", "hydro", "inverse_dynamics", "kinetic_energy", "lie",

@@ -30,7 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import dynamics, integrate, lie
+from jaxvm import dynamics, lie
+from jaxvm import hydro as hydro_lib
 from jaxvm.model import Model, State
 
 BaseMotion = Callable  # t -> (R (3,3), p (3,), V (6,), Vdot (6,))
@@ -145,7 +146,7 @@ class SampledBaseMotion:
 def from_poses(t, R, p) -> SampledBaseMotion:
     """Sampled motion from poses alone (jittable, unvalidated): ``V`` and ``Vdot`` by central
     differences on SE(3) (see :meth:`SampledBaseMotion.make`)."""
-    V = _difference(t, lambda i, j: se3_log(*lie.compose(*lie.inverse(R[i], p[i]), R[j], p[j])))
+    V = _difference(t, lambda i, j: lie.se3_log(*lie.compose(*lie.inverse(R[i], p[i]), R[j], p[j])))
     return SampledBaseMotion(t=t, R=R, p=p, V=V, Vdot=_difference(t, lambda i, j: V[j] - V[i]))
 
 
@@ -164,20 +165,6 @@ def sample(motion: BaseMotion, t) -> SampledBaseMotion:
     return SampledBaseMotion(t=t, R=R, p=p, V=V, Vdot=Vdot)
 
 
-def se3_log(R, p):
-    """Twist ``xi = (v, w)`` with ``exp(xi^) = (R, p)``: ``w = log R``, ``v = J_l(w)^-1 p``."""
-    w = lie.so3_log(R)
-    th2 = jnp.sum(w * w, -1)
-    small = th2 < 1e-6
-    th2s = jnp.where(small, 1.0, th2)
-    th = jnp.sqrt(th2s)
-    # J_l^-1 = I - 1/2 w^ + (1/th^2 - (1 + cos th) / (2 th sin th)) w^2
-    c = jnp.where(small, 1 / 12 + th2 / 720, 1 / th2s - (1 + jnp.cos(th)) / (2 * th * jnp.sin(th)))
-    W = lie.hat(w)
-    Jinv = jnp.eye(3, dtype=R.dtype) - 0.5 * W + c[..., None, None] * (W @ W)
-    return jnp.concatenate([(Jinv @ p[..., None])[..., 0], w], -1)
-
-
 def interpolate(motion: SampledBaseMotion, t):
     """Base motion at time ``t``: the SE(3) geodesic ``g_k exp(s log(g_k^-1 g_{k+1}))`` between
     the neighbouring samples for the pose, linear interpolation for ``V`` and ``Vdot``
@@ -187,7 +174,7 @@ def interpolate(motion: SampledBaseMotion, t):
     k = jnp.clip(jnp.searchsorted(tg, t, side="right") - 1, 0, tg.shape[0] - 2)
     s = (t - tg[k]) / (tg[k + 1] - tg[k])
     Rk, pk = motion.R[k], motion.p[k]
-    xi = se3_log(*lie.compose(*lie.inverse(Rk, pk), motion.R[k + 1], motion.p[k + 1]))
+    xi = lie.se3_log(*lie.compose(*lie.inverse(Rk, pk), motion.R[k + 1], motion.p[k + 1]))
     R, p = lie.compose(Rk, pk, *lie.se3_exp(s * xi))
     lerp = lambda x: (1 - s) * x[k] + s * x[k + 1]  # noqa: E731
     return R, p, lerp(motion.V), lerp(motion.Vdot)
@@ -203,10 +190,23 @@ def check_model(model: Model):
             f"does not enter eq. 3.16)")
 
 
-def _evaluate(base_motion, t):
+def evaluate(base_motion, t):
+    """``(R, p, V, Vdot)`` of a base motion at time t (a callable, or that tuple itself)."""
     if isinstance(base_motion, (tuple, list)):
         return tuple(base_motion)
+    if t is None:
+        raise ValueError("forced base: the state's time t is None; a prescribed base motion needs it "
+                         "(jaxvm.forced.state(base_motion, t, q, qdot) or State(..., t=t))")
     return base_motion(t)
+
+
+def state(base_motion, t, q, qdot) -> State:
+    """The :class:`jaxvm.State` of the arm at time t: the prescribed base pose and twist, the joint
+    positions and rates, and ``t`` (what ``jaxvm.step`` advances for a forced-base system)."""
+    q, qdot = jnp.asarray(q), jnp.asarray(qdot)
+    t = jnp.asarray(t, q.dtype)
+    R, p, V, _ = evaluate(base_motion, t)
+    return State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]), t=t)
 
 
 def _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, with_gravity):
@@ -222,7 +222,7 @@ def required_torque(model: Model, base_motion, t, q, qdot, qddot) -> TorqueTerms
     ``base_motion`` is a callable ``t -> (R, p, V, Vdot)`` or that tuple itself.
     """
     check_model(model)
-    R, p, V, Vdot = _evaluate(base_motion, t)
+    R, p, V, Vdot = evaluate(base_motion, t)
     dtype = jnp.result_type(q.dtype, V.dtype)
     eye, z3, z6 = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.zeros(6, dtype)
     total = _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, True)
@@ -236,29 +236,27 @@ def joint_mass_matrix(model: Model, q):
     return dynamics.mass_matrix(model, q)[6:, 6:]
 
 
-def forward_dynamics(model: Model, base_motion, t, q, qdot, tau):
-    """Joint accelerations of the forced arm: ``qdd = M_qq^-1 (tau - required_torque(qdd=0))``."""
-    bias = required_torque(model, base_motion, t, q, qdot, jnp.zeros_like(q)).total
-    return jnp.linalg.solve(joint_mass_matrix(model, q), tau - bias)
+def forward_dynamics(model: Model, base_motion, t, q, qdot, tau, hydro=None, current=None, current_rate=None,
+                     f_ext=None):
+    """Joint accelerations of the forced arm (eq. 3.16): ``qdd = M_qq^-1 (tau - tau_0)`` with
+    ``tau_0`` the joint rows of the inverse dynamics at ``qdd = 0`` under the prescribed base
+    acceleration (:func:`required_torque`'s total).
 
-
-def rollout(model: Model, base_motion, q0, qdot0, torque, t0, dt, n_steps: int):
-    """Integrate the forced arm with classical RK4 in (q, qdot), time-dependent base motion.
-
-    ``torque(t, q, qdot) -> tau`` (a feed-forward profile or a feedback law). Returns the times
-    (n_steps + 1,) and the trajectories q, qdot (n_steps + 1, n), initial state included.
+    With ``hydro`` (a :class:`jaxvm.hydro.Hydro`) the arm is in water: the added mass enters
+    ``M_qq`` and the hydrodynamic wrenches (with ``current``, ``current_rate``) ``tau_0``
+    (eq. 2.58); ``f_ext`` (nb, 6) are extra body wrenches, as in :func:`jaxvm.forward_dynamics`.
     """
-    check_model(model)
-
-    def f(y):
-        t, q, qd = y
-        return jnp.ones_like(t), qd, forward_dynamics(model, base_motion, t, q, qd, torque(t, q, qd))
-
-    def body(y, k):
-        t, q, qd = integrate._classical_rk4(f, (t0 + k * dt, y[0], y[1]), dt)
-        return (q, qd), (q, qd)
-
-    y0 = (jnp.asarray(q0), jnp.asarray(qdot0))
-    _, (qs, qds) = jax.lax.scan(body, y0, jnp.arange(n_steps))
-    times = t0 + dt * jnp.arange(n_steps + 1)
-    return times, jnp.concatenate([y0[0][None], qs]), jnp.concatenate([y0[1][None], qds])
+    if hydro is None and f_ext is None:
+        bias = required_torque(model, base_motion, t, q, qdot, jnp.zeros_like(q)).total
+        return jnp.linalg.solve(joint_mass_matrix(model, q), tau - bias)
+    R, p, V, Vdot = evaluate(base_motion, t)
+    st = State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]))
+    vdot = jnp.concatenate([Vdot, jnp.zeros_like(q)])
+    if hydro is None:
+        bias = dynamics.inverse_dynamics(model, st, vdot, f_ext)[6:]
+        return jnp.linalg.solve(joint_mass_matrix(model, q), tau - bias)
+    bias = hydro_lib.inverse_dynamics(model, hydro, st, vdot, current, current_rate)
+    if f_ext is not None:
+        bias = bias - hydro_lib.generalized_forces(model, st, f_ext)
+    Mqq = dynamics.mass_matrix(hydro_lib.augmented_model(model, hydro), q)[6:, 6:]
+    return jnp.linalg.solve(Mqq, tau - bias[6:])

@@ -24,59 +24,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import dynamics, kinematics, lie
+from jaxvm import dynamics, integrate, kinematics
 from jaxvm import linalg as la
-from jaxvm.integrate import rollout as _unfused_rollout
 from jaxvm.model import Model, State
+from jaxvm.system import System
 
 
 # -- the RKMK4 step on unrolled scalars -------------------------------------------------------------
-def right_exp_scalars(R, p, xi):
-    """``g exp(xi^)`` for g = (R, p) and xi = (v, w), on scalars (Rodrigues, Taylor-safe)."""
-    if all(la.is_zero(x) for x in xi):
-        return R, p
-    v, w = xi[:3], xi[3:]
-    A, B, C = lie.so3_coefficients(la.dot(w, w))
-    W = kinematics._hat(w)
-    W2 = la.matmul(W, W)
-    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    dR = tuple(tuple(la.add(la.add(eye[i][j], la.mul(A, W[i][j])), la.mul(B, W2[i][j])) for j in range(3))
-               for i in range(3))
-    J = tuple(tuple(la.add(la.add(eye[i][j], la.mul(B, W[i][j])), la.mul(C, W2[i][j])) for j in range(3))
-              for i in range(3))
-    return la.matmul(R, dR), la.vadd(p, la.matvec(R, la.matvec(J, v)))
-
-
-def dexp_inv_right_scalars(xi, V):
-    """``dexp^-1_{-xi}(V) = V + 1/2 [xi, V] + 1/12 [xi, [xi, V]]`` (lie.dexp_inv(-xi, V))."""
-    if all(la.is_zero(x) for x in xi):
-        return tuple(V)
-    a = kinematics.ad_apply(xi, V)
-    return la.vadd(la.vadd(V, la.vscale(0.5, a)), la.vscale(1.0 / 12.0, kinematics.ad_apply(xi, a)))
-
-
 def rkmk4_step_scalars(model: Model, R, p, q, v, tau, dt):
-    """One RKMK4 step (as :func:`jaxvm.integrate._step_rkmk4`) on tuples of scalars."""
+    """One step of :func:`jaxvm.integrate.rkmk4` (the same stages as ``jaxvm.step`` with
+    ``integrator="rkmk4"``) on tuples of scalars, with :func:`jaxvm.dynamics.aba_scalars`."""
     m = model.m
 
-    def f(xi, qs, vs):
-        Rs, ps = right_exp_scalars(R, p, xi)
+    def field(Rs, ps, qs, vs, t):
         V = kinematics.base_twist_scalars(model, vs)
-        return dexp_inv_right_scalars(xi, V), vs[m:], dynamics.aba_scalars(model, Rs, qs, vs, tau)
+        return V, tuple(vs[m:]), tuple(dynamics.aba_scalars(model, Rs, qs, vs, tau)), None
 
-    def axpy(h, k, y):
-        return tuple(la.add(a, la.mul(h, b)) for a, b in zip(y, k, strict=True))
-
-    y0 = ((0.0,) * 6, tuple(q), tuple(v))
-    k1 = f(*y0)
-    k2 = f(*(axpy(0.5 * dt, k, y) for k, y in zip(k1, y0, strict=True)))
-    k3 = f(*(axpy(0.5 * dt, k, y) for k, y in zip(k2, y0, strict=True)))
-    k4 = f(*(axpy(dt, k, y) for k, y in zip(k3, y0, strict=True)))
-    xi, q1, v1 = (
-        tuple(la.add(y, la.mul(dt / 6.0, la.add(la.add(a, la.mul(2.0, b)), la.add(la.mul(2.0, c), d))))
-              for y, a, b, c, d in zip(*parts, strict=True))
-        for parts in zip(y0, k1, k2, k3, k4, strict=True))
-    R1, p1 = right_exp_scalars(R, p, xi)
+    y0 = ((0.0,) * 6, tuple(q), tuple(v), None)
+    R1, p1, q1, v1, _ = integrate.rkmk4(field, R, p, y0, dt, integrate.SCALAR_OPS)
     return R1, p1, q1, v1
 
 
@@ -200,8 +165,10 @@ def rollout(model: Model, state: State, tau, dt, steps: int, *, block: int = 128
 def _xla_rollout(model, state, tau, dt, steps):
     taus = jnp.broadcast_to(tau, (state.q.shape[0], model.nv))
 
+    system = System.make(model, integrator="rkmk4", orthonormalize=False)
+
     def one(s, u):
-        return _unfused_rollout(model, s, jnp.broadcast_to(u, (steps, model.nv)), dt, integrator="rkmk4")[0]
+        return integrate.rollout(system, s, jnp.broadcast_to(u, (steps, model.nv)), dt)[0]
 
     return jax.vmap(one)(state, taus)
 

@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import dynamics, integrate, kinematics, lie
+from jaxvm import dynamics, kinematics, lie
 from jaxvm import linalg as la
 from jaxvm.model import Model, State, inertia_parameters
 
@@ -533,17 +533,6 @@ def mass_matrix(model: Model, hydro: Hydro, q):
     return dynamics.mass_matrix(augmented_model(model, hydro), q)
 
 
-def coriolis_matrix(model: Model, hydro: Hydro, q, v, form: str = "lagrange"):
-    """``C = C_RB + C_A`` (eq. 2.57) without current, in either of :func:`jaxvm.coriolis_matrix`'s
-    forms (for ``form="skew"``, ``Mdot - 2 C`` stays skew-symmetric with the added mass in M)."""
-    return dynamics.coriolis_matrix(augmented_model(model, hydro), q, v, form)
-
-
-def kinetic_energy(model: Model, hydro: Hydro, state: State):
-    """``1/2 v^T (M_RB + M_A) v``: the energy of the bodies and of the fluid they set moving."""
-    return 0.5 * state.v @ mass_matrix(model, hydro, state.q) @ state.v
-
-
 def potential_energy(model: Model, hydro: Hydro, state: State):
     """Potential of weight and buoyancy: ``-g . sum_i (m_i x_cg,i - rho V_i x_cb,i)``."""
     R, p = kinematics.world_link_poses(model, state)
@@ -599,46 +588,3 @@ def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=Non
     """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`)."""
     w = hydro_wrenches(model, hydro, state, current, current_rate)
     return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, w, with_gravity=False)
-
-
-def _bound(hydro, current, current_rate):
-    def dyn(model, state, tau, f_ext):
-        return forward_dynamics(model, hydro, state, tau, current, current_rate, f_ext)
-    return dyn
-
-
-def step(model: Model, hydro: Hydro, state: State, tau, dt, integrator: str = "rkmk4", current=None,
-         current_rate=None, f_ext=None) -> State:
-    """One step of :func:`jaxvm.step` on the hydrodynamic dynamics (tau and current held
-    constant over the step)."""
-    return integrate.step(model, state, tau, dt, integrator, f_ext, _bound(hydro, current, current_rate))
-
-
-def rollout(model: Model, hydro: Hydro, state: State, taus, dt, integrator: str = "rkmk4", current=None,
-            current_rate=None, f_ext=None):
-    """:func:`jaxvm.rollout` on the hydrodynamic dynamics.
-
-    ``current`` (and ``current_rate``) is either one inertial-frame velocity (3,) or one per step
-    (T, 3) for a time-varying current (held constant within each step). Returns the final state
-    and the trajectory of the states after each step.
-
-    For an accelerating current the model is Fossen's: the fluid acceleration enters through
-    ``M_A nudot_r`` only; the Froude-Krylov (pressure-gradient) force ``rho V R^T vdot_c`` of an
-    accelerating flow is not included.
-    """
-    T = taus.shape[0]
-
-    def per_step(x):
-        if x is None:
-            return None
-        x = jnp.asarray(x, state.v.dtype)
-        return jnp.broadcast_to(x, (T, 3))
-
-    xs = (taus, per_step(current), per_step(current_rate))
-
-    def body(s, x):
-        tau, c, cr = x
-        s2 = step(model, hydro, s, tau, dt, integrator, c, cr, f_ext)
-        return s2, s2
-
-    return jax.lax.scan(body, state, xs)

@@ -1,5 +1,6 @@
-"""Time integration on the group (DESIGN.md data flow; paper section 5.3's structure-preserving
-integration, Munthe-Kaas 1998).
+"""Time integration on the group: :func:`step` and :func:`rollout`, the one way to step a
+:class:`jaxvm.System` (DESIGN.md data flow; paper section 5.3's structure-preserving integration,
+Munthe-Kaas 1998).
 
 The state evolves as ``g_0b' = g_0b (H V~)^``, ``q' = qdot``, ``v' = forward_dynamics``. Integrators:
 
@@ -23,79 +24,120 @@ only the attitude kinematics differ):
   attitude error per crossing at h = 0.01 in the tests, against 1e-10 for RKMK4).
 * ``"rk4_quaternion"``: classical RK4 on (p, quaternion, q, nu) with renormalisation.
 
-``g_0b`` always stays on SE(3): every Lie-group update is a product with an exponential.
+``g_0b`` always stays on SE(3): every Lie-group update is a product with an exponential, and
+the system's ``orthonormalize`` option (default on) projects R back onto SO(3) after each step
+(:func:`jaxvm.lie.reorthonormalize`), against the rounding drift of long float32 rollouts.
+
+Every integrator evaluates the system's vector field through :meth:`jaxvm.System.constrain`
+and :meth:`jaxvm.System.acceleration`, so rigid, marine, forced-base and reduced systems (and
+their combinations) share the same schemes. Time is carried in ``State.t`` when it is set (a
+forced base needs it): each stage sees its own time, and a step advances ``t`` by ``dt``.
+RKMK4 and the classical RK4 baselines share one RK4 tableau (:func:`rk4`), on arrays here and on
+unrolled scalars in :mod:`jaxvm.fused` (:data:`SCALAR_OPS`).
 """
 
 from __future__ import annotations
 
+import operator
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
-from jaxvm import dynamics, kinematics, lie
+from jaxvm import checks, kinematics, lie
+from jaxvm import linalg as la
 from jaxvm.model import Model, State
+from jaxvm.system import INTEGRATORS, System
 
-INTEGRATORS = ("euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion")
-
-
-def _accel(dyn, model, R, p, q, v, tau, f_ext):
-    return dyn(model, State(R=R, p=p, q=q, v=v), tau, f_ext)
+__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "euler_rate_matrix", "rk4", "rkmk4", "rollout", "step"]
 
 
-def _rigid_body(model, state, tau, f_ext):
-    return dynamics.forward_dynamics(model, state, tau, f_ext)
+# -- one RK4 tableau, one RKMK4 ------------------------------------------------------------------
+def rk4(f, y0, dt, add=operator.add, mul=operator.mul, k1=None):
+    """Classical RK4 ``y+ = y + h/6 (k1 + 2 k2 + 2 k3 + k4)`` on a pytree y with ``f(y) -> y'``.
+
+    ``add``/``mul`` combine the leaves: Python's operators for arrays, :func:`jaxvm.linalg.add` /
+    :func:`jaxvm.linalg.mul` for unrolled scalars (structural zeros drop out). ``k1``, when
+    given, is ``f(y0)`` already evaluated. ``None`` leaves (e.g. an unset time) stay ``None``."""
+    def axpy(h, k, y):
+        return jax.tree_util.tree_map(lambda a, b: add(a, mul(h, b)), y, k)
+
+    k1 = f(y0) if k1 is None else k1
+    k2 = f(axpy(0.5 * dt, k1, y0))
+    k3 = f(axpy(0.5 * dt, k2, y0))
+    k4 = f(axpy(dt, k3, y0))
+    return jax.tree_util.tree_map(
+        lambda y, a, b, c, d: add(y, mul(dt / 6, add(add(add(a, mul(2, b)), mul(2, c)), d))), y0, k1, k2, k3, k4)
 
 
-def _right_exp(R, p, xi):
-    dR, dp = lie.se3_exp(xi)
-    return lie.compose(R, p, dR, dp)
+class GroupOps(NamedTuple):
+    """The operations RKMK4 needs, on arrays or on unrolled scalars (:mod:`jaxvm.linalg`)."""
+
+    add: object
+    mul: object
+    right_exp: object       # (R, p, xi) -> g exp(xi^)
+    dexp_inv_right: object  # (xi, V) -> dexp^-1_{-xi}(V)
 
 
-def _step_euler(model, s, tau, dt, f_ext, dyn):
-    vdot = _accel(dyn, model, s.R, s.p, s.q, s.v, tau, f_ext)
+def _dexp_inv_right(xi, V):
+    return lie.dexp_inv(-xi, V)
+
+
+ARRAY_OPS = GroupOps(operator.add, operator.mul, lie.right_exp, _dexp_inv_right)
+SCALAR_OPS = GroupOps(la.add, la.mul, lie.right_exp_scalars, lie.dexp_inv_right_scalars)
+
+
+def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None):
+    """One Runge-Kutta-Munthe-Kaas 4 step in exponential coordinates g = g_n exp(xi).
+
+    ``g' = g V^`` gives ``xi' = dexp^-1_{-xi}(V)`` (right trivialisation): xi' = V + 1/2 [xi, V]
+    + 1/12 [xi, [xi, V]] + O(xi^4); :func:`jaxvm.lie.dexp_inv` is the left-trivialised
+    dexp^-1_xi (for g' = V^ g), hence the argument -xi (with +xi the method is only 2nd order).
+    Classical RK4 (:func:`rk4`) on ``y = (xi, q, v, t)`` with ``xi_0 = 0``; ``field(R, p, q, v, t)
+    -> (V, qdot, vdot, tdot)`` at a stage. Returns ``(R, p, q, v, t)``.
+    """
+    def f(y):
+        xi, q, v, t = y
+        Rs, ps = ops.right_exp(R, p, xi)
+        V, qd, vd, td = field(Rs, ps, q, v, t)
+        return ops.dexp_inv_right(xi, V), qd, vd, td
+
+    xi, q, v, t = rk4(f, y0, dt, ops.add, ops.mul, k1)
+    R1, p1 = ops.right_exp(R, p, xi)
+    return R1, p1, q, v, t
+
+
+# -- the integrators, on a vector field field(R, p, q, v, t) -> (V, qdot, vdot, tdot) ---------------
+def _at(t, h):
+    return None if t is None else t + h
+
+
+def _step_euler(field, model, s, dt):
+    _, _, vdot, _ = field(s.R, s.p, s.q, s.v, s.t)
     v = s.v + dt * vdot
-    R, p = _right_exp(s.R, s.p, dt * kinematics.base_twist(model, v))
+    R, p = lie.right_exp(s.R, s.p, dt * kinematics.base_twist(model, v))
     return State(R=R, p=p, q=s.q + dt * v[model.m:], v=v)
 
 
-def _step_rkmk4(model, s, tau, dt, f_ext, dyn):
-    m = model.m
-
-    def f(xi, q, v):
-        # g = g0 exp(xi) with g' = g V^ gives xi' = dexp^-1_{-xi}(V) (right trivialisation):
-        # xi' = V + 1/2 [xi, V] + 1/12 [xi, [xi, V]] + O(xi^4). lie.dexp_inv is the left-trivialised
-        # dexp^-1_xi (for g' = V^ g), hence the argument -xi; with +xi the method is only 2nd order.
-        R, p = _right_exp(s.R, s.p, xi)
-        return (lie.dexp_inv(-xi, kinematics.base_twist(model, v)), v[m:],
-                _accel(dyn, model, R, p, q, v, tau, f_ext))
-
-    xi0 = jnp.zeros(6, s.v.dtype)
-    # first stage at xi = 0: exp(0) = I and dexp^-1_0 = I, written out (XLA keeps float x * 0)
-    k1 = (kinematics.base_twist(model, s.v), s.v[m:], _accel(dyn, model, s.R, s.p, s.q, s.v, tau, f_ext))
-    k2 = f(*(y + 0.5 * dt * k for y, k in zip((xi0, s.q, s.v), k1, strict=False)))
-    k3 = f(*(y + 0.5 * dt * k for y, k in zip((xi0, s.q, s.v), k2, strict=False)))
-    k4 = f(*(y + dt * k for y, k in zip((xi0, s.q, s.v), k3, strict=False)))
-    xi, q, v = (y + dt / 6 * (a + 2 * b + 2 * c + d)
-                for y, a, b, c, d in zip((xi0, s.q, s.v), k1, k2, k3, k4, strict=False))
-    R, p = _right_exp(s.R, s.p, xi)
+def _step_rkmk4(field, model, s, dt):
+    # the first stage at xi = 0 (exp(0) = I, dexp^-1_0 = I) is evaluated at the state itself
+    k1 = field(s.R, s.p, s.q, s.v, s.t)
+    y0 = (jnp.zeros(6, s.v.dtype), s.q, s.v, s.t)
+    R, p, q, v, _ = rkmk4(field, s.R, s.p, y0, dt, ARRAY_OPS, k1)
     return State(R=R, p=p, q=q, v=v)
 
 
-def _step_cf4(model, s, tau, dt, f_ext, dyn):
-    m = model.m
-
-    def f(R, p, q, v):
-        return kinematics.base_twist(model, v), v[m:], _accel(dyn, model, R, p, q, v, tau, f_ext)
-
-    V1, qd1, a1 = f(s.R, s.p, s.q, s.v)
-    R2, p2 = _right_exp(s.R, s.p, 0.5 * dt * V1)
-    V2, qd2, a2 = f(R2, p2, s.q + 0.5 * dt * qd1, s.v + 0.5 * dt * a1)
-    R3, p3 = _right_exp(s.R, s.p, 0.5 * dt * V2)
-    V3, qd3, a3 = f(R3, p3, s.q + 0.5 * dt * qd2, s.v + 0.5 * dt * a2)
-    R4, p4 = _right_exp(R2, p2, dt * V3 - 0.5 * dt * V1)
-    V4, qd4, a4 = f(R4, p4, s.q + dt * qd3, s.v + dt * a3)
+def _step_cf4(field, model, s, dt):
+    V1, qd1, a1, _ = field(s.R, s.p, s.q, s.v, s.t)
+    R2, p2 = lie.right_exp(s.R, s.p, 0.5 * dt * V1)
+    V2, qd2, a2, _ = field(R2, p2, s.q + 0.5 * dt * qd1, s.v + 0.5 * dt * a1, _at(s.t, 0.5 * dt))
+    R3, p3 = lie.right_exp(s.R, s.p, 0.5 * dt * V2)
+    V3, qd3, a3, _ = field(R3, p3, s.q + 0.5 * dt * qd2, s.v + 0.5 * dt * a2, _at(s.t, 0.5 * dt))
+    R4, p4 = lie.right_exp(R2, p2, dt * V3 - 0.5 * dt * V1)
+    V4, qd4, a4, _ = field(R4, p4, s.q + dt * qd3, s.v + dt * a3, _at(s.t, dt))
     # Right-acting form of CF4: g+ = g exp(h/12 (3V1+2V2+2V3-V4)) exp(h/12 (-V1+2V2+2V3+3V4)).
-    R, p = _right_exp(s.R, s.p, dt / 12 * (3 * V1 + 2 * V2 + 2 * V3 - V4))
-    R, p = _right_exp(R, p, dt / 12 * (-V1 + 2 * V2 + 2 * V3 + 3 * V4))
+    R, p = lie.right_exp(s.R, s.p, dt / 12 * (3 * V1 + 2 * V2 + 2 * V3 - V4))
+    R, p = lie.right_exp(R, p, dt / 12 * (-V1 + 2 * V2 + 2 * V3 + 3 * V4))
     q = s.q + dt / 6 * (qd1 + 2 * qd2 + 2 * qd3 + qd4)
     v = s.v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
     return State(R=R, p=p, q=q, v=v)
@@ -108,26 +150,14 @@ def euler_rate_matrix(theta):
     return jnp.array([[1.0, sp * tt, cp * tt], [0.0, cp, -sp], [0.0, sp / ct, cp / ct]])
 
 
-def _classical_rk4(fun, y, dt):
-    k1 = fun(y)
-    k2 = fun(jax.tree_util.tree_map(lambda a, b: a + 0.5 * dt * b, y, k1))
-    k3 = fun(jax.tree_util.tree_map(lambda a, b: a + 0.5 * dt * b, y, k2))
-    k4 = fun(jax.tree_util.tree_map(lambda a, b: a + dt * b, y, k3))
-    return jax.tree_util.tree_map(
-        lambda a, b, c, d, e: a + dt / 6 * (b + 2 * c + 2 * d + e), y, k1, k2, k3, k4)
-
-
-def _step_rk4_euler_zyx(model, s, tau, dt, f_ext, dyn):
-    m = model.m
-
+def _step_rk4_euler_zyx(field, model, s, dt):
     def fun(y):
-        p, theta, q, v = y
+        p, theta, q, v, t = y
         R = lie.euler_zyx_to_rot(theta)
-        V = kinematics.base_twist(model, v)
-        return (R @ V[:3], euler_rate_matrix(theta) @ V[3:], v[m:],
-                _accel(dyn, model, R, p, q, v, tau, f_ext))
+        V, qd, vd, td = field(R, p, q, v, t)
+        return R @ V[:3], euler_rate_matrix(theta) @ V[3:], qd, vd, td
 
-    p, theta, q, v = _classical_rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v), dt)
+    p, theta, q, v, _ = rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v, s.t), dt)
     return State(R=lie.euler_zyx_to_rot(theta), p=p, q=q, v=v)
 
 
@@ -138,17 +168,15 @@ def _quat_mul(a, b):
                       w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def _step_rk4_quaternion(model, s, tau, dt, f_ext, dyn):
-    m = model.m
-
+def _step_rk4_quaternion(field, model, s, dt):
     def fun(y):
-        p, quat, q, v = y
+        p, quat, q, v, t = y
         R = lie.quat_to_rot(quat)
-        V = kinematics.base_twist(model, v)
+        V, qd, vd, td = field(R, p, q, v, t)
         dquat = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, v.dtype), V[3:]]))
-        return R @ V[:3], dquat, v[m:], _accel(dyn, model, R, p, q, v, tau, f_ext)
+        return R @ V[:3], dquat, qd, vd, td
 
-    p, quat, q, v = _classical_rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v), dt)
+    p, quat, q, v, _ = rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v, s.t), dt)
     return State(R=lie.quat_to_rot(quat / jnp.linalg.norm(quat)), p=p, q=q, v=v)
 
 
@@ -162,29 +190,80 @@ _STEPPERS = {
 }
 
 
-def step(model: Model, state: State, tau, dt, integrator: str = "rkmk4", f_ext=None,
-         dynamics=None) -> State:
-    """Advance one step of length dt under generalised forces tau (held constant in the step).
+# -- the public entry points -----------------------------------------------------------------------
+def _check_system(system, where):
+    if isinstance(system, Model):
+        raise TypeError(f"{where}: the first argument is a jaxvm.System, got a bare Model; "
+                        f"build one with jaxvm.System.make(model) (options: hydro, current, base_motion, "
+                        f"f_ext, reduced, integrator, impl)")
+    if not isinstance(system, System):
+        raise TypeError(f"{where}: system must be a jaxvm.System (jaxvm.System.make), got {type(system).__name__}")
 
-    ``dynamics(model, state, tau, f_ext) -> vdot`` replaces the rigid-body
-    :func:`jaxvm.forward_dynamics` (e.g. :func:`jaxvm.hydro.forward_dynamics` with its
-    parameters bound); it is evaluated at every stage of the integrator.
+
+def _check_state(system, state, where):
+    if not isinstance(state, State):
+        raise TypeError(f"{where}: state must be a jaxvm.State, got {type(state).__name__}")
+    model = system.model
+    checks.shape("state.R", state.R, (3, 3), where)
+    checks.shape("state.p", state.p, (3,), where)
+    checks.shape("state.q", state.q, (model.n,), where)
+    checks.shape("state.v", state.v, (model.nv,), where)
+    if state.t is not None:
+        checks.shape("state.t", state.t, (), where)
+    elif system.base_motion is not None:
+        raise ValueError(f"{where}: state.t is None, but a system with a prescribed base_motion needs the time "
+                         f"(jaxvm.forced.state(base_motion, t, q, qdot) or State(..., t=t))")
+
+
+def _step(system: System, state: State, tau, dt) -> State:
+    model = system.model
+    tau = jnp.asarray(tau, state.v.dtype)
+    if state.t is not None:
+        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype))
+    momentum = system.momentum(state)
+
+    def field(R, p, q, v, t):
+        sc = system.constrain(State(R=R, p=p, q=q, v=v, t=t), momentum)
+        td = None if t is None else jnp.ones_like(t)
+        return kinematics.base_twist(model, sc.v), sc.v[model.m:], system.acceleration(sc, tau), td
+
+    new = _STEPPERS[system.integrator](field, model, state, dt)
+    t = _at(state.t, dt)
+    new = system.constrain(State(R=new.R, p=new.p, q=new.q, v=new.v, t=t), momentum)
+    if system.orthonormalize and system.base_motion is None:
+        new = State(R=lie.reorthonormalize(new.R), p=new.p, q=new.q, v=new.v, t=new.t)
+    return new
+
+
+def step(system: System, state: State, tau, dt) -> State:
+    """Advance ``system`` (a :class:`jaxvm.System`) one step of length dt under the generalised
+    forces ``tau`` (``system.nu``,), held constant over the step.
+
+    Raises ``TypeError`` for a bare Model (use ``jaxvm.System.make(model)``) and ``ValueError``
+    naming the argument for a ``tau`` or a ``state`` whose shapes do not match the model.
     """
-    if integrator not in _STEPPERS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    dyn = _rigid_body if dynamics is None else dynamics
-    return _STEPPERS[integrator](model, state, jnp.asarray(tau, state.v.dtype), dt, f_ext, dyn)
+    where = "jaxvm.step"
+    _check_system(system, where)
+    _check_state(system, state, where)
+    checks.shape("tau", tau, (system.nu,), where)
+    return _step(system, state, tau, dt)
 
 
-def rollout(model: Model, state: State, taus, dt, integrator: str = "rkmk4", f_ext=None, dynamics=None):
-    """Integrate over a sequence of generalised forces ``taus`` (T, m+n) with ``lax.scan``.
+def rollout(system: System, state: State, taus, dt):
+    """Integrate over a sequence of generalised forces ``taus`` (T, ``system.nu``) with ``lax.scan``.
 
     Returns the final state and the stacked trajectory (each leaf with a leading T axis) of the
     states *after* each step.
     """
+    where = "jaxvm.rollout"
+    _check_system(system, where)
+    _check_state(system, state, where)
+    checks.trailing("taus", taus, (system.nu,), where)
+    if state.t is not None:
+        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype))
 
     def body(s, tau):
-        s2 = step(model, s, tau, dt, integrator, f_ext, dynamics)
+        s2 = _step(system, s, tau, dt)
         return s2, s2
 
-    return jax.lax.scan(body, state, taus)
+    return jax.lax.scan(body, state, jnp.asarray(taus, state.v.dtype))

@@ -88,10 +88,6 @@ def joint_transforms(model: Model, q):
     return lie.compose(model.offset_rot, model.offset_pos, R_j, p_j)
 
 
-def _hat(w):
-    return ((0.0, la.neg(w[2]), w[1]), (w[2], 0.0, la.neg(w[0])), (la.neg(w[1]), w[0], 0.0))
-
-
 # -- unrolled spatial algebra (twists (v, w), wrenches (f, tau); see jaxvm.linalg) -------------
 def ad_inv_apply(frame, V):
     """``Ad_{g^-1} V = (R^T (v - p x w), R^T w)`` for g = (R, p): parent-frame twist -> child."""
@@ -123,7 +119,7 @@ def ad_inv_matrix(frame):
     """``Ad_{g^-1} = [[R^T, -R^T p^], [0, R^T]]`` as scalar rows."""
     R, p = frame
     Rt = la.transpose(R)
-    B = la.matmul(Rt, _hat(la.vneg(p)))
+    B = la.matmul(Rt, lie.hat_scalars(la.vneg(p)))
     return tuple(Rt[i] + B[i] for i in range(3)) + tuple((0.0, 0.0, 0.0) + Rt[i] for i in range(3))
 
 

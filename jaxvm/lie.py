@@ -17,16 +17,29 @@ with a round trip through memory, while elementwise code fuses with the dynamics
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
+
+from jaxvm import linalg as la
 
 
 def hat(w):
-    """3-vector -> 3x3 skew matrix with ``hat(w) @ x == cross(w, x)``."""
+    """3-vector -> 3x3 skew matrix with ``hat(w) @ x == cross(w, x)`` (eq. 2.2's ``w^``).
+
+    A NumPy input gives a NumPy output in its own dtype (the model builders work in float64
+    NumPy whatever JAX's default float is); anything else gives a JAX array."""
+    xp = np if isinstance(w, np.ndarray) else jnp
+    w = xp.asarray(w)
     w0, w1, w2 = w[..., 0], w[..., 1], w[..., 2]
-    z = jnp.zeros_like(w0)
-    return jnp.stack(
-        [jnp.stack([z, -w2, w1], -1), jnp.stack([w2, z, -w0], -1), jnp.stack([-w1, w0, z], -1)],
+    z = xp.zeros_like(w0)
+    return xp.stack(
+        [xp.stack([z, -w2, w1], -1), xp.stack([w2, z, -w0], -1), xp.stack([-w1, w0, z], -1)],
         -2,
     )
+
+
+def hat_scalars(w):
+    """:func:`hat` on unrolled scalars (:mod:`jaxvm.linalg`): a tuple of three rows."""
+    return ((0.0, la.neg(w[2]), w[1]), (w[2], 0.0, la.neg(w[0])), (la.neg(w[1]), w[0], 0.0))
 
 
 def vee(W):
@@ -105,14 +118,49 @@ def inverse(R, p):
     return Rt, -small_matvec(Rt, p)
 
 
+def right_exp(R, p, xi):
+    """``g exp(xi^)`` for g = (R, p) and a body twist xi = (v, w): the right-acting group update
+    of the integrators (:mod:`jaxvm.integrate`)."""
+    dR, dp = se3_exp(xi)
+    return compose(R, p, dR, dp)
+
+
+def right_exp_scalars(R, p, xi):
+    """:func:`right_exp` on unrolled scalars (Rodrigues, Taylor-safe); a structural zero xi
+    returns g itself."""
+    if all(la.is_zero(x) for x in xi):
+        return R, p
+    v, w = xi[:3], xi[3:]
+    A, B, C = so3_coefficients(la.dot(w, w))
+    W = hat_scalars(w)
+    W2 = la.matmul(W, W)
+    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    dR = tuple(tuple(la.add(la.add(eye[i][j], la.mul(A, W[i][j])), la.mul(B, W2[i][j])) for j in range(3))
+               for i in range(3))
+    J = tuple(tuple(la.add(la.add(eye[i][j], la.mul(B, W[i][j])), la.mul(C, W2[i][j])) for j in range(3))
+              for i in range(3))
+    return la.matmul(R, dR), la.vadd(p, la.matvec(R, la.matvec(J, v)))
+
+
+def reorthonormalize(R):
+    """One Newton step of the polar projection onto SO(3): ``R (3 I - R^T R) / 2``.
+
+    For ``R^T R = I + E`` it leaves an error ``O(|E|^2)``, so applied after every step it keeps
+    the rotation on the group to rounding without changing the order of the scheme (the
+    correction is of the size of the scheme's own drift off the group, which is at rounding
+    level for the exponential updates). Elementwise code, like :func:`compose`."""
+    E = small_matmul(jnp.swapaxes(R, -1, -2), R)
+    return small_matmul(R, 1.5 * jnp.eye(3, dtype=R.dtype) - 0.5 * E)
+
+
 def _so3_coefficients(w):
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor branches."""
     return so3_coefficients(_dot3(w, w))
 
 
 def so3_coefficients(theta2):
-    """The coefficients of :func:`_so3_coefficients` from t^2 = |w|^2 (elementwise operations only,
-    as a fused kernel needs); Taylor branches for t^2 < 1e-2."""
+    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3 from t^2 = |w|^2 (elementwise
+    operations only, as a fused kernel needs); Taylor branches for t^2 < 1e-2."""
     small = theta2 < 1e-2
     t2s = jnp.where(small, 1.0, theta2)
     t = jnp.sqrt(t2s)
@@ -177,6 +225,20 @@ def so3_log(R):
     return jnp.where(near_pi[..., None], t[..., None] * axis, generic)
 
 
+def se3_log(R, p):
+    """Twist ``xi = (v, w)`` with ``exp(xi^) = (R, p)``: ``w = log R``, ``v = J_l(w)^-1 p``."""
+    w = so3_log(R)
+    th2 = jnp.sum(w * w, -1)
+    small = th2 < 1e-6
+    th2s = jnp.where(small, 1.0, th2)
+    th = jnp.sqrt(th2s)
+    # J_l^-1 = I - 1/2 w^ + (1/th^2 - (1 + cos th) / (2 th sin th)) w^2
+    c = jnp.where(small, 1 / 12 + th2 / 720, 1 / th2s - (1 + jnp.cos(th)) / (2 * th * jnp.sin(th)))
+    W = hat(w)
+    Jinv = jnp.eye(3, dtype=R.dtype) - 0.5 * W + c[..., None, None] * (W @ W)
+    return jnp.concatenate([(Jinv @ p[..., None])[..., 0], w], -1)
+
+
 def dexp_inv(xi, V):
     """Left-trivialised ``dexp^-1_xi(V) = V - 1/2 [xi, V] + 1/12 [xi, [xi, V]]``, truncated at the
     order RKMK4 needs (Munthe-Kaas 1998), for ``g = exp(xi) g_0`` with ``g' = V^ g``. For the
@@ -189,6 +251,21 @@ def _bracket(X, V):
     """``ad_X V = (w x v + u x o, w x o)`` for X = (u, w), V = (v, o): the Lie bracket [X, V]."""
     u, w, v, o = X[..., :3], X[..., 3:], V[..., :3], V[..., 3:]
     return jnp.concatenate([_cross(w, v) + _cross(u, o), _cross(w, o)], -1)
+
+
+def bracket_scalars(X, V):
+    """The Lie bracket ``[X, V] = ad_X V`` (eq. 2.19) on unrolled scalars."""
+    u, w = X[:3], X[3:]
+    return la.vadd(la.cross(w, V[:3]), la.cross(u, V[3:])) + la.cross(w, V[3:])
+
+
+def dexp_inv_right_scalars(xi, V):
+    """``dexp^-1_{-xi}(V) = V + 1/2 [xi, V] + 1/12 [xi, [xi, V]]`` (:func:`dexp_inv` at -xi, the
+    right trivialisation of ``g = g_0 exp(xi)``) on unrolled scalars."""
+    if all(la.is_zero(x) for x in xi):
+        return tuple(V)
+    a = bracket_scalars(xi, V)
+    return la.vadd(la.vadd(V, la.vscale(0.5, a)), la.vscale(1.0 / 12.0, bracket_scalars(xi, a)))
 
 
 def quat_to_rot(qw):

@@ -43,6 +43,7 @@ import warnings
 import mujoco
 import numpy as np
 
+from jaxvm import lie
 from jaxvm.model import BaseBody, Link, Model, Site, State, build_model, inertia_parameters
 
 # Joint types as plain ints: a pybind enum on the left of ``==`` (as in ``x in (enum, ...)``) is
@@ -63,18 +64,14 @@ def _rot_to_quat(R):
     return q
 
 
-def _hat(c):
-    return np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
-
-
 def _spatial(mass, com, Jc):
-    C = _hat(com)
+    C = lie.hat(np.asarray(com, float))
     return np.block([[mass * np.eye(3), -mass * C], [mass * C, Jc - mass * C @ C]])
 
 
 def _adjoint_inv(R, p):
     Rt = R.T
-    return np.block([[Rt, -Rt @ _hat(p)], [np.zeros((3, 3)), Rt]])
+    return np.block([[Rt, -Rt @ lie.hat(np.asarray(p, float))], [np.zeros((3, 3)), Rt]])
 
 
 def _load(source) -> mujoco.MjModel:

@@ -218,12 +218,15 @@ class State:
       q: (n,) joint positions.
       v: (m + n,) velocity ``[V~_0b^b, qdot]``: the body-frame base twist selected by H (eq. 2.4)
         followed by the joint rates.
+      t: time (a scalar) or None. ``jaxvm.step`` advances it by dt when it is set; a system with
+        a prescribed base motion (``System.make(..., base_motion=...)``) needs it.
     """
 
     R: jax.Array
     p: jax.Array
     q: jax.Array
     v: jax.Array
+    t: jax.Array | None = None
 
     @property
     def g0b(self) -> jax.Array:

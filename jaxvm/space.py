@@ -23,11 +23,11 @@ import jax
 import jax.numpy as jnp
 
 from jaxvm import dynamics, kinematics, lie, linalg
-from jaxvm.integrate import _right_exp
 from jaxvm.model import Model, State
 
 
-def _check_floating(model: Model):
+def check_floating(model: Model):
+    """The spacecraft functions need a free base: the model's base group must be SE3."""
     if model.base != "SE3":
         raise ValueError(f"spacecraft functions need an SE3 base, got {model.base!r}")
 
@@ -40,14 +40,14 @@ def _blocks(model: Model, q):
 
 def reduced_mass_matrix(model: Model, q):
     """M_r = M_qq - M_qV M_VV^-1 M_qV^T (eq. 2.85 with its inverse restored), (n, n)."""
-    _check_floating(model)
+    check_floating(model)
     Mvv, Mqv, Mqq = _blocks(model, q)
     return Mqq - Mqv @ linalg.spd_solve(Mvv, Mqv.T)
 
 
 def base_twist_from_momentum(model: Model, R, p, q, qdot, h0):
     """Base body twist V with total inertial momentum h0 (eq. 2.79, non-zero momentum allowed)."""
-    _check_floating(model)
+    check_floating(model)
     Mvv, Mqv, _ = _blocks(model, q)
     mu_b = lie.adjoint(R, p).T @ h0
     return linalg.spd_solve(Mvv, mu_b - Mqv.T @ qdot)
@@ -62,7 +62,7 @@ def free_floating_state(model: Model, R, p, q, qdot, h0=None) -> State:
 
 def reduced_forward_dynamics(model: Model, state: State, tau_q, f_ext=None):
     """(Vdot, qddot) of the free-floating system from the reduced equations (eqs. 2.87, 2.88)."""
-    _check_floating(model)
+    check_floating(model)
     Mvv, Mqv, _ = _blocks(model, state.q)
     b = dynamics.bias_forces(model, state, f_ext)
     m = model.m
@@ -103,7 +103,7 @@ def generalized_jacobian(model: Model, state: State, name: str, h0=None):
     Returns (J_star, drift) with the frame's body twist ``V_ee = J_star qdot + drift``: J_star is
     ``J_q - J_V M_VV^-1 M_qV^T`` and drift ``J_V M_VV^-1 Ad_{g_0b}^T h0`` (zero for zero momentum).
     """
-    _check_floating(model)
+    check_floating(model)
     m = model.m
     J = kinematics.body_jacobian(model, state.q, name)
     Mvv, Mqv, _ = _blocks(model, state.q)
@@ -117,30 +117,8 @@ def generalized_jacobian(model: Model, state: State, name: str, h0=None):
 def reaction_null_space(model: Model, q):
     """Orthonormal basis (n, k) of joint rates that leave the base angular velocity zero at zero
     momentum (the reaction null space); k = n - 3 for a generic arm with n >= 3."""
-    _check_floating(model)
+    check_floating(model)
     Mvv, Mqv, _ = _blocks(model, q)
     A = linalg.spd_solve(Mvv, Mqv.T)[3:]  # (3, n): base angular velocity per joint rate
     _, _, Vt = jnp.linalg.svd(A, full_matrices=True)
     return Vt[min(3, model.n):].T  # A has full row rank away from dynamic singularities
-
-
-def reduced_step(model: Model, state: State, tau_q, dt, h0=None, f_ext=None) -> State:
-    """One RKMK4 step of the reduced free-floating dynamics on (g_0b, q, qdot); the base twist is
-    reconstructed from the conserved momentum h0 at every stage (eq. 2.79)."""
-    h0 = dynamics.spatial_momentum(model, state) if h0 is None else h0
-    m = model.m
-
-    def f(xi, q, qd):
-        R, p = _right_exp(state.R, state.p, xi)
-        s = free_floating_state(model, R, p, q, qd, h0)
-        _, qdd = reduced_forward_dynamics(model, s, tau_q, f_ext)
-        return lie.dexp_inv(-xi, s.v[:m]), qd, qdd  # right trivialisation, as in integrate.py
-
-    y0 = (jnp.zeros(6, state.q.dtype), state.q, state.v[m:])
-    k1 = f(*y0)
-    k2 = f(*(y + 0.5 * dt * k for y, k in zip(y0, k1, strict=True)))
-    k3 = f(*(y + 0.5 * dt * k for y, k in zip(y0, k2, strict=True)))
-    k4 = f(*(y + dt * k for y, k in zip(y0, k3, strict=True)))
-    xi, q, qd = (y + dt / 6 * (a + 2 * b + 2 * c + d) for y, a, b, c, d in zip(y0, k1, k2, k3, k4, strict=True))
-    R, p = _right_exp(state.R, state.p, xi)
-    return free_floating_state(model, R, p, q, qd, h0)
