@@ -100,7 +100,7 @@ def make_inputs(model, batch, seed, dtype):
                         q=jnp.asarray(rng.uniform(-np.pi, np.pi, size=(batch, model.n)), dtype),
                         v=jnp.asarray(0.5 * rng.normal(size=(batch, model.nv)), dtype))
     # forces of the size of the inertia: accelerations of order 1 (a 0.2 kg wrist does not spin up)
-    scale = np.sqrt(np.diag(np.asarray(jaxvm.dynamics._mass_matrix_dense(model, jnp.zeros(model.n, dtype)))))
+    scale = np.sqrt(np.diag(np.asarray(jaxvm.mass_matrix(model, jnp.zeros(model.n, dtype), impl="dense"))))
     tau = jnp.asarray(scale**2 * rng.normal(size=(batch, model.nv)), dtype)
     return state, tau
 
@@ -148,8 +148,10 @@ def fd_fn(fd):
 
 def rk4_fn(steps, dt):
     def rollout(model, state, tau):
+        system = jaxvm.System.make(model, integrator="rk4")
+
         def body(s, _):
-            return jaxvm.step(model, s, tau, dt, integrator="rk4"), None
+            return jaxvm.step(system, s, tau, dt), None
 
         return jax.lax.scan(body, state, None, length=steps)[0]
 

@@ -5,8 +5,9 @@ Systems: ``presets.marine.bluerov2_alpha5`` (BlueROV2 Heavy + 4-DoF arm, nv = 10
 ``jit(vmap(scan K x step))`` over a batch of random states with fixed random generalised forces:
 
 * ``rigid``: ``jaxvm.rollout`` of the rigid-body model (no water);
-* ``hydro``: ``jaxvm.hydro.rollout`` with everything on: added mass on every body, linear and
-  quadratic damping on the relative velocity, buoyancy, a uniform current (0.3, 0.1, 0) m/s;
+* ``hydro``: ``jaxvm.rollout`` of ``jaxvm.System.make(model, hydro=..., current=...)`` with
+  everything on: added mass on every body, linear and quadratic damping on the relative velocity,
+  buoyancy, a uniform current (0.3, 0.1, 0) m/s;
 * ``hydro_box``: the same plus MuJoCo's inertia-box fluid model;
 * ``mjx_box``: ``mjx.step`` (RK4) of the same system (``jaxvm.to_mjcf``, contacts off) with its
   inertia-box fluid model on (density, viscosity, wind = the current): MJX's only fluid model
@@ -37,7 +38,6 @@ import numpy as np
 
 import jaxvm
 from benchmarks.core import compile_timed, mjx_data, mjx_fn, time_compiled
-from jaxvm import hydro
 from jaxvm.presets import marine
 
 CURRENT = (0.3, 0.1, 0.0)
@@ -60,10 +60,13 @@ def rollout_fn(steps, dt, h=None):
     current = jnp.asarray(CURRENT)
 
     def one(model, state, tau):
+        if h is None:
+            system = jaxvm.System.make(model, integrator="rk4")
+        else:
+            system = jaxvm.System.make(model, hydro=h, current=current.astype(state.v.dtype), integrator="rk4")
+
         def body(s, _):
-            if h is None:
-                return jaxvm.step(model, s, tau, dt, "rk4"), None
-            return hydro.step(model, h, s, tau, dt, "rk4", current=current.astype(s.v.dtype)), None
+            return jaxvm.step(system, s, tau, dt), None
 
         return jax.lax.scan(body, state, None, length=steps)[0]
 

@@ -43,7 +43,8 @@ def batch_states(model, B, seed, dtype):
 
 def stepper(steps, dt):
     def rollout(model, state, tau):
-        body = lambda s, _: (jaxvm.step(model, s, tau, dt, integrator="rkmk4"), None)
+        system = jaxvm.System.make(model)
+        body = lambda s, _: (jaxvm.step(system, s, tau, dt), None)
         return jax.lax.scan(body, state, None, length=steps)[0]
 
     return jax.vmap(rollout, in_axes=(None, 0, 0))

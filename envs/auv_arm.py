@@ -161,8 +161,8 @@ class AUVArmEnv(tc.ArmTask):
 
     def _physics_step(self, params, s, tau):
         hyd, h = self._hydro(params), self.dt / self.substeps
-        return tc.substeps(lambda x: hydro_lib.step(self.model, hyd, x, tau, h, self.integrator,
-                                                    current=params["current"]), s, self.substeps)
+        system = jaxvm.System.make(self.model, hydro=hyd, current=params["current"], integrator=self.integrator)
+        return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 
     def _evaluate(self, sim, params, action):
         s = sim["physics"]

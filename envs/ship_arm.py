@@ -68,7 +68,7 @@ import numpy as np
 import jaxvm
 from envs import tasks_common as tc
 from envs.core import EnvState, sanitize_action
-from jaxvm import forced, integrate, prediction, waves
+from jaxvm import forced, prediction, waves
 from jaxvm.presets import ship
 
 MOTIONS = ("sea_state", "roll")
@@ -184,14 +184,10 @@ class ShipArmEnv(tc.ArmTask):
 
     def _joint_step(self, model, sim, tau):
         motion, h = self.base_motion(sim), self.dt / self.substeps
-
-        def f(y):
-            t, q, qd = y
-            return jnp.ones_like(t), qd, forced.forward_dynamics(model, motion, t, q, qd, tau)
-
-        t, q, qd = tc.substeps(lambda y: integrate._classical_rk4(f, y, h), (sim["t"], sim["q"], sim["qdot"]),
-                               self.substeps)
-        return dict(sim, t=t, q=q, qdot=qd)
+        system = jaxvm.System.make(model, base_motion=motion, integrator="rk4")
+        s = tc.substeps(lambda x: jaxvm.step(system, x, tau, h), forced.state(motion, sim["t"], sim["q"], sim["qdot"]),
+                        self.substeps)
+        return dict(sim, t=s.t, q=s.q, qdot=s.v[6:])
 
     def _predicted_eta(self, sim):
         if self.prediction == "none":

@@ -159,7 +159,8 @@ class SpaceArmEnv(tc.ArmTask):
             model, tau = self.dem_model, jnp.concatenate([jnp.zeros(3, self.dtype), tau_q])
         else:
             model, tau = self._model(params), jnp.concatenate([jnp.zeros(6, self.dtype), tau_q])
-        return tc.substeps(lambda x: jaxvm.step(model, x, tau, h, self.integrator), s, self.substeps)
+        system = jaxvm.System.make(model, integrator=self.integrator)
+        return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 
     def _evaluate(self, sim, params, action):
         full = self._full_state(sim)

@@ -215,9 +215,20 @@ def _check_state(system, state, where):
                          f"(jaxvm.forced.state(base_motion, t, q, qdot) or State(..., t=t))")
 
 
+def _torque(system, tau, state, where):
+    """tau at a stage: the array itself, or a callable ``tau(state)`` evaluated at the stage's
+    (constrained) state, checked for its shape."""
+    if not callable(tau):
+        return tau
+    u = jnp.asarray(tau(state), state.v.dtype)
+    checks.shape("tau(state)", u, (system.nu,), where)
+    return u
+
+
 def _step(system: System, state: State, tau, dt) -> State:
     model = system.model
-    tau = jnp.asarray(tau, state.v.dtype)
+    if not callable(tau):
+        tau = jnp.asarray(tau, state.v.dtype)
     if state.t is not None:
         state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype))
     momentum = system.momentum(state)
@@ -225,7 +236,8 @@ def _step(system: System, state: State, tau, dt) -> State:
     def field(R, p, q, v, t):
         sc = system.constrain(State(R=R, p=p, q=q, v=v, t=t), momentum)
         td = None if t is None else jnp.ones_like(t)
-        return kinematics.base_twist(model, sc.v), sc.v[model.m:], system.acceleration(sc, tau), td
+        u = _torque(system, tau, sc, "jaxvm.step")
+        return kinematics.base_twist(model, sc.v), sc.v[model.m:], system.acceleration(sc, u), td
 
     new = _STEPPERS[system.integrator](field, model, state, dt)
     t = _at(state.t, dt)
@@ -237,7 +249,9 @@ def _step(system: System, state: State, tau, dt) -> State:
 
 def step(system: System, state: State, tau, dt) -> State:
     """Advance ``system`` (a :class:`jaxvm.System`) one step of length dt under the generalised
-    forces ``tau`` (``system.nu``,), held constant over the step.
+    forces ``tau`` (``system.nu``,), held constant over the step; or, with a callable
+    ``tau(state) -> (system.nu,)`` (a feedback law, or a feed-forward profile of ``state.t``),
+    evaluated at every stage of the integrator.
 
     Raises ``TypeError`` for a bare Model (use ``jaxvm.System.make(model)``) and ``ValueError``
     naming the argument for a ``tau`` or a ``state`` whose shapes do not match the model.
@@ -245,7 +259,8 @@ def step(system: System, state: State, tau, dt) -> State:
     where = "jaxvm.step"
     _check_system(system, where)
     _check_state(system, state, where)
-    checks.shape("tau", tau, (system.nu,), where)
+    if not callable(tau):
+        checks.shape("tau", tau, (system.nu,), where)
     return _step(system, state, tau, dt)
 
 

@@ -221,7 +221,7 @@ def test_resolved_rate_reaches_in_free_floating_simulation(sc):
 
     def body(st, _):
         tau = jnp.concatenate([jnp.zeros(model.m), ctrl(params, st)])
-        st = jaxvm.step(model, st, tau, 0.02)
+        st = jaxvm.step(jaxvm.System.make(model), st, tau, 0.02)
         return st, jnp.linalg.norm(jaxvm.end_effector_pose(model, st, "end_effector")[1] - target)
 
     final, err = jax.jit(lambda st: jax.lax.scan(body, st, None, length=150), compiler_options=JIT_OPTIONS)(s)
@@ -248,7 +248,7 @@ def test_station_keeping_returns_to_the_reference(sc):
         return jnp.concatenate([st.p, jaxvm.lie.so3_log(st.R), st.q - q_ref])
 
     def body(st, _):
-        st = jaxvm.step(model, st, ctrl(params, st), 0.02)
+        st = jaxvm.step(jaxvm.System.make(model), st, ctrl(params, st), 0.02)
         return st, jnp.abs(error(st)).max()
 
     final, err = jax.jit(lambda st: jax.lax.scan(body, st, None, length=400), compiler_options=JIT_OPTIONS)(s)

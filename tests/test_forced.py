@@ -143,7 +143,8 @@ def _heavy_base_errors(mdl):
     R0, p0, V0, _ = MOTION(0.0)
     q0, qd0, _ = _desired(0.0)
     s0 = jaxvm.State(R=R0, p=p0, q=q0, v=jnp.concatenate([V0, qd0]))
-    _, traj = jaxvm.rollout(mdl, s0, jax.vmap(tau_at)(dt * (jnp.arange(n) + 0.5)), dt)  # midpoint torques
+    taus = jax.vmap(tau_at)(dt * (jnp.arange(n) + 0.5))  # midpoint torques
+    _, traj = jaxvm.rollout(jaxvm.System.make(mdl), s0, taus, dt)
     t_end = dt * jnp.arange(1, n + 1)
     return (jnp.abs(traj.q - jax.vmap(_desired)(t_end)[0]).max(),
             jnp.abs(traj.p - jax.vmap(_pose)(t_end)[1]).max())
@@ -164,8 +165,9 @@ def test_full_free_model_with_heavy_base(model):
 
 
 def test_forced_forward_dynamics_and_rollout(model):
-    """Forward dynamics inverts required_torque; RK4 of the forced arm under the feed-forward
-    torque reproduces q_d(t) (4th order in dt)."""
+    """Forward dynamics inverts required_torque; jaxvm.step of the forced-base system (RK4 on the
+    joints) under the feed-forward torque, evaluated at every stage, reproduces q_d(t) (4th order
+    in dt)."""
     roll = forced.roll_motion(0.4, 1.3)
 
     def roundtrip(t):
@@ -178,7 +180,20 @@ def test_forced_forward_dynamics_and_rollout(model):
     def ff(t, q, qd):
         return forced.required_torque(model, roll, t, *_desired(t)).total
 
-    run = jax.jit(lambda q0, qd0, dt: forced.rollout(model, roll, q0, qd0, ff, 0.0, dt, 50))
+    system = jaxvm.System.make(model, base_motion=roll)
+
+    def torque(s):
+        return ff(s.t, s.q, s.v[6:])
+
+    @jax.jit
+    def run(q0, qd0, dt):
+        def body(s, _):
+            s = jaxvm.step(system, s, torque, dt)
+            return s, s.q
+
+        _, qs = jax.lax.scan(body, forced.state(roll, 0.0, q0, qd0), None, length=50)
+        return None, jnp.concatenate([q0[None], qs]), None
+
     q0, qd0, _ = _desired(0.0)
     _, coarse, _ = run(q0, qd0, 0.02)  # coarse[25] and fine[50] are both at t = 0.5
     _, fine, _ = run(q0, qd0, 0.01)

@@ -26,7 +26,7 @@ def test_scalar_step_equals_jaxvm_step(base):
     model = random_model(rng, base=base, parents=(None, 0, 0), prismatic=(1,))
     state = random_state(rng, model, speed=1.5)
     tau = jnp.asarray(rng.normal(size=model.nv))
-    ref = jaxvm.step(model, state, tau, 2e-2, integrator="rkmk4")
+    ref = jaxvm.step(jaxvm.System.make(model), state, tau, 2e-2)
     R = _scalars(state.R)
     with la.baked_constants():
         R1, p1, q1, v1 = fused.rkmk4_step_scalars(
@@ -53,8 +53,8 @@ def test_pallas_rollout_matches_and_differentiates():
 
     (_, out), g = jax.value_and_grad(fused_loss, has_aux=True)(taus)
     ref = fused.rollout(model, states, taus, dt, steps, backend="xla")
-    one = jaxvm.rollout(model, jax.tree_util.tree_map(lambda x: x[2], states),
-                        jnp.tile(taus[2], (steps, 1)), dt, integrator="rkmk4")[0]
+    one = jaxvm.rollout(jaxvm.System.make(model), jax.tree_util.tree_map(lambda x: x[2], states),
+                        jnp.tile(taus[2], (steps, 1)), dt)[0]
     for a, b in ((out.q, ref.q), (out.v, ref.v), (out.p, ref.p), (out.R, ref.R)):
         np.testing.assert_allclose(a, b, atol=1e-13)
     np.testing.assert_allclose(out.v[2], one.v, atol=1e-13)

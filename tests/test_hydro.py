@@ -17,7 +17,7 @@ import pytest
 from mujoco import mjx
 
 import jaxvm
-from jaxvm import hydro, mjcf, properties
+from jaxvm import hydro, integrate, mjcf, properties
 from jaxvm.presets import marine
 from tests.helpers import random_model, random_rotation, random_state
 from tests.test_mujoco import JIT_OPTIONS, report
@@ -32,7 +32,7 @@ def _jit(f, **static):
 @functools.partial(_jit, static_argnames=("steps", "integrator"))
 def _rollout(model, h, state, dt, steps, current=None, integrator="rkmk4"):
     taus = jnp.zeros((steps, model.nv), state.v.dtype)
-    return hydro.rollout(model, h, state, taus, dt, integrator, current=current)
+    return jaxvm.rollout(jaxvm.System.make(model, hydro=h, current=current, integrator=integrator), state, taus, dt)
 
 
 def _no_drag(h):
@@ -186,6 +186,21 @@ def _textbook_vdot(MRB, MA, Dl, Dq, m, r_g, V, r_b, rho, grav, current, current_
     return vdot
 
 
+def _rkmk4_rollout(model, dyn, state, taus, dt):
+    """The trajectory of jaxvm.step's RKMK4 (:func:`jaxvm.integrate.rkmk4`) on the accelerations
+    ``dyn(model, state, tau, f_ext)`` of another model."""
+    def step(s, tau):
+        def field(R, p, q, v, t):
+            vdot = dyn(model, jaxvm.State(R=R, p=p, q=q, v=v), tau, None)
+            return jaxvm.base_twist(model, v), v[model.m:], vdot, None
+
+        R, p, q, v, _ = integrate.rkmk4(field, s.R, s.p, (jnp.zeros(6, s.v.dtype), s.q, s.v, None), dt)
+        s2 = jaxvm.State(R=R, p=p, q=q, v=v)
+        return s2, s2
+
+    return jax.lax.scan(step, state, taus)[1]
+
+
 def test_added_mass_in_M_matches_textbook_form():
     """A vehicle with CG offset, full 6x6 M_A, D_l and D_q, buoyancy at an offset CB, in a
     time-varying current: the accelerations of the augmented-inertia implementation equal the
@@ -212,23 +227,29 @@ def test_added_mass_in_M_matches_textbook_form():
                            jnp.asarray(r_b), rho, model.gravity, cur, jnp.zeros(3))
     taus = jnp.asarray(rng.normal(size=(200, 6)))
     s0 = jaxvm.State.make(model, R=random_rotation(rng), v=rng.normal(size=6), dtype=F64)
-    ours = _jit(lambda s: hydro.rollout(model, h, s, taus, 0.01, current=cur)[1])(s0)
-    ref = _jit(lambda s: jaxvm.rollout(model, s, taus, 0.01, dynamics=book0)[1])(s0)
+    ours = _jit(lambda s: jaxvm.rollout(jaxvm.System.make(model, hydro=h, current=cur), s, taus, 0.01)[1])(s0)
+    ref = _jit(lambda s: _rkmk4_rollout(model, book0, s, taus, 0.01))(s0)
     traj_err = max(float(jnp.abs(getattr(ours, k) - getattr(ref, k)).max()) for k in ("R", "p", "v"))
     report("textbook", accel_rel=max(errs), trajectory=traj_err, moved=float(jnp.abs(ours.p[-1]).max()))
     assert max(errs) < 1e-12 and traj_err < 1e-10
 
 
 def test_time_varying_current_rollout():
-    """rollout with one current (and rate) per step equals stepping with each in turn."""
+    """A scan with one current (and rate) per step (the system's current replaced in each step)
+    equals stepping with each in turn."""
     model, h = marine.remus100(F64)
     T = 5
     cur = jnp.linspace(0.0, 1.0, T)[:, None] * jnp.array([1.0, 0.5, 0.0])
     rate = jnp.broadcast_to(jnp.array([0.2, 0.1, 0.0]), (T, 3))
     s0 = jaxvm.State.make(model, R=jaxvm.lie.so3_exp(jnp.array([0.1, 0.2, 0.3])), v=jnp.ones(6) * 0.1, dtype=F64)
     taus = jnp.ones((T, 6))
-    run = _jit(lambda s, c, r: hydro.rollout(model, h, s, taus, 0.05, current=c, current_rate=r)[0])
-    one = _jit(lambda s, tau, c, r: hydro.step(model, h, s, tau, 0.05, current=c, current_rate=r))
+    system = jaxvm.System.make(model, hydro=h, current=jnp.zeros(3), current_rate=jnp.zeros(3))
+
+    def step(s, tau, c, r):
+        return jaxvm.step(dataclasses.replace(system, current=c, current_rate=r), s, tau, 0.05)
+
+    run = _jit(lambda s, c, r: jax.lax.scan(lambda s, x: (step(s, *x), None), s, (taus, c, r))[0])
+    one = _jit(step)
     final = run(s0, cur, rate)
     s = s0
     for k in range(T):
@@ -252,9 +273,10 @@ def test_energy_with_added_mass_is_conserved():
     s0 = jaxvm.State.make(model, R=random_rotation(rng), q=rng.normal(size=model.n) * 0.5,
                           v=rng.normal(size=model.nv) * 0.3, dtype=F64)
     T_rb = float(jaxvm.kinetic_energy(model, s0))
-    T0 = float(hydro.kinetic_energy(model, h, s0))
+    T0 = float(jaxvm.kinetic_energy(hydro.augmented_model(model, h), s0))
     assert T0 > 1.2 * T_rb  # the added mass is in M
-    energy = _jit(lambda mod, s: hydro.kinetic_energy(mod, h, s) + hydro.potential_energy(mod, h, s))
+    energy = _jit(lambda mod, s: (jaxvm.kinetic_energy(hydro.augmented_model(mod, h), s)
+                                  + hydro.potential_energy(mod, h, s)))
     for g in (0.0, marine.BLUEROV2_G):
         mod = dataclasses.replace(model, gravity=jnp.array([0.0, 0.0, -g]))
         final, _ = _rollout(mod, h, s0, 0.0025, steps=UVMS_STEPS, current=jnp.zeros(3))
@@ -293,8 +315,8 @@ def test_skew_symmetry_with_added_mass():
     rng = np.random.default_rng(6)
     s = jaxvm.State.make(model, R=random_rotation(rng), q=rng.normal(size=model.n), v=rng.normal(size=model.nv),
                          dtype=F64)
-    C = hydro.coriolis_matrix(model, h, s.q, s.v, "skew")
-    Cl = hydro.coriolis_matrix(model, h, s.q, s.v, "lagrange")
+    C = jaxvm.coriolis_matrix(aug, s.q, s.v, "skew")
+    Cl = jaxvm.coriolis_matrix(aug, s.q, s.v, "lagrange")
     skew = float(properties.skew_residual(aug, s.q, s.v, "skew"))
     power = float(properties.power_residual(aug, s.q, s.v, "lagrange"))
     bias = jaxvm.bias_forces(aug, s)
@@ -469,7 +491,7 @@ def test_batched_jitted_step_and_gradient():
 
     def one(s, u):
         traces.append(1)
-        return hydro.step(model, h, s, hydro.actuation(model, h, u), 0.01, current=cur)
+        return jaxvm.step(jaxvm.System.make(model, hydro=h, current=cur), s, hydro.actuation(model, h, u), 0.01)
 
     step = _jit(jax.vmap(one, in_axes=(0, None)))
     u = jnp.asarray(rng.normal(size=8) * 20)

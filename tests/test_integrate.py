@@ -33,7 +33,8 @@ def arm(seed=0, gravity=None):
 @functools.partial(jax.jit, static_argnames=("integrator",))
 def advance(model, state, tau, dt, n_steps, integrator):
     """n_steps steps of length dt under a constant tau (dt and n_steps are traced: no retrace)."""
-    return jax.lax.fori_loop(0, n_steps, lambda i, s: jaxvm.step(model, s, tau, dt, integrator), state)
+    system = jaxvm.System.make(model, integrator=integrator)
+    return jax.lax.fori_loop(0, n_steps, lambda i, s: jaxvm.step(system, s, tau, dt), state)
 
 
 def distance(a, b):
@@ -75,8 +76,11 @@ def _reference():
 
 
 def test_rk4_is_an_alias_of_rkmk4():
-    assert jaxvm.integrate._STEPPERS["rk4"] is jaxvm.integrate._STEPPERS["rkmk4"]
-    assert set(jaxvm.INTEGRATORS) == set(jaxvm.integrate._STEPPERS)
+    model, state, tau = _convergence_problem()
+    rk4, rkmk4 = (advance(model, state, tau, 0.01, 3, name) for name in ("rk4", "rkmk4"))
+    for a, b in zip(jax.tree_util.tree_leaves(rk4), jax.tree_util.tree_leaves(rkmk4), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert set(jaxvm.INTEGRATORS) == {"euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion"}
 
 
 def test_reference_solutions_agree():
@@ -195,7 +199,7 @@ def test_rollout_gradients_match_finite_differences():
 
     def loss(taus, alpha):
         mdl = dataclasses.replace(model, inertia=model.inertia.at[2].multiply(alpha))
-        final, traj = jaxvm.rollout(mdl, state, taus, 0.01, "rkmk4")
+        final, traj = jaxvm.rollout(jaxvm.System.make(mdl), state, taus, 0.01)
         _, p_ee = jaxvm.end_effector_pose(mdl, final, ee)
         return (jnp.sum(p_ee**2) + jnp.sum(final.p**2) + jnp.sum(final.q**2)
                 + 0.1 * jnp.mean(jnp.sum(traj.v**2, -1)))
@@ -240,7 +244,7 @@ def test_vmap_step_matches_loop_and_does_not_retrace():
 
     def batched_step(states, taus, dt):
         traces.append(1)  # a Python side effect: runs once per trace
-        return jax.vmap(lambda s, t: jaxvm.step(model, s, t, dt, "rkmk4"))(states, taus)
+        return jax.vmap(lambda s, t: jaxvm.step(jaxvm.System.make(model), s, t, dt))(states, taus)
 
     stepper = jax.jit(batched_step)
     states, taus = _random_batch(rng, model, 1024)
@@ -307,7 +311,7 @@ def test_nonholonomic_base_never_slips_sideways():
     dt = 1e-3
     tau = np.concatenate([[0.0, 0.0], rng.normal(size=model.n)])  # drive the arm only
     taus = jnp.asarray(np.tile(tau, (2000, 1)))
-    _, traj = jax.jit(lambda s: jaxvm.rollout(model, s, taus, dt, "rkmk4"))(state)
+    _, traj = jax.jit(lambda s: jaxvm.rollout(jaxvm.System.make(model), s, taus, dt))(state)
     R, p, v = np.asarray(traj.R), np.asarray(traj.p), np.asarray(traj.v)
     np.testing.assert_allclose(p[:, 2], 0.5, atol=1e-12)
     np.testing.assert_allclose(R[:, 2], np.broadcast_to([0, 0, 1], R[:, 2].shape), atol=1e-12)

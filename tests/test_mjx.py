@@ -52,7 +52,7 @@ def test_step_matches_mjx_rk4():
     assert dx.qpos.dtype == jnp.float64 and mx.body_mass.dtype == jnp.float64
 
     def ours_run(model, state):
-        return jaxvm.rollout(model, state, jnp.zeros((STEPS, model.nv)), DT, "rk4")[0]
+        return jaxvm.rollout(jaxvm.System.make(model, integrator="rk4"), state, jnp.zeros((STEPS, model.nv)), DT)[0]
 
     mjx_run = jax.jit(lambda m, d, n: jax.lax.fori_loop(0, n, lambda i, d: mjx.step(m, d), d),
                       compiler_options=JIT_OPTIONS)

@@ -285,7 +285,8 @@ def test_velocity_transform_rate():
 # -- rollouts against mj_step with RK4 ---------------------------------------------------------
 @functools.partial(jax.jit, compiler_options=JIT_OPTIONS)
 def _rollout_chunk(model, state, dt):
-    final, _ = jaxvm.rollout(model, state, jnp.zeros((CHUNK, model.nv), state.v.dtype), dt, "rk4")
+    system = jaxvm.System.make(model, integrator="rk4")
+    final, _ = jaxvm.rollout(system, state, jnp.zeros((CHUNK, model.nv), state.v.dtype), dt)
     return final
 
 

@@ -34,7 +34,7 @@ def initial_state(rng, model, angular_momentum=0.0):
 
 
 def _rollout(model, state, taus, dt):
-    return jax.jit(lambda s, u: jaxvm.rollout(model, s, u, dt, "rkmk4"))(state, taus)
+    return jax.jit(lambda s, u: jaxvm.rollout(jaxvm.System.make(model), s, u, dt))(state, taus)
 
 
 @pytest.mark.parametrize("n_joints,h", [(3, 0.0), (5, 2.0), (7, 0.0)])
@@ -87,6 +87,7 @@ def test_free_floating_conservation():
 def test_reduced_dynamics_agree_with_the_full_model():
     rng = np.random.default_rng(5)
     model = random_space_manipulator(rng, 4)
+    full, reduced = jaxvm.System.make(model), jaxvm.System.make(model, reduced=True)
     for h in (0.0, 1.5):
         state = initial_state(rng, model, angular_momentum=h)
         tau = jnp.asarray(rng.normal(size=model.n))
@@ -96,8 +97,8 @@ def test_reduced_dynamics_agree_with_the_full_model():
         np.testing.assert_allclose(Vdot, vdot[:6], atol=1e-11)
         # the reduced step reproduces the full rollout
         s_full, s_red = state, state
-        step_full = jax.jit(lambda s, tau=tau: jaxvm.step(model, s, jnp.concatenate([jnp.zeros(6), tau]), 1e-3))
-        step_red = jax.jit(lambda s, tau=tau: space.reduced_step(model, s, tau, 1e-3))
+        step_full = jax.jit(lambda s, tau=tau: jaxvm.step(full, s, jnp.concatenate([jnp.zeros(6), tau]), 1e-3))
+        step_red = jax.jit(lambda s, tau=tau: jaxvm.step(reduced, s, tau, 1e-3))
         for _ in range(200):
             s_full, s_red = step_full(s_full), step_red(s_red)
         np.testing.assert_allclose(s_red.q, s_full.q, atol=1e-10)
@@ -128,8 +129,8 @@ def test_generalized_jacobian_predicts_the_end_effector_twist():
         # and from the simulated motion: finite difference of the end-effector pose
         dt = 1e-5
         tau = jnp.zeros(model.nv)
-        plus = jaxvm.step(model, state, tau, dt)
-        minus = jaxvm.step(model, state, tau, -dt)
+        plus = jaxvm.step(jaxvm.System.make(model), state, tau, dt)
+        minus = jaxvm.step(jaxvm.System.make(model), state, tau, -dt)
         (Rp, pp), (Rm, pm) = (jaxvm.end_effector_pose(model, s, "ee") for s in (plus, minus))
         R0, _ = jaxvm.end_effector_pose(model, state, "ee")
         v_fd = R0.T @ (pp - pm) / (2 * dt)
@@ -230,7 +231,8 @@ def test_free_floating_model_matches_mjx_with_gravity_off():
     steps = 20
     out = jax.jit(lambda d: jax.lax.fori_loop(0, steps, lambda i, d: mjx.step(mx, d), d),
                   compiler_options=JIT_OPTIONS)(dx)
-    ours = jax.jit(lambda s: jaxvm.rollout(model, s, jnp.tile(tau, (steps, 1)), 2e-3, "rk4")[0],
+    system = jaxvm.System.make(model, integrator="rk4")
+    ours = jax.jit(lambda s: jaxvm.rollout(system, s, jnp.tile(tau, (steps, 1)), 2e-3)[0],
                    compiler_options=JIT_OPTIONS)(state)
     theirs = mjcf.from_mujoco_state(model, np.asarray(out.qpos), np.asarray(out.qvel), dtype=jnp.float64)
     assert float(jnp.abs(ours.q - state.q).max()) > 1e-3  # it moved

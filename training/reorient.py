@@ -55,7 +55,7 @@ def make_loss(model, target_R):
     def simulate(coeffs):
         tau_q = torque_profile(coeffs, t)
         taus = jnp.concatenate([jnp.zeros((STEPS, model.m)), tau_q], -1)  # base unactuated
-        return jaxvm.rollout(model, start, taus, dt, integrator="rkmk4")
+        return jaxvm.rollout(jaxvm.System.make(model), start, taus, dt)
 
     def loss(coeffs):
         final, _ = simulate(coeffs)
