@@ -143,6 +143,24 @@ def test_reduced_any_integrator_conserves_momentum():
         np.testing.assert_allclose(final.q, ref.q, atol=1e-9)
 
 
+def test_system_is_a_pytree_through_jit_with_a_sampled_base_motion():
+    """A System is an argument of jit (its options static, its arrays traced); a sampled base
+    motion (arrays) is a pytree child, and time advances in State.t for any system."""
+    model = random_model(np.random.default_rng(2))
+    roll = forced.roll_motion(0.2, 1.3, 0.1)
+    sampled = forced.sample(roll, jnp.linspace(0.0, 1.0, 201))
+    s0 = forced.state(sampled, 0.3, REF["forced/q0"], REF["forced/qd0"])
+    tau = jnp.asarray(REF["forced/tau"])
+    step = jax.jit(jaxvm.step)
+    a = step(jaxvm.System.make(model, base_motion=sampled), s0, tau, DT)
+    b = jaxvm.step(jaxvm.System.make(model, base_motion=roll), s0, tau, DT)
+    np.testing.assert_allclose(a.q, b.q, atol=1e-6)  # the sampled motion interpolates the roll
+    np.testing.assert_allclose(float(a.t), 0.3 + DT, atol=1e-15)
+    rigid = step(jaxvm.System.make(model), jaxvm.State(R=s0.R, p=s0.p, q=s0.q, v=s0.v, t=1.0),
+                 jnp.zeros(model.nv), DT)
+    np.testing.assert_allclose(float(rigid.t), 1.0 + DT, atol=1e-15)
+
+
 # -- validation -------------------------------------------------------------------------------------------
 def test_make_and_step_reject_bad_arguments():
     model = random_model(np.random.default_rng(0))
