@@ -4,8 +4,8 @@
 (:func:`jaxvm.dynamics.aba_scalars`) into loop kernels, but a step still becomes several kernels
 whose intermediates go through GPU memory. Here one kernel instance takes a block of environments,
 keeps their state in registers for all K steps (``lax.fori_loop`` inside the kernel) and writes
-the final state once: the same arithmetic as :func:`jaxvm.step` with ``integrator="rkmk4"``
-(Runge-Kutta-Munthe-Kaas 4 on the group, see :mod:`jaxvm.integrate`), with the model's numbers
+the final state once: the same RKMK4 stages as :func:`jaxvm.step` with ``integrator="rkmk4"``
+(:func:`jaxvm.integrate.rkmk4` on unrolled scalars, see :mod:`jaxvm.integrate`), with the model's numbers
 baked into the kernel as constants (:func:`jaxvm.linalg.baked_constants`, so its structural zeros
 cost nothing).
 
@@ -150,7 +150,8 @@ def rollout(model: Model, state: State, tau, dt, steps: int, *, block: int = 128
     ``state``: a batched :class:`jaxvm.State` (leading axis B); ``tau``: (nv,) or (B, nv).
     ``backend``: ``"pallas"`` (one fused kernel; ``interpret=True`` runs it in the Pallas
     interpreter, any device), ``"xla"`` (``jit(vmap(jaxvm.rollout))``) or ``"auto"`` (pallas on a
-    GPU, xla elsewhere). Matches ``jaxvm.rollout(..., integrator="rkmk4")`` to rounding.
+    GPU, xla elsewhere). Matches ``jaxvm.rollout(jaxvm.System.make(model), ...)`` to rounding (the
+    kernel does not re-orthonormalise R; neither does its ``"xla"`` twin).
     """
     cmodel = constant_model(model)
     pallas = backend == "pallas" or (backend == "auto" and (interpret or _use_pallas()))
