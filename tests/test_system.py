@@ -32,8 +32,8 @@ def _state(prefix):
     return jaxvm.State(*(jnp.asarray(REF[f"{prefix}/in/{k}"]) for k in ("R", "p", "q", "v")))
 
 
-def _run(system, state, tau):
-    return jax.jit(lambda s: jaxvm.rollout(system, s, jnp.tile(tau, (STEPS, 1)), DT)[0])(state)
+def _run(system, state, tau, dt=DT):
+    return jax.jit(lambda s: jaxvm.rollout(system, s, jnp.tile(tau, (STEPS, 1)), dt)[0])(state)
 
 
 def _check(final, prefix, keys=("R", "p", "q", "v")):
@@ -99,7 +99,8 @@ def _marine_arm():
 def test_underwater_arm_on_a_prescribed_base(integrator):
     """Marine + forced base: the joint accelerations are those of the free marine system whose
     base acceleration happens to equal the prescribed one (eq. 3.16 with eq. 2.58), and every
-    integrator gives the same 4th-order joint motion (RK4 on the joints)."""
+    integrator gives the joint motion of RKMK4: the 4th-order ones to 1e-9, Lie-Euler with its
+    first order (the light last link accelerates at 3e4 rad/s^2 here: Euler needs dt <= 1e-4)."""
     model, h = _marine_arm()
     roll = forced.roll_motion(0.15, 1.1)
     cur, f_ext = jnp.asarray([0.2, 0.1, 0.0]), jnp.asarray(np.random.default_rng(5).normal(size=(model.n + 1, 6)))
@@ -111,12 +112,18 @@ def test_underwater_arm_on_a_prescribed_base(integrator):
     vdot = system.acceleration(system.constrain(s), tau_q)
     tau_full = hydro.inverse_dynamics(model, h, s, vdot, cur) - hydro.generalized_forces(model, s, f_ext)
     np.testing.assert_allclose(tau_full[6:], tau_q, atol=1e-10)
-    final = _run(system, s, tau_q)
+    dt = 1e-4 if integrator == "euler" else DT
+    final = _run(system, s, tau_q, dt)
     ref = _run(jaxvm.System.make(model, hydro=h, current=cur, base_motion=roll, f_ext=f_ext, integrator="rkmk4"),
-               s, tau_q)
-    tol = 1e-3 if integrator == "euler" else 1e-9
-    np.testing.assert_allclose(final.q, ref.q, atol=tol)
-    np.testing.assert_allclose(float(final.t), 0.4 + STEPS * DT, atol=1e-14)
+               s, tau_q, dt)
+    np.testing.assert_allclose(float(final.t), 0.4 + STEPS * dt, atol=1e-14)
+    if integrator != "euler":
+        np.testing.assert_allclose(final.q, ref.q, atol=1e-9)
+        return
+    fine = jax.jit(lambda s: jaxvm.rollout(system, s, jnp.tile(tau_q, (10 * STEPS, 1)), dt / 10)[0])(s)
+    errs = [float(jnp.abs(x.q - ref.q).max()) for x in (final, fine)]
+    print("Lie-Euler joint errors at dt = 1e-4, 1e-5:", errs)
+    assert errs[0] < 3e-3 and 8 < errs[0] / errs[1] < 12
 
 
 def test_marine_f_ext_is_an_extra_body_wrench():
