@@ -33,7 +33,8 @@ def arm(seed=0, gravity=None):
 @functools.partial(jax.jit, static_argnames=("integrator",))
 def advance(model, state, tau, dt, n_steps, integrator):
     """n_steps steps of length dt under a constant tau (dt and n_steps are traced: no retrace)."""
-    return jax.lax.fori_loop(0, n_steps, lambda i, s: jaxvm.step(model, s, tau, dt, integrator), state)
+    system = jaxvm.System.make(model, integrator=integrator)
+    return jax.lax.fori_loop(0, n_steps, lambda i, s: jaxvm.step(system, s, tau, dt), state)
 
 
 def distance(a, b):
@@ -75,8 +76,11 @@ def _reference():
 
 
 def test_rk4_is_an_alias_of_rkmk4():
-    assert jaxvm.integrate._STEPPERS["rk4"] is jaxvm.integrate._STEPPERS["rkmk4"]
-    assert set(jaxvm.INTEGRATORS) == set(jaxvm.integrate._STEPPERS)
+    model, state, tau = _convergence_problem()
+    rk4, rkmk4 = (advance(model, state, tau, 0.01, 3, name) for name in ("rk4", "rkmk4"))
+    for a, b in zip(jax.tree_util.tree_leaves(rk4), jax.tree_util.tree_leaves(rkmk4), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert set(jaxvm.INTEGRATORS) == {"euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion"}
 
 
 def test_reference_solutions_agree():
@@ -139,6 +143,37 @@ def test_rkmk4_conserves_energy_momentum_and_stays_on_so3():
     assert ortho < 1e-12
 
 
+def test_float32_rollout_stays_on_so3_for_a_million_steps():
+    """Issue 21.7: 10^6 float32 RKMK4 steps (dt = 1e-3, 1000 s) of a torque-free asymmetric
+    rotor that also translates, one lax.scan. With the per-step polar projection (the System's
+    default ``orthonormalize=True``) ``|R^T R - I|`` stays at float32 rounding; the energy and
+    the inertial momentum drift are printed and bounded. (Without the projection the same run
+    ends at |R^T R - I| = 5e-2 and a momentum drift of 3e-2 relative.)"""
+    J = np.diag([1.0, 2.0, 3.0])
+    J[0, 1] = J[1, 0] = 0.1
+    model = jaxvm.build_model("SE3", [], base_body=jaxvm.BaseBody("rotor", 2.0, J), gravity=(0.0, 0.0, 0.0),
+                              dtype=jnp.float32)
+    s0 = jaxvm.State.make(model, v=[0.1, 0.0, 0.0, 1.0, 0.5, 2.0], dtype=jnp.float32)
+    system = jaxvm.System.make(model)
+    steps = 10**6
+
+    @jax.jit
+    def run(s):
+        return jax.lax.scan(lambda s, _: (jaxvm.step(system, s, jnp.zeros(6, jnp.float32), 1e-3), None), s, None,
+                            length=steps)[0]
+
+    final = run(s0)
+    assert final.R.dtype == jnp.float32
+    ortho = orthonormality(final.R)
+    E0, E1 = float(jaxvm.kinetic_energy(model, s0)), float(jaxvm.kinetic_energy(model, final))
+    h0, h1 = (np.asarray(jaxvm.spatial_momentum(model, s), float) for s in (s0, final))
+    E_drift, h_drift = abs(E1 - E0) / E0, float(np.linalg.norm(h1 - h0) / np.linalg.norm(h0))
+    print(f"float32, 1e6 RKMK4 steps: |R^T R - I| {ortho:.2e}, energy drift {E_drift:.2e}, "
+          f"momentum drift {h_drift:.2e}")
+    assert ortho < 1e-5
+    assert E_drift < 1e-3 and h_drift < 1e-3
+
+
 # -- the Euler-angle singularity ---------------------------------------------------------------
 def _free_sphere():
     body = jaxvm.BaseBody("sphere", 2.0, 0.4 * np.eye(3))
@@ -195,7 +230,7 @@ def test_rollout_gradients_match_finite_differences():
 
     def loss(taus, alpha):
         mdl = dataclasses.replace(model, inertia=model.inertia.at[2].multiply(alpha))
-        final, traj = jaxvm.rollout(mdl, state, taus, 0.01, "rkmk4")
+        final, traj = jaxvm.rollout(jaxvm.System.make(mdl), state, taus, 0.01)
         _, p_ee = jaxvm.end_effector_pose(mdl, final, ee)
         return (jnp.sum(p_ee**2) + jnp.sum(final.p**2) + jnp.sum(final.q**2)
                 + 0.1 * jnp.mean(jnp.sum(traj.v**2, -1)))
@@ -240,7 +275,7 @@ def test_vmap_step_matches_loop_and_does_not_retrace():
 
     def batched_step(states, taus, dt):
         traces.append(1)  # a Python side effect: runs once per trace
-        return jax.vmap(lambda s, t: jaxvm.step(model, s, t, dt, "rkmk4"))(states, taus)
+        return jax.vmap(lambda s, t: jaxvm.step(jaxvm.System.make(model), s, t, dt))(states, taus)
 
     stepper = jax.jit(batched_step)
     states, taus = _random_batch(rng, model, 1024)
@@ -307,7 +342,7 @@ def test_nonholonomic_base_never_slips_sideways():
     dt = 1e-3
     tau = np.concatenate([[0.0, 0.0], rng.normal(size=model.n)])  # drive the arm only
     taus = jnp.asarray(np.tile(tau, (2000, 1)))
-    _, traj = jax.jit(lambda s: jaxvm.rollout(model, s, taus, dt, "rkmk4"))(state)
+    _, traj = jax.jit(lambda s: jaxvm.rollout(jaxvm.System.make(model), s, taus, dt))(state)
     R, p, v = np.asarray(traj.R), np.asarray(traj.p), np.asarray(traj.v)
     np.testing.assert_allclose(p[:, 2], 0.5, atol=1e-12)
     np.testing.assert_allclose(R[:, 2], np.broadcast_to([0, 0, 1], R[:, 2].shape), atol=1e-12)
