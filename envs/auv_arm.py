@@ -175,8 +175,6 @@ class AUVArmEnv(tc.ArmTask):
                                    drag_linear=h.drag_linear * params["drag_scale"],
                                    drag_quadratic=h.drag_quadratic * params["drag_scale"])
 
-    _hydro = episode_hydro  # the name _physics_step uses
-
     def _target_at(self, q):
         s = jaxvm.State.make(self.model, q=q)
         return jaxvm.end_effector_pose(self.model, s, self.end_effector)[1]
@@ -198,7 +196,7 @@ class AUVArmEnv(tc.ArmTask):
         return hydro_lib.actuation(self.model, h, u, params["torque_limit"] * a[k:])
 
     def _physics_step(self, params, s, tau):
-        hyd, h = self._hydro(params), self.dt / self.substeps
+        hyd, h = self.episode_hydro(params), self.dt / self.substeps
         system = jaxvm.System.make(self.model, hydro=hyd, current=params["current"], integrator=self.integrator)
         return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 

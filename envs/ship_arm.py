@@ -221,14 +221,15 @@ class ShipArmEnv(tc.ArmTask):
     # -- physics ---------------------------------------------------------------------------------
     def base_motion(self, sim):
         """Callable t -> (R, p, V, Vdot) of the episode's ship motion (waves.base_motion)."""
-        return lambda t: waves.base_motion(sim["motion"], t)
+        return lambda t: waves.base_motion(sim.motion, t)
 
     def _joint_step(self, model, sim, tau):
+        """The sim after one env step of the arm on the ship's motion (RK4 on the forced system)."""
         motion, h = self.base_motion(sim), self.dt / self.substeps
         system = jaxvm.System.make(model, base_motion=motion, integrator="rk4")
-        s = tc.substeps(lambda x: jaxvm.step(system, x, tau, h), forced.state(motion, sim["t"], sim["q"], sim["qdot"]),
+        s = tc.substeps(lambda x: jaxvm.step(system, x, tau, h), forced.state(motion, sim.t, sim.q, sim.qdot),
                         self.substeps)
-        return dict(sim, t=s.t, q=s.q, qdot=s.v[6:])
+        return dataclasses.replace(sim, t=s.t, q=s.q, qdot=s.v[6:])
 
     def _predicted_eta(self, sim):
         if self.prediction == "none":
@@ -293,9 +294,5 @@ class ShipArmEnv(tc.ArmTask):
         a, bad = sanitize_action(action, self.action_size, self.dtype)
         params = state.params
         tau = params["torque_limit"] * a
-        sim = state.sim
-        # _joint_step integrates the arm on the fields of the sim, by name
-        arm = self._joint_step(self.episode_model(params), dict(t=sim.t, q=sim.q, qdot=sim.qdot, motion=sim.motion),
-                               tau)
-        sim = dataclasses.replace(sim, t=arm["t"], q=arm["q"], qdot=arm["qdot"])
+        sim = self._joint_step(self.episode_model(params), state.sim, tau)
         return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, tau), bad, self.max_episode_steps)
