@@ -6,7 +6,13 @@
                                   ``form="skew"``: paper eqs. (22), (29), (38)
 * :func:`gravity`                 n(Q)                                     (eqs. 2.16-2.18)
 * :func:`inverse_dynamics`        recursive Newton-Euler in body frames (O(n))
-* :func:`forward_dynamics`        vdot by Cholesky of M
+* :func:`forward_dynamics`        vdot by the articulated-body algorithm (O(n))
+
+Each tree algorithm (:func:`crba`, :func:`rnea`, :func:`aba`) is written once on the leaf
+operations ``ops`` of an implementation (:func:`jaxvm.kinematics.ops`): ``"dense"`` arrays over
+the bodies of a tree level, or ``"unrolled"`` scalars (:mod:`jaxvm.linalg`). The public functions
+take ``impl="auto" | "dense" | "unrolled"`` (checked by :func:`jaxvm.linalg.resolve_impl`); both
+implementations compute the same functions.
 
 The base enters as body 0 with ``P_0 = [H, 0]`` and its full 6x6 inertia. The coadjoint term of
 the base (the S-matrix part of eq. 2.15) is ``H^T W(mu) H`` with ``W(mu) V = -ad_V^T mu`` and mu the
@@ -17,78 +23,186 @@ for the non-abelian groups SE(2) and X(z) that zero is a misprint, see tests/tes
 
 External wrenches ``f_ext`` are (n+1, 6) arrays of (force, torque) on each body, expressed in the
 body's own frame about its frame origin; ``tau`` is collocated with v (eq. 2.14).
+
+State-dependent body wrenches (:mod:`jaxvm.hydro`) plug in through one hook, the same on both
+implementations: ``body_wrench(ops, V, vectors) -> W``, with V the body twists of the algorithm's
+first pass (a collection over the n+1 bodies), ``vectors`` the inertial-frame 3-vectors
+``world_vectors`` (gravity, an ocean current, ...) carried down the tree into every body frame
+(``x_i = R_pi^T x_p``), and W a collection of body wrenches (body frame, about its origin) that
+acts like ``f_ext``.
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
-from jaxvm import kinematics, lie
+from jaxvm import checks, kinematics, lie
 from jaxvm import linalg as la
-from jaxvm.model import BASE_GROUPS, Model, State
+from jaxvm.model import Model, State
 
 
-def _inertia_scalars(model: Model):
-    return [la.unpack_matrix(model.inertia[i]) for i in range(model.n + 1)]
+# -- the tree algorithms, written once on an implementation's leaf operations -------------------
+def crba(ops, model: Model, q):
+    """Composite-rigid-body algorithm in body frames: M(q) (eq. 2.13) in ``ops``' representation.
 
-
-def _crba(model: Model, frames, inertias):
-    """Composite-rigid-body algorithm in body frames: M as scalar rows (eq. 2.13).
-
-    Equal to ``sum_i P_i^T I_i P_i`` for symmetric body inertias: the composite inertia of the
-    subtree of body i, ``Ic_i = I_i + sum_c Ad_{g_ic}^{-T} Ic_c Ad_{g_ic}^{-1}``, gives
-    ``M_kj = X_k . (Ad^T ... Ic_{j+1} X_j)`` for joint k on the path to joint j, the base columns
-    ``H^T (...)`` and the base block ``H^T Ic_0 H``.
+    Equal to ``sum_i P_i^T I_i P_i`` for symmetric body inertias. The composite inertia of the
+    subtree of body i, ``Ic_i = I_i + sum_c Ad_{g_ic}^{-T} Ic_c Ad_{g_ic}^{-1}``, gives the force
+    ``F_k = Ic_{k+1} X_k`` of joint k; carried up the tree into each ancestor's frame it gives
+    ``M_jk = X_j . F_k`` for the joints j on the path to k, the base columns ``H^T F_k`` and the
+    base block ``H^T Ic_0 H``.
     """
-    m, n = model.m, model.n
-    cols = BASE_GROUPS[model.base]
-    Ic = [[list(r) for r in I] for I in inertias]
-    for k in reversed(range(n)):
-        par = model.parent[k] + 1
-        low = kinematics.inertia_to_parent(frames[k], Ic[k + 1])
-        for i in range(6):
-            for j in range(i + 1):
-                Ic[par][i][j] = Ic[par][j][i] = la.add(Ic[par][i][j], low[i][j])
-    nv = m + n
-    M = [[0.0] * nv for _ in range(nv)]
-    for a, ca in enumerate(cols):
-        for b, cb in enumerate(cols):
-            M[a][b] = Ic[0][ca][cb]
-    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
-    for k in range(n):
-        F = la.matvec(Ic[k + 1], X[k])
-        M[m + k][m + k] = la.dot(X[k], F)
-        j = k
-        while True:
-            F = kinematics.coad_inv_apply(frames[j], F)
-            j = model.parent[j]
-            if j < 0:
-                for a, ca in enumerate(cols):
-                    M[a][m + k] = M[m + k][a] = F[ca]
-                break
-            M[m + j][m + k] = M[m + k][m + j] = la.dot(X[j], F)
-    return M
+    frames, X = ops.joint_frames(model, q), ops.joint_twists(model)
+    Ic, _ = ops.up(model, lambda Ic_c, fr: (None, ops.inertia_to_parent(fr, Ic_c)), ops.inertias(model), frames)
+    F = ops.bodies(ops.mv, ops.rest(Ic), X)
+    B, _ = ops.up(model, lambda B_c, fr: (None, ops.coad_inv_columns(fr, B_c)), ops.unit_columns(model, F), frames)
+    Mqq = ops.symmetric_arm_block(model, ops.bodies(ops.dot_columns, X, ops.rest(B)))
+    return ops.assemble(model, ops.base_block(model, ops.item(Ic, 0)), ops.base_columns(model, ops.item(B, 0)), Mqq)
 
 
-def _mass_matrix_dense(model: Model, q):
-    P = kinematics.link_jacobians(model, q)
-    return jnp.einsum("iam,iab,ibn->mn", P, model.inertia, P)
+def _body_vectors(ops, R, world_vectors):
+    return [ops.mtv(R, ops.vector(x, 3)) for x in world_vectors]
 
 
-def mass_matrix(model: Model, q):
-    """Inertia matrix M(q), (m+n, m+n), symmetric positive definite (eq. 2.13).
+def _bias_wrenches(ops, model, I, V, vecs, f_ext, body_wrench):
+    """Per body ``-ad_V^T I V - f_ext - body_wrench``: the velocity-product momentum rate less the
+    applied wrenches."""
+    p = ops.bodies(lambda I, V: ops.coad_neg(V, ops.mv(I, V)), I, V)
+    if f_ext is not None:
+        p = ops.bodies(ops.sub, p, ops.rows(f_ext, model.n + 1, 6))
+    if body_wrench is not None:
+        p = ops.bodies(ops.sub, p, body_wrench(ops, V, vecs))
+    return p
 
-    ``sum_i P_i^T I_i P_i``; on accelerators (see :func:`jaxvm.linalg.use_unrolled`) by the
-    composite-rigid-body algorithm unrolled into elementwise operations.
+
+def rnea(ops, model: Model, R, q, v, vdot=None, f_ext=None, with_gravity: bool = True, body_wrench=None,
+         world_vectors=()):
+    """Recursive Newton-Euler in body frames (Featherstone's RNEA written with Ad/ad, eq. 2.14):
+    generalised forces ``M vdot + C v + n - sum_i P_i^T (f_ext_i + W_i)``, W from ``body_wrench``.
+    Gravity enters as a base acceleration ``-(R_0b^T g, 0)``; ``vdot=None`` means zero
+    accelerations (the bias forces)."""
+    dtype = jnp.result_type(v)
+    frames, X, I = ops.joint_frames(model, q), ops.joint_twists(model), ops.inertias(model)
+    Rm = ops.matrix(R)
+    _, qd = ops.split(model, v)
+    if vdot is None:
+        a0, qdd = ops.zeros(6, dtype), ops.joint_zeros(model, dtype)
+    else:
+        a0, (_, qdd) = ops.base_twist(model, vdot), ops.split(model, vdot)
+    if with_gravity:
+        a0 = ops.sub(a0, ops.join(ops.mtv(Rm, ops.vector(model.gravity, 3)), ops.zeros(3, dtype)))
+
+    def down(parent, x):
+        Vp, ap, vecs = parent
+        fr, Xk, qdk, qddk = x
+        Xqd = ops.scale(qdk, Xk)
+        Vk = ops.add(ops.ad_inv(fr, Vp), Xqd)
+        ak = ops.add(ops.add(ops.ad_inv(fr, ap), ops.scale(qddk, Xk)), ops.ad(Vk, Xqd))
+        return (Vk, ak, [ops.mtv(fr[0], y) for y in vecs]), None
+
+    root = (ops.base_twist(model, v), a0, _body_vectors(ops, Rm, world_vectors))
+    carry, _ = ops.down(model, down, root, ops.zip(frames, X, qd, qdd))
+    V, a, vecs = (ops.field(carry, j) for j in range(3))
+    F = ops.bodies(ops.add, ops.bodies(ops.mv, I, a), _bias_wrenches(ops, model, I, V, vecs, f_ext, body_wrench))
+    F, _ = ops.up(model, lambda F_c, fr: (None, ops.coad_inv(fr, F_c)), F, frames)
+    return ops.concat(ops.base_values(model, ops.item(F, 0)), ops.bodies(ops.dot, X, ops.rest(F)))
+
+
+def aba(ops, model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vectors=()):
+    """Articulated-body algorithm (Featherstone), floating base included: the vdot with
+    ``M vdot = tau - C v - n + sum_i P_i^T (f_ext_i + W_i)`` (the :func:`rnea` run backwards), in
+    O(n), with no M and no (m+n)-sized factorisation.
+
+    Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
+    ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, an m x m Cholesky solve.
     """
+    dtype = jnp.result_type(v)
+    frames, X, I = ops.joint_frames(model, q), ops.joint_twists(model), ops.inertias(model)
+    Rm = ops.matrix(R)
+    _, qd = ops.split(model, v)
+    tau_b, tau_q = ops.split(model, tau)
+
+    # pass 1: velocities, velocity-product accelerations c, body vectors; then the bias forces
+    def down(parent, x):
+        Vp, vecs = parent
+        fr, Xk, qdk = x
+        Xqd = ops.scale(qdk, Xk)
+        Vk = ops.add(ops.ad_inv(fr, Vp), Xqd)
+        return (Vk, [ops.mtv(fr[0], y) for y in vecs]), ops.ad(Vk, Xqd)
+
+    carry, c = ops.down(model, down, (ops.base_twist(model, v), _body_vectors(ops, Rm, world_vectors)),
+                        ops.zip(frames, X, qd))
+    V, vecs = ops.field(carry, 0), ops.field(carry, 1)
+    pA = _bias_wrenches(ops, model, I, V, vecs, f_ext, body_wrench)
+
+    # pass 2: articulated inertias and bias forces, leaves to base
+    def up(acc, x):
+        IA, pAi = acc
+        fr, Xk, ck, tk, leaf = x
+        if leaf is None:
+            Uk = ops.mv(IA, Xk)
+            invD = ops.recip(ops.dot(Xk, Uk))
+            Ia = ops.sym_rank1_sub(IA, ops.scale(invD, Uk), Uk)
+        else:  # a leaf body: U, D and I^a depend on the model only
+            Uk, invD, Ia = leaf
+        u = ops.s_sub(tk, ops.dot(Xk, pAi))
+        pa = ops.add(ops.add(pAi, ops.mv(Ia, ck)), ops.scale(ops.s_mul(u, invD), Uk))
+        return (Uk, invD, u), (ops.inertia_to_parent(fr, Ia), ops.coad_inv(fr, pa))
+
+    acc, art = ops.up(model, up, ops.zip(I, pA), ops.zip(frames, X, c, tau_q, ops.leaf_articulation(model)))
+    IA0, pA0 = ops.item(acc, 0)
+
+    # the base: gravity offset and the m x m articulated base block
+    a0 = ops.neg(ops.join(ops.mtv(Rm, ops.vector(model.gravity, 3)), ops.zeros(3, dtype)))
+    if model.m:
+        rhs0 = ops.add(ops.mv(IA0, a0), pA0)
+        vdot_b = ops.solve(ops.base_block(model, IA0), ops.sub(tau_b, ops.base_values(model, rhs0)))
+        a0 = ops.add(a0, ops.lift_base(model, vdot_b))
+    else:
+        vdot_b = tau_b
+
+    # pass 3: accelerations, base to leaves
+    def down3(ap, x):
+        fr, ck, (Uk, invD, u), Xk = x
+        ak = ops.add(ops.ad_inv(fr, ap), ck)
+        qdd = ops.s_mul(ops.s_sub(u, ops.dot(Uk, ak)), invD)
+        return ops.add(ak, ops.scale(qdd, Xk)), qdd
+
+    _, qdd = ops.down(model, down3, a0, ops.zip(frames, c, art, X))
+    return ops.concat(vdot_b, ops.joint_zeros(model, dtype) if qdd is None else qdd)
+
+
+def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
+    """:func:`aba` on the unrolled scalars (R, q, v, tau arrays or tuples of scalars; returns nv
+    scalars), for code that traces its own scalar programs (:mod:`jaxvm.fused`)."""
+    return aba(kinematics.UNROLLED, model, R, q, v, tau, f_ext)
+
+
+# -- the public functions ---------------------------------------------------------------------
+def _out(ops, model: Model, x, *like):
+    """An algorithm's generalised vector as an array (unrolled scalars packed with the dtype of
+    the model and of ``like``)."""
+    if ops is kinematics.DENSE:
+        return x
+    dtype = jnp.result_type(model.inertia.dtype, *[jnp.result_type(a) for a in like])
+    return la.pack_vector(x, jnp.zeros((), dtype))
+
+
+def _check_f_ext(model: Model, f_ext, where):
+    if f_ext is not None:
+        checks.shape("f_ext", f_ext, (model.n + 1, 6), where)
+
+
+def mass_matrix(model: Model, q, *, impl: str = "auto"):
+    """Inertia matrix M(q), (m+n, m+n), symmetric positive definite (eq. 2.13), by :func:`crba`."""
+    ops = kinematics.ops(impl)
+    kinematics.check_q(model, q, "mass_matrix")
     if model.nv == 0:
         return jnp.zeros((0, 0), model.inertia.dtype)
-    if not la.use_unrolled():
-        return _mass_matrix_dense(model, q)
-    like = jnp.zeros(q.shape[:-1], jnp.result_type(q.dtype, model.inertia.dtype))
-    M = _crba(model, kinematics.joint_frames(model, q), _inertia_scalars(model))
-    return la.pack_matrix(M, like)
+    q = jnp.asarray(q)
+    M = crba(ops, model, q)
+    if ops is kinematics.DENSE:
+        return M
+    return la.pack_matrix(M, jnp.zeros((), jnp.result_type(q.dtype, model.inertia.dtype)))
 
 
 def _mass_matrix_derivatives_from_jacobians(model: Model, P):
@@ -111,11 +225,14 @@ def _mass_matrix_derivatives_from_jacobians(model: Model, P):
 
 def mass_matrix_derivatives(model: Model, q):
     """``dM/dq_k`` for every joint, (n, m+n, m+n) (Proposition 2.1, eqs. 2.64-2.65)."""
+    kinematics.check_q(model, q, "mass_matrix_derivatives")
     return _mass_matrix_derivatives_from_jacobians(model, kinematics.link_jacobians(model, q))
 
 
 def system_momentum(model: Model, q, v):
     """Full 6-vector spatial momentum of the whole system in the base frame, about its origin."""
+    kinematics.check_q(model, q, "system_momentum")
+    checks.shape("v", v, (model.nv,), "system_momentum")
     R_b, p_b = kinematics.link_poses(model, q)
     P = kinematics.link_jacobians_from_poses(model, R_b, p_b)
     h = model.inertia @ (P @ v[..., None])  # (n+1, 6, 1) body momenta in body frames
@@ -123,7 +240,7 @@ def system_momentum(model: Model, q, v):
     return jnp.sum(jnp.swapaxes(Ad_ib, -1, -2) @ h, 0)[..., 0]
 
 
-def coriolis_matrix(model: Model, q, v, form: str = "lagrange"):
+def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "auto"):
     """Coriolis and centripetal matrix C(q, v), (m+n, m+n).
 
     ``form="lagrange"`` (eq. 2.26, Table 2.2)::
@@ -136,8 +253,13 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange"):
 
         C = sum_i P_i^T I_i Pdot_i + P_i^T W(I_i P_i v) P_i
 
-    for which Mdot - 2C is skew-symmetric. Both give the same C v.
+    for which Mdot - 2C is skew-symmetric. Both give the same C v. Both are written once, in array
+    operations on the body Jacobians, for either ``impl`` (which is checked, for the common
+    signature of the dynamics functions).
     """
+    la.resolve_impl(impl)
+    kinematics.check_q(model, q, "coriolis_matrix")
+    checks.shape("v", v, (model.nv,), "coriolis_matrix")
     m, n = model.m, model.n
     P = kinematics.link_jacobians(model, q)
     dM = _mass_matrix_derivatives_from_jacobians(model, P)
@@ -163,125 +285,34 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange"):
     raise ValueError(f"form must be 'lagrange' or 'skew', got {form!r}")
 
 
-def _rnea(model: Model, R0, frames, inertias, v, vdot, f_ext, with_gravity: bool):
-    """Recursive Newton-Euler on unrolled scalars; ``vdot=None`` means zero accelerations."""
-    m, n = model.m, model.n
-    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
-    vs = la.unpack_vector(v, model.nv)
-    qd = vs[m:]
-    V = [kinematics.base_twist_scalars(model, v)]
-    if vdot is None:
-        acc = (0.0,) * 6
-        qdd = (0.0,) * n
-    else:
-        acc = kinematics.base_twist_scalars(model, vdot)
-        qdd = la.unpack_vector(vdot, model.nv)[m:]
-    if with_gravity:
-        g = la.unpack_vector(model.gravity)
-        acc = la.vsub(acc[:3], la.matTvec(R0, g)) + acc[3:]
-    a = [acc]
-    for k, par in enumerate(model.parent):
-        Xqd = la.vscale(qd[k], X[k])
-        Vk = la.vadd(kinematics.ad_inv_apply(frames[k], V[par + 1]), Xqd)
-        ak = la.vadd(kinematics.ad_inv_apply(frames[k], a[par + 1]), la.vscale(qdd[k], X[k]))
-        ak = la.vadd(ak, kinematics.ad_apply(Vk, Xqd))
-        V.append(Vk)
-        a.append(ak)
-    F = []
-    for i in range(n + 1):
-        I = inertias[i]
-        Fi = la.vadd(la.matvec(I, a[i]), kinematics.coad_neg_apply(V[i], la.matvec(I, V[i])))
-        if f_ext is not None:
-            Fi = la.vsub(Fi, la.unpack_vector(f_ext[..., i, :], 6))
-        F.append(Fi)
-    for k in reversed(range(n)):
-        par = model.parent[k] + 1
-        F[par] = la.vadd(F[par], kinematics.coad_inv_apply(frames[k], F[k + 1]))
-    tau_b = tuple(F[0][c] for c in BASE_GROUPS[model.base])
-    return tau_b + tuple(la.dot(X[k], F[k + 1]) for k in range(n))
-
-
-def _inverse_dynamics_dense(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True,
-                            body_wrench=None, world_vectors=()):
-    m = model.m
-    dtype = state.v.dtype
-    H = jnp.asarray(model.H, dtype)
-    Rj, pj = kinematics.joint_transforms(model, state.q)
-    Ad_ip = lie.adjoint_inv(Rj, pj)  # (n, 6, 6) maps parent-frame twists into child frames
-    X = model.joint_twist
-    qd, qdd = state.v[m:], vdot[m:]
-    V = [H @ state.v[:m]]
-    a = [H @ vdot[:m]]
-    if with_gravity:
-        a[0] = a[0] - jnp.concatenate([state.R.T @ model.gravity, jnp.zeros(3, dtype)])
-    for k, par in enumerate(model.parent):
-        Vk = _mv(Ad_ip[k], V[par + 1]) + X[k] * qd[k]
-        ak = _mv(Ad_ip[k], a[par + 1]) + X[k] * qdd[k] + _mv(lie.ad(Vk), X[k] * qd[k])
-        V.append(Vk)
-        a.append(ak)
-    if body_wrench is not None:  # the hook of aba_scalars, on arrays: (nb, 6) twists, (nb, 3) vectors
-        vecs = [[lie.small_matvec(state.R.T, jnp.asarray(x, dtype)) for x in world_vectors]]
-        for k, par in enumerate(model.parent):
-            vecs.append([lie.small_matvec(Rj[k].T, x) for x in vecs[par + 1]])
-        W = body_wrench(jnp.stack(V), [jnp.stack([b[j] for b in vecs]) for j in range(len(world_vectors))])
-    F = []
-    for i in range(model.n + 1):
-        I = model.inertia[i]
-        Fi = _mv(I, a[i]) - _mtv(lie.ad(V[i]), _mv(I, V[i]))
-        if f_ext is not None:
-            Fi = Fi - f_ext[i]
-        if body_wrench is not None:
-            Fi = Fi - W[i]
-        F.append(Fi)
-    for k in reversed(range(model.n)):
-        par = model.parent[k] + 1
-        F[par] = F[par] + _mtv(Ad_ip[k], F[k + 1])
-    tau_q = jnp.stack([X[k] @ F[k + 1] for k in range(model.n)]) if model.n else jnp.zeros(0, dtype)
-    return jnp.concatenate([H.T @ F[0], tau_q])
-
-
-def _mv(A, x):
-    return (A @ x[..., None])[..., 0]
-
-
-def _mtv(A, x):
-    return (jnp.swapaxes(A, -1, -2) @ x[..., None])[..., 0]
-
-
-def _out_like(model: Model, state: State, *arrays):
-    dtype = jnp.result_type(state.v.dtype, model.inertia.dtype, *[x.dtype for x in arrays if x is not None])
-    shape = jnp.broadcast_shapes(state.v.shape[:-1], state.q.shape[:-1], state.R.shape[:-2])
-    return jnp.zeros(shape, dtype)
-
-
-def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True):
-    """Generalised forces tau with ``M vdot + C v + n - sum_i P_i^T f_ext_i = tau``.
-
-    Recursive Newton-Euler on body twists (Featherstone's RNEA written with Ad/ad): gravity enters
-    as a base acceleration ``-(R_0b^T g, 0)``. Unrolled into elementwise operations.
-    """
+def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True, *,
+                     impl: str = "auto", body_wrench=None, world_vectors=()):
+    """Generalised forces tau with ``M vdot + C v + n - sum_i P_i^T f_ext_i = tau`` (eq. 2.14), by
+    :func:`rnea`; ``body_wrench``/``world_vectors`` as in the module docstring."""
+    ops = kinematics.ops(impl)
+    kinematics.check_state(model, state, "inverse_dynamics")
+    checks.shape("vdot", vdot, (model.nv,), "inverse_dynamics")
+    _check_f_ext(model, f_ext, "inverse_dynamics")
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
     vdot = jnp.asarray(vdot)
-    if not la.use_unrolled():
-        return _inverse_dynamics_dense(model, state, vdot, f_ext, with_gravity)
-    tau = _rnea(model, la.unpack_matrix(state.R), kinematics.joint_frames(model, state.q),
-                _inertia_scalars(model), state.v, vdot, f_ext, with_gravity)
-    return la.pack_vector(tau, _out_like(model, state, vdot))
+    tau = rnea(ops, model, state.R, state.q, state.v, vdot, f_ext, with_gravity, body_wrench, world_vectors)
+    return _out(ops, model, tau, state.v, state.q, vdot)
 
 
-def bias_forces(model: Model, state: State, f_ext=None):
-    """``C(q, v) v + n(Q) - sum P_i^T f_ext_i`` (RNEA with zero acceleration)."""
+def bias_forces(model: Model, state: State, f_ext=None, *, impl: str = "auto", body_wrench=None,
+                world_vectors=()):
+    """``C(q, v) v + n(Q) - sum P_i^T f_ext_i`` (eq. 2.14; :func:`rnea` with zero acceleration)."""
+    ops = kinematics.ops(impl)
+    kinematics.check_state(model, state, "bias_forces")
+    _check_f_ext(model, f_ext, "bias_forces")
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
-    if not la.use_unrolled():
-        return _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext)
-    tau = _rnea(model, la.unpack_matrix(state.R), kinematics.joint_frames(model, state.q),
-                _inertia_scalars(model), state.v, None, f_ext, True)
-    return la.pack_vector(tau, _out_like(model, state))
+    tau = rnea(ops, model, state.R, state.q, state.v, None, f_ext, True, body_wrench, world_vectors)
+    return _out(ops, model, tau, state.v, state.q)
 
 
-def gravity(model: Model, g0b, q):
+def gravity(model: Model, g0b, q, *, impl: str = "auto"):
     """Gravity vector n(Q) of eqs. (2.16)-(2.18), centre-of-mass offsets included.
 
     ``g0b`` is the base pose as a 4x4 matrix, a (R, p) pair or a :class:`State`.
@@ -291,160 +322,43 @@ def gravity(model: Model, g0b, q):
     elif isinstance(g0b, (tuple, list)):
         R = g0b[0]
     else:
+        checks.shape("g0b", g0b, (4, 4), "gravity")
         R = g0b[..., :3, :3]
+    kinematics.check_q(model, q, "gravity")
+    q = jnp.asarray(q)
     st = State(R=R, p=jnp.zeros(3, q.dtype), q=q, v=jnp.zeros(model.nv, q.dtype))
-    return bias_forces(model, st)
+    return bias_forces(model, st, impl=impl)
 
 
-def _leaf_constants(model: Model):
-    """Per joint k, as if body k+1 were a leaf: ``[U (6), 1/D, I^a (36)]`` with ``U = I X_k``,
-    ``D = X_k . U`` and ``I^a = I - U U^T / D``: model-only terms of the articulated-body
-    algorithm, packed in one (n, 43) array so that under ``vmap`` they are one unbatched buffer."""
-    I, X = model.inertia[..., 1:, :, :], model.joint_twist
-    U = jnp.sum(I * X[..., None, :], -1)
-    invD = 1.0 / jnp.sum(X * U, -1)
-    Ia = I - U[..., :, None] * U[..., None, :] * invD[..., None, None]
-    return jnp.concatenate([U, invD[..., None], Ia.reshape(Ia.shape[:-2] + (36,))], -1)
+def forward_dynamics(model: Model, state: State, tau, f_ext=None, *, impl: str = "auto", body_wrench=None,
+                     world_vectors=()):
+    """Accelerations ``vdot = M^-1 (tau - C v - n + sum P_i^T f_ext_i)`` by :func:`aba` (eq. 2.14).
 
-
-def aba_scalars(model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vectors=()):
-    """Articulated-body algorithm (Featherstone) on unrolled scalars, floating base included.
-
-    Solves the same equations as ``M vdot = tau - C v - n + sum P_i^T f_ext_i`` (the RNEA of
-    :func:`inverse_dynamics` run backwards), in O(n): no M and no (m+n)-sized factorisation.
-    Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
-    ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, solved by an unrolled Cholesky.
-    R (3x3), q, v, tau are arrays or tuples of scalars (:mod:`jaxvm.linalg`); returns nv scalars.
-
-    ``body_wrench(i, V_i, vectors_i) -> 6 scalars`` adds a state-dependent wrench on body i (body
-    frame, about its origin) from the body twist V_i of the first pass and ``vectors_i``, the
-    inertial-frame 3-vectors ``world_vectors`` (e.g. gravity, an ocean current) expressed in body
-    i's frame by the same recursion (``x_i = R_pi^T x_p``); :mod:`jaxvm.hydro` uses it so that its
-    forces reuse the algorithm's kinematics instead of recomputing them.
+    ``impl="unrolled"`` traces the algorithm into elementwise scalar code, which under
+    ``jit(vmap(...))`` XLA fuses into a few loop kernels (no batched GEMM or cuSOLVER call);
+    ``"dense"`` into array operations over the bodies of each tree level. Neither makes a LAPACK
+    call. ``body_wrench``/``world_vectors`` as in the module docstring.
     """
-    m, n = model.m, model.n
-    cols = BASE_GROUPS[model.base]
-    frames = kinematics.joint_frames(model, q)
-    inertias = _inertia_scalars(model)
-    X = [la.unpack_vector(model.joint_twist[k]) for k in range(n)]
-    vs = la.unpack_vector(v, model.nv)
-    ts = la.unpack_vector(tau, model.nv)
-    qd = vs[m:]
-    # pass 1: velocities, velocity-product accelerations, bias forces
-    V = [kinematics.base_twist_scalars(model, vs)]
-    c = [None]
-    for k, par in enumerate(model.parent):
-        Xqd = la.vscale(qd[k], X[k])
-        Vk = la.vadd(kinematics.ad_inv_apply(frames[k], V[par + 1]), Xqd)
-        V.append(Vk)
-        c.append(kinematics.ad_apply(Vk, Xqd))
-    if body_wrench is not None:
-        Rs = la.unpack_matrix(R)
-        vecs = [[la.matTvec(Rs, la.unpack_vector(x, 3)) for x in world_vectors]]
-        for k, par in enumerate(model.parent):
-            vecs.append([la.matTvec(frames[k][0], x) for x in vecs[par + 1]])
-    IA = [[list(r) for r in I] for I in inertias]
-    pA = []
-    for i in range(n + 1):
-        pi = kinematics.coad_neg_apply(V[i], la.matvec(inertias[i], V[i]))
-        if f_ext is not None:
-            pi = la.vsub(pi, la.unpack_vector(f_ext[..., i, :], 6))
-        if body_wrench is not None:
-            pi = la.vsub(pi, body_wrench(i, V[i], vecs[i]))
-        pA.append(list(pi))
-    # pass 2: articulated inertias, leaves to base
-    U, invD, u = [None] * n, [None] * n, [None] * n
-    with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)
-        leaf = _leaf_constants(model)
-        leaf = [la.unpack_vector(leaf[..., k, :]) for k in range(n)]
-    has_child = {par for par in model.parent}
-    for k in reversed(range(n)):
-        i, par = k + 1, model.parent[k] + 1
-        if k in has_child:
-            Uk = la.matvec(IA[i], X[k])
-            invD[k] = 1.0 / la.dot(X[k], Uk)
-            Ud = la.vscale(invD[k], Uk)
-            Ia = [[la.sub(IA[i][r][s], la.mul(Ud[r], Uk[s])) if s <= r else 0.0 for s in range(6)]
-                  for r in range(6)]
-            for r in range(6):
-                for s in range(r):
-                    Ia[s][r] = Ia[r][s]
-        else:  # a leaf: U, D and I^a depend on the model only
-            lk = leaf[k]
-            Uk = tuple(lk[r] for r in range(6))
-            invD[k] = lk[6]
-            Ia = [[lk[7 + 6 * r + s] for s in range(6)] for r in range(6)]
-        u[k] = la.sub(ts[m + k], la.dot(X[k], pA[i]))
-        U[k] = Uk
-        pa = la.vadd(la.vadd(pA[i], la.matvec(Ia, c[i])), la.vscale(la.mul(u[k], invD[k]), Uk))
-        low = kinematics.inertia_to_parent(frames[k], Ia)
-        for r in range(6):
-            for s in range(r + 1):
-                IA[par][r][s] = IA[par][s][r] = la.add(IA[par][r][s], low[r][s])
-        pA[par] = list(la.vadd(pA[par], kinematics.coad_inv_apply(frames[k], pa)))
-    # base: gravity offset and the m x m articulated base block
-    g = la.unpack_vector(model.gravity)
-    a_g = la.vneg(la.matTvec(la.unpack_matrix(R), g)) + (0.0, 0.0, 0.0)
-    if m:
-        rhs0 = la.vadd(la.matvec(IA[0], a_g), pA[0])
-        Mb = [[IA[0][ca][cb] for cb in cols] for ca in cols]
-        vdot_b = la.spd_solve_unrolled(Mb, [la.sub(ts[a], rhs0[ca]) for a, ca in enumerate(cols)])
-        a0 = list(a_g)
-        for a, ca in enumerate(cols):
-            a0[ca] = la.add(a0[ca], vdot_b[a])
-    else:
-        vdot_b, a0 = (), a_g
-    # pass 3: accelerations, base to leaves
-    acc = [tuple(a0)]
-    qdd = [0.0] * n
-    for k, par in enumerate(model.parent):
-        ak = la.vadd(kinematics.ad_inv_apply(frames[k], acc[par + 1]), c[k + 1])
-        qdd[k] = la.mul(la.sub(u[k], la.dot(U[k], ak)), invD[k])
-        acc.append(la.vadd(ak, la.vscale(qdd[k], X[k])))
-    return tuple(vdot_b) + tuple(qdd)
-
-
-def forward_dynamics(model: Model, state: State, tau, f_ext=None):
-    """Accelerations ``vdot = M^-1 (tau - C v - n + sum P_i^T f_ext_i)``.
-
-    On the CPU (see :func:`jaxvm.linalg.use_unrolled`): M by :func:`mass_matrix`, the bias by
-    RNEA and a Cholesky solve. On accelerators: the articulated-body algorithm unrolled into
-    elementwise operations, which under ``jit(vmap(...))`` XLA fuses into a few loop kernels (no
-    batched GEMM or cuSOLVER call). Both solve the same equations (M is SPD, eq. 2.13).
-    """
+    ops = kinematics.ops(impl)
+    kinematics.check_state(model, state, "forward_dynamics")
+    checks.shape("tau", tau, (model.nv,), "forward_dynamics")
+    _check_f_ext(model, f_ext, "forward_dynamics")
     tau = jnp.asarray(tau)
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
-    if not la.use_unrolled():
-        return forward_dynamics_dense(model, state, tau, f_ext)
-    return forward_dynamics_unrolled(model, state, tau, f_ext)
+    vdot = aba(ops, model, state.R, state.q, state.v, tau, f_ext, body_wrench, world_vectors)
+    return _out(ops, model, vdot, state.v, state.q, tau)
 
 
-def forward_dynamics_dense(model: Model, state: State, tau, f_ext=None, body_wrench=None, world_vectors=()):
-    """:func:`forward_dynamics` by M, RNEA and a Cholesky solve (the CPU path). ``body_wrench(V,
-    vectors) -> (nb, 6)`` is :func:`aba_scalars`'s hook on arrays: the stacked body twists (nb, 6) and
-    the ``world_vectors`` in every body frame, each (nb, 3)."""
-    M = _mass_matrix_dense(model, state.q)
-    rhs = jnp.asarray(tau) - _inverse_dynamics_dense(model, state, jnp.zeros_like(state.v), f_ext,
-                                                     body_wrench=body_wrench, world_vectors=world_vectors)
-    return la.spd_solve(M, rhs)
-
-
-def forward_dynamics_unrolled(model: Model, state: State, tau, f_ext=None, body_wrench=None, world_vectors=()):
-    """:func:`forward_dynamics` by :func:`aba_scalars` (the accelerator path), with its
-    ``body_wrench`` hook for state-dependent body wrenches."""
-    tau = jnp.asarray(tau)
-    vdot = aba_scalars(model, state.R, state.q, state.v, tau, f_ext, body_wrench, world_vectors)
-    return la.pack_vector(vdot, _out_like(model, state, tau))
-
-
-def kinetic_energy(model: Model, state: State):
+def kinetic_energy(model: Model, state: State, *, impl: str = "auto"):
     """T = 1/2 v^T M(q) v (eq. 2.13)."""
-    return 0.5 * state.v @ mass_matrix(model, state.q) @ state.v
+    kinematics.check_state(model, state, "kinetic_energy")
+    return 0.5 * state.v @ mass_matrix(model, state.q, impl=impl) @ state.v
 
 
 def potential_energy(model: Model, state: State):
-    """Gravitational potential ``-sum_i m_i g . c_0i`` of all bodies (base included)."""
+    """Gravitational potential ``-sum_i m_i g . c_0i`` of all bodies (base included, eq. 2.16)."""
+    kinematics.check_state(model, state, "potential_energy")
     R, p = kinematics.world_link_poses(model, state)
     I = model.inertia
     mass = I[:, 0, 0]
@@ -456,10 +370,12 @@ def potential_energy(model: Model, state: State):
 def spatial_momentum(model: Model, state: State):
     """Total spatial momentum (linear, angular about the inertial origin) in the inertial frame:
     ``h_0 = Ad_{g_0b}^{-T} mu_b``."""
+    kinematics.check_state(model, state, "spatial_momentum")
     mu = system_momentum(model, state.q, state.v)
     return lie.adjoint_inv(state.R, state.p).T @ mu
 
 
-def total_energy(model: Model, state: State):
-    return kinetic_energy(model, state) + potential_energy(model, state)
+def total_energy(model: Model, state: State, *, impl: str = "auto"):
+    """Kinetic plus gravitational potential energy (eqs. 2.13, 2.16)."""
+    return kinetic_energy(model, state, impl=impl) + potential_energy(model, state)
 

@@ -23,12 +23,12 @@ per-body weight wrench). With zero current their ``-ad_V^T (I + A) V`` bias is e
 terms, ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` with ``Vdot_c = d/dt (R_0i^T v_c, 0)``, is
 passed as an external wrench. Nothing here relies on the rigid-body structure of an inertia
 (mass, centre of mass, 3x3 tensor): :mod:`jaxvm.dynamics` reads the full 6x6 matrices on both of
-its paths (dense and unrolled, see :mod:`jaxvm.linalg`), so added mass works on either. On the
-unrolled (accelerator) path the wrenches themselves are computed on scalars inside the
-articulated-body algorithm (:func:`jaxvm.dynamics.aba_scalars`'s ``body_wrench`` hook), reusing its
-body twists and carrying gravity and the current down the tree as body-frame vectors: array code
-between its scalar passes would split XLA's fused GPU kernels (measured: +200-320 % step time on an
-H200 that way, +20-24 % this way on an H100, ``benchmarks/hydro.py``).
+its implementations (dense and unrolled, see :mod:`jaxvm.linalg`), so added mass works on either.
+The wrenches are written once on an implementation's leaf operations and computed inside the
+dynamics algorithms through their body-wrench hook (the :mod:`jaxvm.dynamics` module docstring),
+reusing their body twists and carrying gravity and the current down the tree as body-frame
+vectors; on the unrolled implementation they stay scalar code, so XLA keeps the fused GPU kernels
+whole.
 
 Conventions: twists (v, w), wrenches (force, torque) in each body's frame about its origin;
 ``Hydro`` holds per-body arrays indexed like ``Model.inertia`` (0 = vehicle).
@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import dynamics, integrate, kinematics, lie
+from jaxvm import checks, dynamics, integrate, kinematics, lie
 from jaxvm import linalg as la
 from jaxvm.model import Model, State, inertia_parameters
 
@@ -290,55 +290,16 @@ def cylinder(radius, length, axis: int = 2, center=(0.0, 0.0, 0.0), density: flo
 # -- kinematics of the bodies ----------------------------------------------------------------------
 def _bodies(model: Model, state: State):
     """Rotation R_0i of every body in the inertial frame and its body twist V_i, (nb,3,3), (nb,6),
-    by the O(n) recursion ``R_0i = R_0p R_pi``, ``V_i = Ad_{g_pi}^-1 V_p + X_i qdot_i`` (eq. 2.64)."""
-    Rj, pj = kinematics.joint_transforms(model, state.q)
-    qd = state.v[model.m:]
-    R0, V = [state.R], [kinematics.base_twist(model, state.v)]
-    for k, par in enumerate(model.parent):
-        Vp = V[par + 1]
-        RjT = Rj[k].T
-        w = lie.small_matvec(RjT, Vp[3:])
-        v = lie.small_matvec(RjT, Vp[:3] - jnp.cross(pj[k], Vp[3:]))
-        V.append(jnp.concatenate([v, w]) + model.joint_twist[k] * qd[k])
-        R0.append(lie.small_matmul(R0[par + 1], Rj[k]))
-    return jnp.stack(R0), jnp.stack(V)
+    down the tree: ``R_0i = R_0p R_pi``, ``V_i = Ad_{g_pi}^-1 V_p + X_i qdot_i`` (eq. 2.64)."""
+    ops = kinematics.DENSE
 
+    def down(parent, x):
+        (R0p, Vp), (fr, X, qd) = parent, x
+        return (lie.small_matmul(R0p, fr[0]), ops.add(ops.ad_inv(fr, Vp), ops.scale(qd, X))), None
 
-def _mtv(A, x):
-    """``A^T x`` row-wise (a vector into every body frame)."""
-    return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
-
-
-def _matvec6(A, x):
-    """``A x`` row-wise for per-body matrices A (nb, 6, 6); a concrete diagonal A (drag and added
-    mass usually are) becomes an elementwise product, so its zeros cost nothing on the CPU path."""
-    if not isinstance(A, jax.core.Tracer):
-        An = np.asarray(A)
-        diag = np.einsum("...ii->...i", An)
-        if not np.any(An - diag[..., None] * np.eye(An.shape[-1])):
-            return jnp.asarray(diag, x.dtype) * x
-    return lie.small_matvec(A, x)
-
-
-def _coad_neg(V, h):
-    """``-ad_V^T h`` row-wise (the Kirchhoff term, ``C_A(V) V = -ad_V^T M_A V``)."""
-    v, w = V[..., :3], V[..., 3:]
-    return jnp.concatenate([jnp.cross(w, h[..., :3]), jnp.cross(v, h[..., :3]) + jnp.cross(w, h[..., 3:])], -1)
-
-
-def _at_point(V, d):
-    """The twist V (about the origin) at the point d: (v + w x d, w)."""
-    return jnp.concatenate([V[..., :3] + jnp.cross(V[..., 3:], d), V[..., 3:]], -1)
-
-
-def _wrench_to_origin(F, d):
-    """A wrench (f, t) acting at the point d, about the frame origin: (f, t + d x f)."""
-    return jnp.concatenate([F[..., :3], F[..., 3:] + jnp.cross(d, F[..., :3])], -1)
-
-
-def _body_vectors(model, R0i, current, current_rate):
-    """Gravity, the current and its rate (those given) in every body frame, each (nb, 3)."""
-    return [_mtv(R0i, jnp.asarray(x, R0i.dtype)) for x in _world_vectors(model, current, current_rate, R0i.dtype)]
+    xs = (kinematics.joint_transforms(model, state.q), model.joint_twist, state.v[model.m:])
+    (R0, V), _ = ops.down(model, down, (state.R, kinematics.base_twist(model, state.v)), xs)
+    return R0, V
 
 
 def _world_vectors(model, current, current_rate, dtype):
@@ -351,30 +312,7 @@ def _world_vectors(model, current, current_rate, dtype):
     return out
 
 
-# -- forces -------------------------------------------------------------------------------------
-def restoring_wrenches(model: Model, hydro: Hydro, state: State):
-    """Weight at the centre of gravity and buoyancy at the centre of buoyancy of every body,
-    from the rotation matrices alone (no Euler angles; eq. 2.18 plus buoyancy): (nb, 6)."""
-    R0i, _ = _bodies(model, state)
-    return _restoring(model, hydro, _mtv(R0i, model.gravity))
-
-
-def _restoring(model, hydro, g_b):
-    """Weight and buoyancy from ``g_b``, gravity in every body frame (nb, 3)."""
-    I = model.inertia
-    mass = I[:, 0, 0]
-    mc = jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1)  # m c from the m c^ block
-    fw = mass[:, None] * g_b
-    fb = -(hydro.density * hydro.volume)[:, None] * g_b
-    return jnp.concatenate([fw + fb, jnp.cross(mc, g_b) + jnp.cross(hydro.cob, fb)], -1)
-
-
-def _damping(hydro, Vr):
-    Vd = _at_point(Vr, hydro.drag_center)
-    F = -(_matvec6(hydro.drag_linear, Vd) + _matvec6(hydro.drag_quadratic, jnp.abs(Vd) * Vd))
-    return _wrench_to_origin(F, hydro.drag_center)
-
-
+# -- forces, written once on an implementation's leaf operations (jaxvm.kinematics.ops) ---------
 def _box_coefficients(hydro):
     """MuJoCo's inertia-box drag coefficients per body, in the box's principal frame: force
     ``k_lin v + k_quad |v| v`` and torque ``k_ang w + k_ang_quad |w| w``; (nb, 1), (nb, 3), (nb, 1), (nb, 3)."""
@@ -386,16 +324,111 @@ def _box_coefficients(hydro):
     return -3.0 * jnp.pi * diam * mu, -0.5 * rho * area, -jnp.pi * diam ** 3 * mu, -rho * arm / 64.0
 
 
-def _inertia_box(hydro, Vr):
-    """MuJoCo's inertia-box fluid model (``mj_inertiaBoxFluidModel``) on relative twists."""
-    Q, c = hydro.box_rot, hydro.box_com
-    lin = _mtv(Q, Vr[:, :3] + jnp.cross(Vr[:, 3:], c))
-    ang = _mtv(Q, Vr[:, 3:])
-    k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
-    f = k_lin * lin + k_quad * jnp.abs(lin) * lin
-    t = k_ang * ang + k_ang_quad * jnp.abs(ang) * ang
-    f_b = lie.small_matvec(Q, f)
-    return _wrench_to_origin(jnp.concatenate([f_b, lie.small_matvec(Q, t)], -1), c)
+def _dense_params(model: Model, hydro: Hydro):
+    I = model.inertia
+    c = dict(mass=I[:, 0, 0], mc=jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1),  # m c from the m c^ block
+             disp=hydro.density * hydro.volume, cob=hydro.cob, added_mass=hydro.added_mass,
+             drag_linear=hydro.drag_linear, drag_quadratic=hydro.drag_quadratic, drag_center=hydro.drag_center)
+    if hydro.inertia_box:
+        k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
+        c.update(box_rot=hydro.box_rot, box_com=hydro.box_com, box_lin=k_lin[:, 0], box_quad=k_quad,
+                 box_ang=k_ang[:, 0], box_ang_quad=k_ang_quad)
+    return c
+
+
+def _unrolled_params(model: Model, hydro: Hydro):
+    """:func:`_dense_params` body by body as scalars: Python floats where the parameters are
+    concrete (their structural zeros then drop out of the program), array slices where traced."""
+    def scalar(x):
+        return la.unpack_vector(jnp.reshape(x, (1,)))[0]
+
+    with jax.ensure_compile_time_eval(), la.baked_constants():
+        c = _dense_params(model, hydro)
+        return [{k: (la.unpack_matrix(x[i]) if x.ndim == 3 else la.unpack_vector(x[i]) if x.ndim == 2
+                     else scalar(x[i])) for k, x in c.items()} for i in range(model.n + 1)]
+
+
+def _params(ops, model: Model, hydro: Hydro):
+    """The per-body hydrodynamic numbers as a collection in ``ops``' representation."""
+    return _dense_params(model, hydro) if ops is kinematics.DENSE else _unrolled_params(model, hydro)
+
+
+def _to_origin(ops, F, d):
+    """A wrench (f, t) acting at the point d, about the frame origin: (f, t + d x f)."""
+    f = ops.head(F)
+    return ops.join(f, ops.add(ops.tail(F), ops.cross(d, f)))
+
+
+def _restoring(ops, c, g):
+    """Weight at the centre of gravity and buoyancy at the centre of buoyancy, from gravity g in
+    the body frame (the rotation matrices alone, no Euler angles; eq. 2.18 plus buoyancy)."""
+    fb = ops.neg(ops.scale(c["disp"], g))
+    return ops.join(ops.add(ops.scale(c["mass"], g), fb), ops.add(ops.cross(c["mc"], g), ops.cross(c["cob"], fb)))
+
+
+def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box: bool):
+    """All hydrodynamic and gravitational wrenches on one body (or, dense, on all of them), body
+    frame about its origin, from its twist V and ``vecs`` (gravity, the current and its rate in the
+    body frame): restoring + damping(V_r) + inertia box(V_r) + the current terms of the added mass
+    ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (eqs. 2.43-2.57)."""
+    g = vecs[0]
+    v, w = ops.head(V), ops.tail(V)
+    u = vecs[1] if has_current else ops.zeros(3, jnp.result_type(*jax.tree_util.tree_leaves(V)))
+    vr = ops.sub(v, u)
+    F = _restoring(ops, c, g)
+    # linear + quadratic damping at the drag centre, on the relative twist
+    d = c["drag_center"]
+    Vd = ops.join(ops.add(vr, ops.cross(w, d)), w)
+    Fd = ops.neg(ops.add(ops.mv(c["drag_linear"], Vd), ops.mv(c["drag_quadratic"], ops.abs_times(Vd))))
+    F = ops.add(F, _to_origin(ops, Fd, d))
+    if inertia_box:  # MuJoCo's inertia-box fluid model (mj_inertiaBoxFluidModel)
+        Q, cc = c["box_rot"], c["box_com"]
+        lin = ops.mtv(Q, ops.add(vr, ops.cross(w, cc)))
+        ang = ops.mtv(Q, w)
+        f = ops.add(ops.scale(c["box_lin"], lin), ops.emul(c["box_quad"], ops.abs_times(lin)))
+        t = ops.add(ops.scale(c["box_ang"], ang), ops.emul(c["box_ang_quad"], ops.abs_times(ang)))
+        F = ops.add(F, _to_origin(ops, ops.join(ops.mv(Q, f), ops.mv(Q, t)), cc))
+    if has_current:
+        A = c["added_mass"]
+        z = ops.zeros(3, jnp.result_type(*jax.tree_util.tree_leaves(V)))
+        # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
+        udot = ops.neg(ops.cross(w, u))
+        if has_rate:
+            udot = ops.add(udot, vecs[2])
+        AV, Au = ops.mv(A, V), ops.mv(A, ops.join(u, z))  # A V_r = A V - A (u, 0)
+        F = ops.add(F, ops.mv(A, ops.join(udot, z)))
+        F = ops.sub(F, ops.coad_neg(ops.join(vr, w), ops.sub(AV, Au)))
+        F = ops.add(F, ops.coad_neg(V, AV))
+    return F
+
+
+def _wrench_hook(model: Model, hydro: Hydro, current, current_rate, dtype):
+    """``(body_wrench, world_vectors)`` for the hook of :mod:`jaxvm.dynamics` (its module docstring)."""
+    vectors = _world_vectors(model, current, current_rate, dtype)
+    has_current, has_rate = len(vectors) > 1, len(vectors) > 2
+
+    def body_wrench(ops, V, vecs):
+        def one(c, V, x):
+            return _body_wrench(ops, c, V, x, has_current, has_rate, hydro.inertia_box)
+        return ops.bodies(one, _params(ops, model, hydro), V, vecs)
+
+    return body_wrench, vectors
+
+
+def _check_current(current, current_rate, where):
+    if current is not None:
+        checks.shape("current", current, (3,), where)
+    if current_rate is not None:
+        checks.shape("current_rate", current_rate, (3,), where)
+
+
+def restoring_wrenches(model: Model, hydro: Hydro, state: State):
+    """Weight at the centre of gravity and buoyancy at the centre of buoyancy of every body,
+    from the rotation matrices alone (no Euler angles; eq. 2.18 plus buoyancy): (nb, 6)."""
+    kinematics.check_state(model, state, "hydro.restoring_wrenches")
+    R0i, _ = _bodies(model, state)
+    g_b = lie.small_matvec(jnp.swapaxes(R0i, -1, -2), model.gravity)
+    return _restoring(kinematics.DENSE, _dense_params(model, hydro), g_b)
 
 
 def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, current_rate=None):
@@ -406,117 +439,18 @@ def hydro_wrenches(model: Model, hydro: Hydro, state: State, current=None, curre
     ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (zero without current).
     ``current`` is the inertial-frame fluid velocity (3,), ``current_rate`` its time derivative.
     """
+    kinematics.check_state(model, state, "hydro.hydro_wrenches")
+    _check_current(current, current_rate, "hydro.hydro_wrenches")
     R0i, V = _bodies(model, state)
-    return _wrenches(model, hydro, V, _body_vectors(model, R0i, current, current_rate))
-
-
-def _wrenches(model, hydro, V, vectors):
-    """The wrenches of :func:`hydro_wrenches` from the body twists V (nb, 6) and
-    :func:`_body_vectors` (gravity, current, current rate in every body frame)."""
-    g_b = vectors[0]
-    u = vectors[1] if len(vectors) > 1 else jnp.zeros_like(g_b)
-    U = jnp.concatenate([u, jnp.zeros_like(u)], -1)
-    Vr = V - U
-    w = _restoring(model, hydro, g_b) + _damping(hydro, Vr)
-    if hydro.inertia_box:
-        w = w + _inertia_box(hydro, Vr)
-    if len(vectors) > 1:
-        A = hydro.added_mass
-        # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
-        Udot_lin = -jnp.cross(V[:, 3:], U[:, :3])
-        if len(vectors) > 2:
-            Udot_lin = Udot_lin + vectors[2]
-        Udot = jnp.concatenate([Udot_lin, jnp.zeros_like(Udot_lin)], -1)
-        Av = lambda x: _matvec6(A, x)  # noqa: E731
-        w = w + Av(Udot) - _coad_neg(Vr, Av(Vr)) + _coad_neg(V, Av(V))
-    return w
-
-
-# -- the same wrenches on unrolled scalars (the accelerator path, see jaxvm.linalg) ----------------
-def _abs_times(x):
-    """``|x| x`` of a scalar or a structural constant."""
-    return abs(x) * x if la.is_const(x) else jnp.abs(x) * x
-
-
-def _to_origin(F, d):
-    """:func:`_wrench_to_origin` on scalars."""
-    return tuple(F[:3]) + la.vadd(F[3:], la.cross(d, F[:3]))
-
-
-def _body_constants(model, hydro, i):
-    """Body i's hydrodynamic numbers as scalars: Python floats where the parameters are concrete
-    (their structural zeros then drop out of the program), array slices where they are traced."""
-    def scalar(x):
-        return la.unpack_vector(jnp.reshape(x, (1,)))[0]
-
-    with jax.ensure_compile_time_eval(), la.baked_constants():
-        I = model.inertia[i]
-        c = dict(mass=scalar(I[0, 0]), mc=la.unpack_vector(jnp.stack([I[5, 1], I[3, 2], I[4, 0]])),
-                 disp=scalar(hydro.density * hydro.volume[i]),
-                 cob=la.unpack_vector(hydro.cob[i]), added_mass=la.unpack_matrix(hydro.added_mass[i]),
-                 drag_linear=la.unpack_matrix(hydro.drag_linear[i]),
-                 drag_quadratic=la.unpack_matrix(hydro.drag_quadratic[i]),
-                 drag_center=la.unpack_vector(hydro.drag_center[i]))
-        if hydro.inertia_box:
-            k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
-            c.update(box_rot=la.unpack_matrix(hydro.box_rot[i]), box_com=la.unpack_vector(hydro.box_com[i]),
-                     box_lin=scalar(k_lin[i, 0]), box_quad=la.unpack_vector(k_quad[i]),
-                     box_ang=scalar(k_ang[i, 0]), box_ang_quad=la.unpack_vector(k_ang_quad[i]))
-    return c
-
-
-def _body_wrench_scalars(c, V, vectors, has_current, has_rate, inertia_box):
-    """:func:`_wrenches` of one body on scalars, for :func:`jaxvm.dynamics.aba_scalars`'s hook:
-    ``vectors`` are gravity, the current and its rate (when given) in the body frame."""
-    g = vectors[0]
-    v, w = tuple(V[:3]), tuple(V[3:])
-    u = vectors[1] if has_current else (0.0, 0.0, 0.0)
-    vr = la.vsub(v, u)
-    Vr = vr + w
-    # weight at the centre of gravity, buoyancy at the centre of buoyancy
-    fb = la.vscale(la.neg(c["disp"]), g)
-    F = la.vadd(la.vscale(c["mass"], g), fb) + la.vadd(la.cross(c["mc"], g), la.cross(c["cob"], fb))
-    # linear + quadratic damping at the drag centre
-    d = c["drag_center"]
-    Vd = la.vadd(vr, la.cross(w, d)) + w
-    Fd = la.vneg(la.vadd(la.matvec(c["drag_linear"], Vd),
-                         la.matvec(c["drag_quadratic"], tuple(_abs_times(x) for x in Vd))))
-    F = la.vadd(F, _to_origin(Fd, d))
-    if inertia_box:
-        Q, cc = c["box_rot"], c["box_com"]
-        lin = la.matTvec(Q, la.vadd(vr, la.cross(w, cc)))
-        ang = la.matTvec(Q, w)
-        f = tuple(la.add(la.mul(c["box_lin"], x), la.mul(k, _abs_times(x)))
-                  for x, k in zip(lin, c["box_quad"], strict=True))
-        t = tuple(la.add(la.mul(c["box_ang"], x), la.mul(k, _abs_times(x)))
-                  for x, k in zip(ang, c["box_ang_quad"], strict=True))
-        F = la.vadd(F, _to_origin(la.matvec(Q, f) + la.matvec(Q, t), cc))
-    if has_current:
-        A = c["added_mass"]
-        udot = la.vneg(la.cross(w, u))
-        if has_rate:
-            udot = la.vadd(udot, vectors[2])
-        AV, Au = la.matvec(A, V), la.matvec(A, u + (0.0, 0.0, 0.0))  # A V_r = A V - A (u, 0)
-        F = la.vadd(F, la.matvec(A, udot + (0.0, 0.0, 0.0)))
-        F = la.vsub(F, kinematics.coad_neg_apply(Vr, la.vsub(AV, Au)))
-        F = la.vadd(F, kinematics.coad_neg_apply(V, AV))
-    return F
-
-
-def _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext):
-    consts = [_body_constants(model, hydro, i) for i in range(model.n + 1)]
-    vectors = _world_vectors(model, current, current_rate, state.v.dtype)
-    has_current, has_rate = len(vectors) > 1, len(vectors) > 2
-
-    def body_wrench(i, V, vecs):
-        return _body_wrench_scalars(consts[i], V, vecs, has_current, has_rate, hydro.inertia_box)
-
-    return dynamics.forward_dynamics_unrolled(augmented_model(model, hydro), state, tau, f_ext, body_wrench,
-                                              vectors)
+    body_wrench, vectors = _wrench_hook(model, hydro, current, current_rate, state.v.dtype)
+    RT = jnp.swapaxes(R0i, -1, -2)
+    return body_wrench(kinematics.DENSE, V, [lie.small_matvec(RT, jnp.asarray(x, V.dtype)) for x in vectors])
 
 
 def generalized_forces(model: Model, state: State, wrenches):
-    """``sum_i P_i^T w_i``: per-body wrenches (nb, 6) as generalised forces (m+n,)."""
+    """``sum_i P_i^T w_i``: per-body wrenches (nb, 6) as generalised forces (m+n,) (eq. 2.14)."""
+    kinematics.check_state(model, state, "hydro.generalized_forces")
+    checks.shape("wrenches", wrenches, (model.n + 1, 6), "hydro.generalized_forces")
     P = kinematics.link_jacobians(model, state.q)
     return jnp.einsum("iaj,ia->j", P, wrenches)
 
@@ -575,30 +509,29 @@ def actuation(model: Model, hydro: Hydro, u, tau_q=None):
 
 
 def forward_dynamics(model: Model, hydro: Hydro, state: State, tau, current=None, current_rate=None,
-                     f_ext=None):
+                     f_ext=None, *, impl: str = "auto"):
     """Accelerations vdot of eq. (2.58) with added mass, damping, restoring forces, current.
 
     ``tau`` (m+n,) are generalised forces (see :func:`actuation` for thrusters and joint limits),
     ``current`` the inertial-frame current (3,) or ``None``, ``current_rate`` its derivative
-    (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches.
+    (for a time-varying current), ``f_ext`` extra (nb, 6) body wrenches. The wrenches are computed
+    inside the articulated-body algorithm (:func:`jaxvm.dynamics.aba`) through its body-wrench
+    hook, from its body twists, on either implementation ``impl``.
     """
-    if model.nv == 0:
-        return jnp.zeros((0,), state.v.dtype)
-    if la.use_unrolled():
-        return _forward_dynamics_unrolled(model, hydro, state, tau, current, current_rate, f_ext)
-
-    def body_wrench(V, vectors):  # inside the RNEA pass: its twists, no second kinematics pass
-        w = _wrenches(model, hydro, V, vectors)
-        return w if f_ext is None else w + f_ext
-
-    return dynamics.forward_dynamics_dense(augmented_model(model, hydro), state, tau, None, body_wrench,
-                                           _world_vectors(model, current, current_rate, state.v.dtype))
+    _check_current(current, current_rate, "hydro.forward_dynamics")
+    body_wrench, vectors = _wrench_hook(model, hydro, current, current_rate, jnp.result_type(state.v))
+    return dynamics.forward_dynamics(augmented_model(model, hydro), state, tau, f_ext, impl=impl,
+                                     body_wrench=body_wrench, world_vectors=vectors)
 
 
-def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=None, current_rate=None):
-    """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`)."""
-    w = hydro_wrenches(model, hydro, state, current, current_rate)
-    return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, w, with_gravity=False)
+def inverse_dynamics(model: Model, hydro: Hydro, state: State, vdot, current=None, current_rate=None, *,
+                     impl: str = "auto"):
+    """Generalised forces tau that produce ``vdot`` (the inverse of :func:`forward_dynamics`), by
+    :func:`jaxvm.dynamics.rnea` with the same body-wrench hook."""
+    _check_current(current, current_rate, "hydro.inverse_dynamics")
+    body_wrench, vectors = _wrench_hook(model, hydro, current, current_rate, jnp.result_type(state.v))
+    return dynamics.inverse_dynamics(augmented_model(model, hydro), state, vdot, None, with_gravity=False,
+                                     impl=impl, body_wrench=body_wrench, world_vectors=vectors)
 
 
 def _bound(hydro, current, current_rate):

@@ -11,12 +11,31 @@ base (g_bb = identity, P_0 = [H, 0]).
 
 from __future__ import annotations
 
+import operator
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxvm import lie
+from jaxvm import checks, lie
 from jaxvm import linalg as la
 from jaxvm.model import BASE_GROUPS, Model, State
+
+
+def check_q(model: Model, q, where: str) -> None:
+    """Raise ``ValueError`` naming ``q`` unless it has shape (n,)."""
+    checks.shape("q", q, (model.n,), where)
+
+
+def check_state(model: Model, state: State, where: str) -> None:
+    """Raise ``ValueError`` naming the field unless ``state`` has this model's shapes:
+    R (3, 3), p (3,), q (n,), v (m + n,)."""
+    if not isinstance(state, State):
+        raise TypeError(f"{where}: state must be a jaxvm.State, got {type(state).__name__}")
+    checks.shape("state.R", state.R, (3, 3), where)
+    checks.shape("state.p", state.p, (3,), where)
+    checks.shape("state.q", state.q, (model.n,), where)
+    checks.shape("state.v", state.v, (model.nv,), where)
 
 
 def joint_frames(model: Model, q):
@@ -77,6 +96,7 @@ def joint_frame_constants(model: Model):
 
 def joint_transforms(model: Model, q):
     """Pose of each arm body in its parent's frame: ``G_k exp(X_k^ q_k)`` as (R, p), (n, ...)."""
+    check_q(model, q, "joint_transforms")
     a, r = model.joint_axis, model.joint_anchor
     s, c = jnp.sin(q)[:, None, None], jnp.cos(q)[:, None, None]
     A = lie.hat(a)
@@ -179,19 +199,22 @@ def base_twist_scalars(model: Model, v):
 
 
 def link_poses(model: Model, q):
-    """Poses g_bi of all bodies in the base frame: (R, p) of shapes (n+1, 3, 3), (n+1, 3)."""
-    Rj, pj = joint_transforms(model, q)
-    Rs = [jnp.eye(3, dtype=q.dtype)]
-    ps = [jnp.zeros(3, dtype=q.dtype)]
-    for k, par in enumerate(model.parent):
-        R, p = lie.compose(Rs[par + 1], ps[par + 1], Rj[k], pj[k])
-        Rs.append(R)
-        ps.append(p)
-    return jnp.stack(Rs), jnp.stack(ps)
+    """Poses g_bi of all bodies in the base frame (eq. 2.2): (R, p) of shapes (n+1, 3, 3), (n+1, 3),
+    by ``g_bi = g_bp g_pi`` down the tree."""
+    check_q(model, q, "link_poses")
+    q = jnp.asarray(q)
+
+    def down(parent, frame):
+        return lie.compose(*parent, *frame), None
+
+    root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, dtype=q.dtype))
+    poses, _ = DENSE.down(model, down, root, joint_transforms(model, q))
+    return poses
 
 
 def world_link_poses(model: Model, state: State):
     """Poses g_0i = g_0b g_bi (eq. 2.2) of all bodies in the inertial frame."""
+    check_state(model, state, "world_link_poses")
     R, p = link_poses(model, state.q)
     return lie.compose(state.R, state.p, R, p)
 
@@ -225,12 +248,14 @@ def link_jacobians_from_poses(model: Model, R_b, p_b):
 
 def link_jacobians(model: Model, q):
     """Body Jacobians P_i(q) of all bodies, (n+1, 6, m+n): ``V_i = P_i v`` (eq. 2.11, 2.12)."""
+    check_q(model, q, "link_jacobians")
     R_b, p_b = link_poses(model, q)
     return link_jacobians_from_poses(model, R_b, p_b)
 
 
 def geometric_jacobians(model: Model, q):
     """J_i(q) of eq. (2.3), relative to the base frame: (n+1, 6, n)."""
+    check_q(model, q, "geometric_jacobians")
     R_b, p_b = link_poses(model, q)
     S = joint_twists_in_base(model, R_b, p_b)
     mask = jnp.asarray(model.support, q.dtype)
@@ -239,6 +264,8 @@ def geometric_jacobians(model: Model, q):
 
 def link_twists(model: Model, q, v):
     """Body twists V_i = P_i v of all bodies, (n+1, 6)."""
+    check_q(model, q, "link_twists")
+    checks.shape("v", v, (model.nv,), "link_twists")
     return (link_jacobians(model, q) @ v[..., None])[..., 0]
 
 
@@ -253,6 +280,7 @@ def _frame(model: Model, name: str):
 
 def end_effector_pose(model: Model, state: State, name: str):
     """Pose (R, p) of a named body or site in the inertial frame."""
+    check_state(model, state, "end_effector_pose")
     i, Rs, ps = _frame(model, name)
     R, p = world_link_poses(model, state)
     return lie.compose(R[i], p[i], Rs, ps)
@@ -260,6 +288,7 @@ def end_effector_pose(model: Model, state: State, name: str):
 
 def body_jacobian(model: Model, q, name: str):
     """6 x (m+n) body Jacobian of a named body or site: its body twist is ``body_jacobian @ v``."""
+    check_q(model, q, "body_jacobian")
     i, Rs, ps = _frame(model, name)
     return lie.adjoint_inv(Rs, ps) @ link_jacobians(model, q)[i]
 
@@ -267,6 +296,7 @@ def body_jacobian(model: Model, q, name: str):
 def end_effector_twist(model: Model, state: State, name: str, frame: str = "body"):
     """Twist (v, w) of a named body or site: in its own frame (``frame="body"``) or the
     inertial frame's axes at the frame's origin (``frame="world"``, MuJoCo's site velocity)."""
+    check_state(model, state, "end_effector_twist")
     V = body_jacobian(model, state.q, name) @ state.v
     if frame == "body":
         return V
@@ -274,3 +304,562 @@ def end_effector_twist(model: Model, state: State, name: str, frame: str = "body
         raise ValueError(f"frame must be 'body' or 'world', got {frame!r}")
     R, _ = end_effector_pose(model, state, name)
     return jnp.concatenate([R @ V[:3], R @ V[3:]])
+
+
+# -- the two implementations' leaf operations and tree traversals --------------------------------
+def tree_levels(model: Model) -> tuple[tuple[int, ...], ...]:
+    """Joint indices grouped by depth in the tree (level 0: the joints on the base)."""
+    depth: list[int] = []
+    for par in model.parent:
+        depth.append(0 if par < 0 else depth[par] + 1)
+    return tuple(tuple(k for k, d in enumerate(depth) if d == lv) for lv in range(max(depth, default=-1) + 1))
+
+
+SCAN_DEPTH = 8
+"""Trees deeper than this are traversed by ``lax.scan`` over their levels on the dense
+implementation (one traced level, whatever the depth); shallower ones level by level in Python,
+which lets XLA fuse across levels."""
+
+
+class UnrolledOps:
+    """Leaf operations of the ``"unrolled"`` implementation (see :mod:`jaxvm.linalg`).
+
+    A vector is a tuple of scalars, a matrix a tuple of rows, a frame ``(R, p)``; a collection
+    over bodies or joints is a Python list of such values, and a tree is traversed one joint at a
+    time, unrolled into the traced program.
+    """
+
+    name = "unrolled"
+
+    # representation
+    @staticmethod
+    def vector(x, n=None):
+        return la.unpack_vector(x, n)
+
+    @staticmethod
+    def matrix(A):
+        return la.unpack_matrix(A)
+
+    @staticmethod
+    def rows(x, count, width):
+        """(..., count, width) array -> a collection of ``count`` vectors."""
+        return [la.unpack_vector(x[..., i, :], width) for i in range(count)]
+
+    @staticmethod
+    def zeros(k, dtype=None):
+        return (0.0,) * k
+
+    @staticmethod
+    def inertias(model: Model):
+        return [la.unpack_matrix(model.inertia[i]) for i in range(model.n + 1)]
+
+    @staticmethod
+    def joint_twists(model: Model):
+        return [la.unpack_vector(model.joint_twist[k]) for k in range(model.n)]
+
+    joint_frames, base_twist = staticmethod(joint_frames), staticmethod(base_twist_scalars)
+
+    @staticmethod
+    def split(model: Model, v):
+        """A generalised vector (m + n) -> its base part (an m-vector) and its joint part (a
+        per-joint collection of scalars)."""
+        vs = la.unpack_vector(v, model.nv)
+        return tuple(vs[:model.m]), list(vs[model.m:])
+
+    @staticmethod
+    def joint_zeros(model: Model, dtype=None):
+        return [0.0] * model.n
+
+    @staticmethod
+    def base_columns(model: Model, cols):
+        """``H^T`` applied to a collection of n 6-vectors: (m, n) rows."""
+        return [[c[b] for c in cols] for b in BASE_GROUPS[model.base]]
+
+    @staticmethod
+    def leaf_articulation(model: Model):
+        """Per joint whose body is a leaf, ``(U, 1/D, I^a)`` of the articulated-body algorithm
+        (``U = I X``, ``D = X . U``, ``I^a = I - U U^T / D``), which depend on the model only:
+        computed from one packed (n, 43) array, so that under ``vmap`` they are one unbatched
+        buffer read by the fused kernels; ``None`` for the other joints."""
+        with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)
+            I, X = model.inertia[..., 1:, :, :], model.joint_twist
+            U = jnp.sum(I * X[..., None, :], -1)
+            invD = 1.0 / jnp.sum(X * U, -1)
+            Ia = I - U[..., :, None] * U[..., None, :] * invD[..., None, None]
+            packed = jnp.concatenate([U, invD[..., None], Ia.reshape(Ia.shape[:-2] + (36,))], -1)
+            rows = [la.unpack_vector(packed[..., k, :]) for k in range(model.n)]
+        has_child = set(model.parent)
+        return [None if k in has_child else
+                (tuple(r[:6]), r[6], [[r[7 + 6 * i + j] for j in range(6)] for i in range(6)])
+                for k, r in enumerate(rows)]
+
+    @staticmethod
+    def item(coll, i):
+        return coll[i]
+
+    @staticmethod
+    def rest(coll):
+        """The collection without its first item (the bodies without the base)."""
+        return coll[1:]
+
+    @staticmethod
+    def field(coll, j):
+        """Component j of a collection of tuples."""
+        return [x[j] for x in coll]
+
+    @staticmethod
+    def base_values(model: Model, F):
+        """``H^T F`` of a 6-vector (H selects the base group's directions)."""
+        return tuple(F[c] for c in BASE_GROUPS[model.base])
+
+    @staticmethod
+    def base_block(model: Model, A):
+        """``H^T A H`` of a 6x6 matrix."""
+        cols = BASE_GROUPS[model.base]
+        return [[A[a][b] for b in cols] for a in cols]
+
+    @staticmethod
+    def lift_base(model: Model, x):
+        """``H x``: base-group coordinates as a 6-vector."""
+        out = [0.0] * 6
+        for j, c in enumerate(BASE_GROUPS[model.base]):
+            out[c] = x[j]
+        return tuple(out)
+
+    @staticmethod
+    def solve(M, b):
+        return la.spd_solve_unrolled(M, b)
+
+    @staticmethod
+    def concat(base, joints):
+        """Base part and per-joint values -> one generalised vector (a tuple of scalars)."""
+        return tuple(base) + tuple(joints)
+
+    # arithmetic on vectors
+    add, sub, neg = staticmethod(la.vadd), staticmethod(la.vsub), staticmethod(la.vneg)
+    scale, dot, cross = staticmethod(la.vscale), staticmethod(la.dot), staticmethod(la.cross)
+    mv, mtv = staticmethod(la.matvec), staticmethod(la.matTvec)
+    s_add, s_sub, s_mul = staticmethod(la.add), staticmethod(la.sub), staticmethod(la.mul)
+
+    @staticmethod
+    def recip(x):
+        return 1.0 / x
+
+    @staticmethod
+    def head(x):
+        return tuple(x[:3])
+
+    @staticmethod
+    def tail(x):
+        return tuple(x[3:])
+
+    @staticmethod
+    def join(a, b):
+        return tuple(a) + tuple(b)
+
+    @staticmethod
+    def emul(a, b):
+        """Elementwise product of two vectors."""
+        return tuple(la.mul(x, y) for x, y in zip(a, b, strict=True))
+
+    @staticmethod
+    def abs_times(x):
+        """``|x| x`` elementwise."""
+        return tuple(abs(e) * e if la.is_const(e) else jnp.abs(e) * e for e in x)
+
+    @staticmethod
+    def sym_rank1_sub(A, a, b):
+        """``A - a b^T`` for a symmetric result (lower triangle computed and mirrored)."""
+        out = [[0.0] * 6 for _ in range(6)]
+        for r in range(6):
+            for s in range(r + 1):
+                out[r][s] = out[s][r] = la.sub(A[r][s], la.mul(a[r], b[s]))
+        return out
+
+    # spatial algebra, twists (v, w) and wrenches (f, tau): this module's scalar functions
+    ad_inv, coad_inv = staticmethod(ad_inv_apply), staticmethod(coad_inv_apply)
+    ad, coad_neg = staticmethod(ad_apply), staticmethod(coad_neg_apply)
+    inertia_to_parent = staticmethod(inertia_to_parent)
+
+    @staticmethod
+    def coad_inv_columns(frame, cols):
+        return [coad_inv_apply(frame, c) for c in cols]
+
+    @staticmethod
+    def dot_columns(x, cols):
+        return [la.dot(x, c) for c in cols]
+
+    @staticmethod
+    def unit_columns(model: Model, F):
+        """Per body a block of n 6-vectors: body k+1 holds ``F[k]`` in column k, zeros elsewhere."""
+        z = (0.0,) * 6
+        return [[z] * model.n] + [[F[k] if j == k else z for j in range(model.n)] for k in range(model.n)]
+
+    @staticmethod
+    def symmetric_arm_block(model: Model, L):
+        """``M_qq`` from ``L[k][j] = M_kj`` given for j in the subtree of k (zero elsewhere)."""
+        S = model.support
+        return [[L[k][j] if S[j + 1, k] else L[j][k] for j in range(model.n)] for k in range(model.n)]
+
+    @staticmethod
+    def assemble(model: Model, Mbb, Mbq, Mqq):
+        m = model.m
+        top = [list(Mbb[a]) + [Mbq[a][k] for k in range(model.n)] for a in range(m)]
+        low = [[Mbq[a][k] for a in range(m)] + list(Mqq[k]) for k in range(model.n)]
+        return top + low
+
+    # collections and traversals
+    @staticmethod
+    def bodies(f, *colls):
+        """``f`` applied to every item of the collections."""
+        return [f(*xs) for xs in zip(*colls, strict=True)]
+
+    @staticmethod
+    def zip(*colls):
+        return list(zip(*colls, strict=True))
+
+    @staticmethod
+    def down(model: Model, f, root, xs):
+        """Base to leaves: ``carry_k, out_k = f(carry_parent, xs[k])``; returns the carries of all
+        bodies (root first) and the outputs of all joints."""
+        carry, outs = [root], []
+        for k, par in enumerate(model.parent):
+            c, o = f(carry[par + 1], xs[k])
+            carry.append(c)
+            outs.append(o)
+        return carry, outs
+
+    @staticmethod
+    def up(model: Model, f, acc, xs):
+        """Leaves to base: ``out_k, contribution = f(acc_child, xs[k])``, the contribution added to
+        the parent's ``acc``; returns the accumulated values and the outputs of all joints."""
+        acc, outs = list(acc), [None] * model.n
+        for k in reversed(range(model.n)):
+            par = model.parent[k] + 1
+            outs[k], contrib = f(acc[k + 1], xs[k])
+            acc[par] = _nested_add(acc[par], contrib)
+        return acc, outs
+
+
+def _nested_add(a, b):
+    """Elementwise sum of nested tuples/lists of scalars (a tuple and a list of the same length
+    match: scalar matrices are built both ways)."""
+    if isinstance(a, (tuple, list)):
+        return [_nested_add(x, y) for x, y in zip(a, b, strict=True)]
+    return la.add(a, b)
+
+
+def _mv(A, x):
+    return lie.small_matvec(A, x)
+
+
+def _mtv(A, x):
+    return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
+
+
+class DenseOps:
+    """Leaf operations of the ``"dense"`` implementation: vectors are arrays (..., k), a
+    collection over bodies or joints is a pytree of arrays with the body (joint) axis first, and
+    a tree is traversed one level at a time, every body of the level in one array operation
+    (``lax.scan`` over the levels beyond :data:`SCAN_DEPTH`)."""
+
+    name = "dense"
+
+    @staticmethod
+    def vector(x, n=None):
+        return jnp.asarray(x)
+
+    @staticmethod
+    def matrix(A):
+        return jnp.asarray(A)
+
+    @staticmethod
+    def rows(x, count, width):
+        return jnp.asarray(x)
+
+    @staticmethod
+    def zeros(k, dtype=None):
+        return jnp.zeros(k, dtype)
+
+    @staticmethod
+    def inertias(model: Model):
+        return model.inertia
+
+    @staticmethod
+    def joint_twists(model: Model):
+        return model.joint_twist
+
+    @staticmethod
+    def joint_frames(model: Model, q):
+        return joint_transforms(model, q)
+
+    @staticmethod
+    def base_twist(model: Model, v):
+        return base_twist(model, v)
+
+    @staticmethod
+    def split(model: Model, v):
+        return v[..., :model.m], v[..., model.m:]
+
+    @staticmethod
+    def joint_zeros(model: Model, dtype=None):
+        return jnp.zeros(model.n, dtype)
+
+    @staticmethod
+    def base_columns(model: Model, cols):
+        return jnp.swapaxes(DenseOps.base_values(model, cols), -1, -2)
+
+    @staticmethod
+    def leaf_articulation(model: Model):
+        return None
+
+    @staticmethod
+    def item(coll, i):
+        return jax.tree_util.tree_map(lambda a: a[i], coll)
+
+    @staticmethod
+    def rest(coll):
+        return jax.tree_util.tree_map(lambda a: a[1:], coll)
+
+    @staticmethod
+    def field(coll, j):
+        return coll[j]
+
+    @staticmethod
+    def base_values(model: Model, F):
+        return F[..., np.asarray(BASE_GROUPS[model.base], int)]
+
+    @staticmethod
+    def base_block(model: Model, A):
+        cols = np.asarray(BASE_GROUPS[model.base], int)
+        return A[..., cols[:, None], cols[None, :]]
+
+    @staticmethod
+    def lift_base(model: Model, x):
+        return base_twist(model, x)
+
+    @staticmethod
+    def solve(M, b):
+        return la.spd_solve_columns(M, b[..., None])[..., 0]
+
+    @staticmethod
+    def concat(base, joints):
+        return jnp.concatenate([base, joints], -1)
+
+    add = s_add = staticmethod(operator.add)
+    sub = s_sub = staticmethod(operator.sub)
+    emul = s_mul = staticmethod(operator.mul)
+    neg = staticmethod(operator.neg)
+
+    @staticmethod
+    def scale(s, x):
+        return jnp.asarray(s)[..., None] * x
+
+    @staticmethod
+    def dot(x, y):
+        return jnp.sum(x * y, -1)
+
+    @staticmethod
+    def cross(a, b):
+        return jnp.cross(a, b)
+
+    @staticmethod
+    def mv(A, x):
+        """``A x``; a concrete diagonal A (drag, added mass usually are) is an elementwise product."""
+        if not isinstance(A, jax.core.Tracer):
+            An = np.asarray(A)
+            diag = np.einsum("...ii->...i", An)
+            if not np.any(An - diag[..., None] * np.eye(An.shape[-1])):
+                return jnp.asarray(diag, x.dtype) * x
+        return _mv(A, x)
+
+    mtv = staticmethod(_mtv)
+
+    @staticmethod
+    def recip(x):
+        return 1.0 / x
+
+    @staticmethod
+    def head(x):
+        return x[..., :3]
+
+    @staticmethod
+    def tail(x):
+        return x[..., 3:]
+
+    @staticmethod
+    def join(a, b):
+        a, b = jnp.broadcast_arrays(a, b)
+        return jnp.concatenate([a, b], -1)
+
+    @staticmethod
+    def abs_times(x):
+        return jnp.abs(x) * x
+
+    @staticmethod
+    def sym_rank1_sub(A, a, b):
+        return A - a[..., :, None] * b[..., None, :]
+
+    @staticmethod
+    def ad_inv(frame, V):
+        R, p = frame
+        v, w = V[..., :3], V[..., 3:]
+        return jnp.concatenate([_mtv(R, v - jnp.cross(p, w)), _mtv(R, w)], -1)
+
+    @staticmethod
+    def coad_inv(frame, F):
+        R, p = frame
+        f = _mv(R, F[..., :3])
+        return jnp.concatenate([f, jnp.cross(p, f) + _mv(R, F[..., 3:])], -1)
+
+    @staticmethod
+    def ad(V, Y):
+        v, w = V[..., :3], V[..., 3:]
+        return jnp.concatenate([jnp.cross(w, Y[..., :3]) + jnp.cross(v, Y[..., 3:]), jnp.cross(w, Y[..., 3:])], -1)
+
+    @staticmethod
+    def coad_neg(V, h):
+        v, w = V[..., :3], V[..., 3:]
+        return jnp.concatenate([jnp.cross(w, h[..., :3]), jnp.cross(v, h[..., :3]) + jnp.cross(w, h[..., 3:])], -1)
+
+    @staticmethod
+    def inertia_to_parent(frame, I):
+        A = lie.adjoint_inv(*frame)
+        return lie.small_matmul(jnp.swapaxes(A, -1, -2), lie.small_matmul(I, A))
+
+    @staticmethod
+    def coad_inv_columns(frame, cols):
+        R, p = frame
+        return DenseOps.coad_inv((R[..., None, :, :], p[..., None, :]), cols)
+
+    @staticmethod
+    def dot_columns(x, cols):
+        return jnp.sum(x[..., None, :] * cols, -1)
+
+    @staticmethod
+    def unit_columns(model: Model, F):
+        n = model.n
+        eye = jnp.eye(n, dtype=F.dtype)
+        return jnp.concatenate([jnp.zeros((1, n, 6), F.dtype), eye[:, :, None] * F[:, None, :]], 0)
+
+    @staticmethod
+    def symmetric_arm_block(model: Model, L):
+        S = np.asarray(model.support[1:].T, bool)  # S[k, j]: joint k on the path to body j + 1
+        return jnp.where(S, L, jnp.swapaxes(L, -1, -2))
+
+    @staticmethod
+    def assemble(model: Model, Mbb, Mbq, Mqq):
+        return jnp.concatenate([jnp.concatenate([Mbb, Mbq], -1),
+                                jnp.concatenate([jnp.swapaxes(Mbq, -1, -2), Mqq], -1)], -2)
+
+    @staticmethod
+    def bodies(f, *colls):
+        return f(*colls)
+
+    @staticmethod
+    def zip(*colls):
+        return tuple(colls)
+
+    @staticmethod
+    def down(model: Model, f, root, xs):
+        """As :meth:`UnrolledOps.down`, one tree level per array operation."""
+        tm = jax.tree_util.tree_map
+        levels, n = tree_levels(model), model.n
+        parent = np.asarray(model.parent, int)
+        if len(levels) <= SCAN_DEPTH:
+            carry, outs = [root] + [None] * n, [None] * n
+            for lev in levels:
+                idx = np.asarray(lev, int)
+                c, o = f(tm(lambda *a: jnp.stack(a), *[carry[p + 1] for p in parent[idx]]), _take(xs, idx))
+                for j, k in enumerate(lev):
+                    carry[k + 1] = tm(lambda a, j=j: a[j], c)
+                    outs[k] = tm(lambda a, j=j: a[j], o)
+            stack = lambda items: tm(lambda *a: jnp.stack(a), *items)  # noqa: E731
+            return stack(carry), (stack(outs) if n else None)
+        # lax.scan over levels 1..D-1 on buffers with a scratch row (body n + 1, joint n) for padding
+        lev0 = np.asarray(levels[0], int)
+        c0, o0 = f(tm(lambda r: jnp.broadcast_to(r, (len(lev0),) + jnp.shape(r)), root), _take(xs, lev0))
+        carry = tm(lambda r, c: jnp.zeros((n + 2,) + c.shape[1:], c.dtype).at[0].set(r).at[lev0 + 1].set(c),
+                   root, c0)
+        outs = tm(lambda o: jnp.zeros((n + 1,) + o.shape[1:], o.dtype).at[lev0].set(o), o0)
+
+        def level(bufs, t):
+            carry, outs = bufs
+            c, o = f(tm(lambda a: a[t["par_r"]], carry), _take(xs, t["j"]))
+            return (tm(lambda a, v: a.at[t["body_w"]].set(v), carry, c),
+                    tm(lambda a, v: a.at[t["out_w"]].set(v), outs, o)), None
+
+        (carry, outs), _ = jax.lax.scan(level, (carry, outs), _level_tables(levels[1:], parent, n))
+        return tm(lambda a: a[:n + 1], carry), tm(lambda a: a[:n], outs)
+
+    @staticmethod
+    def up(model: Model, f, acc, xs):
+        """As :meth:`UnrolledOps.up`, one tree level per array operation (deepest first)."""
+        tm = jax.tree_util.tree_map
+        levels, n = tree_levels(model), model.n
+        parent = np.asarray(model.parent, int)
+        if n == 0:
+            return acc, None
+        if len(levels) <= SCAN_DEPTH:
+            acc_l = [tm(lambda a, i=i: a[i], acc) for i in range(n + 1)]
+            outs = [None] * n
+            for lev in reversed(levels):
+                idx = np.asarray(lev, int)
+                o, contrib = f(tm(lambda *a: jnp.stack(a), *[acc_l[k + 1] for k in lev]), _take(xs, idx))
+                for j, k in enumerate(lev):
+                    outs[k] = tm(lambda a, j=j: a[j], o)
+                    p = parent[k] + 1
+                    acc_l[p] = tm(lambda a, c, j=j: a + c[j], acc_l[p], contrib)
+            stack = lambda items: tm(lambda *a: jnp.stack(a), *items)  # noqa: E731
+            return stack(acc_l), stack(outs)
+        # the deepest level first, then lax.scan over the others on buffers with scratch rows
+        jd = np.asarray(levels[-1], int)
+        o0, contrib = f(tm(lambda a: a[jd + 1], acc), _take(xs, jd))
+        bufs = tm(lambda a: jnp.concatenate([a, jnp.zeros((1,) + a.shape[1:], a.dtype)], 0), acc)
+        bufs = tm(lambda a, c: a.at[parent[jd] + 1].add(c), bufs, contrib)
+        outs = tm(lambda o: jnp.zeros((n + 1,) + o.shape[1:], o.dtype).at[jd].set(o), o0)
+
+        def level(state, t):
+            bufs, outs = state
+            o, contrib = f(tm(lambda a: a[t["body_r"]], bufs), _take(xs, t["j"]))
+            return (tm(lambda a, c: a.at[t["par_w"]].add(c), bufs, contrib),
+                    tm(lambda a, v: a.at[t["out_w"]].set(v), outs, o)), None
+
+        (bufs, outs), _ = jax.lax.scan(level, (bufs, outs), _level_tables(levels[-2::-1], parent, n))
+        return tm(lambda a: a[:n + 1], bufs), tm(lambda a: a[:n], outs)
+
+
+def _take(xs, idx):
+    """Rows ``idx`` of every leaf of a per-joint collection (a slice when they are static and
+    contiguous)."""
+    if isinstance(idx, np.ndarray) and len(idx) and np.all(np.diff(idx) == 1):
+        lo, hi = int(idx[0]), int(idx[-1]) + 1
+        return jax.tree_util.tree_map(lambda a: a[lo:hi], xs)
+    return jax.tree_util.tree_map(lambda a: a[idx], xs)
+
+
+def _level_tables(levels, parent, n):
+    """Per level, padded to the widest: the joints to read (``j``), the bodies to read and write
+    (``body_r``, ``body_w``), their parents (``par_r``, ``par_w``) and the joint outputs to write
+    (``out_w``). Padding reads joint 0, body 1 and the base (finite values, so that gradients stay
+    finite) and writes only the scratch rows (body n + 1, joint n)."""
+    W = max(len(lv) for lv in levels)
+    shape = (len(levels), W)
+    t = dict(j=np.zeros(shape, np.int32), body_r=np.ones(shape, np.int32), body_w=np.full(shape, n + 1, np.int32),
+             par_r=np.zeros(shape, np.int32), par_w=np.full(shape, n + 1, np.int32),
+             out_w=np.full(shape, n, np.int32))
+    for d, lev in enumerate(levels):
+        lev = np.asarray(lev, int)
+        w = len(lev)
+        t["j"][d, :w] = t["out_w"][d, :w] = lev
+        t["body_r"][d, :w] = t["body_w"][d, :w] = lev + 1
+        t["par_r"][d, :w] = t["par_w"][d, :w] = parent[lev] + 1
+    return {k: jnp.asarray(v) for k, v in t.items()}
+
+
+DENSE, UNROLLED = DenseOps(), UnrolledOps()
+
+
+def ops(impl: str = "auto"):
+    """The leaf operations of an implementation (``impl`` resolved by :func:`jaxvm.linalg.resolve_impl`)."""
+    return DENSE if la.resolve_impl(impl) == "dense" else UNROLLED

@@ -1,17 +1,21 @@
-"""Small dense linear algebra for the dynamics (M is SPD and bounded, eq. 2.13).
+"""Small dense linear algebra for the dynamics (M is SPD and bounded, thesis eq. 2.13), and the
+choice of implementation.
 
-The hot path of the library works on *unrolled scalars*: a vector is a tuple of scalars and a
-matrix a tuple of rows, where each scalar is either a JAX array (any shape; under ``vmap`` a
-batch of numbers) or a plain Python number standing for a structural constant (0 or 1: an
-entry of H, a zero block of Ad, the zero acceleration of the bias forces). The helpers below drop
-products with a structural zero and multiplications by a structural one at trace time, so the
-traced program holds only the arithmetic that is really needed, and it is made of elementwise
-operations alone: XLA fuses a whole forward-dynamics evaluation into a few loop kernels instead
-of launching batched matrix products and LAPACK-style factorisations for 6x6 and 12x12 blocks.
+Two implementations trace the same algorithms (:mod:`jaxvm.kinematics` ``ops``):
 
-:func:`spd_solve` is the public entry point: a Cholesky factorisation and two triangular solves,
-unrolled or in column-by-column array operations (:func:`spd_solve_columns`, no LAPACK call) for
-static sizes up to :data:`UNROLL_MAX`, ``jax.scipy.linalg.cho_solve`` beyond that.
+* ``"dense"``: small array operations over the bodies of a tree level (the CPU default);
+* ``"unrolled"``: *unrolled scalars*, where a vector is a tuple of scalars and a matrix a tuple of
+  rows, each scalar a JAX array (any shape; under ``vmap`` a batch of numbers) or a plain Python
+  number standing for a structural constant (0 or 1: an entry of H, a zero block of Ad, the zero
+  acceleration of the bias forces). The helpers below drop products with a structural zero and
+  multiplications by a structural one at trace time, so the traced program holds only the
+  arithmetic that is needed and is made of elementwise operations alone: XLA fuses a whole
+  forward-dynamics evaluation into a few loop kernels (the accelerator default).
+
+:func:`resolve_impl` is the one place where an ``impl`` argument is checked and ``"auto"`` resolved.
+:func:`spd_solve` is a Cholesky factorisation and two triangular solves, unrolled into scalars
+(``"unrolled"``, n <= :data:`UNROLL_MAX`) or in column-by-column array operations
+(:func:`spd_solve_columns`) otherwise; it makes no LAPACK call at any size.
 """
 
 from __future__ import annotations
@@ -19,33 +23,28 @@ from __future__ import annotations
 import contextlib
 import math
 import numbers
-import os
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 
 UNROLL_MAX = 24
-"""Largest matrix size that :func:`spd_solve` factorises unrolled (O(n^3) traced operations)."""
+"""Largest matrix size that :func:`spd_solve` factorises into unrolled scalars (O(n^3) traced
+operations); larger systems use :func:`spd_solve_columns` on every implementation."""
 
-IMPLEMENTATION = os.environ.get("JAXVM_IMPL", "auto")
-"""Which formulation the dynamics and :func:`spd_solve` trace: ``"unrolled"`` (elementwise
-scalar code: a few fused loop kernels on a GPU), ``"dense"`` (small batched matrix products and
-LAPACK-style factorisations) or ``"auto"`` (the default: unrolled unless the default JAX backend is
-the CPU, whose XLA compiler duplicates large elementwise graphs per output and compiles the
-unrolled code very slowly). Set it here or through the environment variable ``JAXVM_IMPL``. Both
-compute the same functions; the choice is made when a function is traced."""
+IMPLS = ("auto", "dense", "unrolled")
+"""Values of the ``impl`` argument of the dynamics functions."""
 
 
-def use_unrolled() -> bool:
-    """Whether the unrolled formulation is traced now (see :data:`IMPLEMENTATION`)."""
-    impl = IMPLEMENTATION
+def resolve_impl(impl: str) -> str:
+    """Check an ``impl`` argument and resolve ``"auto"``: ``"dense"`` on the CPU (whose XLA
+    compiler duplicates large elementwise graphs per output and compiles the unrolled code
+    slowly), ``"unrolled"`` on other backends. Raises ``ValueError`` naming ``impl`` otherwise."""
+    if not isinstance(impl, str) or impl not in IMPLS:
+        raise ValueError(f"impl must be one of {IMPLS}, got {impl!r}")
     if impl == "auto":
-        return jax.default_backend() != "cpu"
-    if impl not in ("unrolled", "dense"):
-        raise ValueError(f"jaxvm.linalg.IMPLEMENTATION must be 'auto', 'unrolled' or 'dense', got {impl!r}")
-    return impl == "unrolled"
+        return "dense" if jax.default_backend() == "cpu" else "unrolled"
+    return impl
 
 
 # -- structural scalars ---------------------------------------------------------------------------
@@ -247,16 +246,12 @@ def spd_solve_unrolled(M, b):
 
 def spd_solve_columns(M, B):
     """Solve ``M X = B`` (M (..., n, n) SPD, B (..., n, k)) by a Cholesky factorisation in array
-    operations, one column per step: the dense formulation for n <= :data:`UNROLL_MAX`.
+    operations, one column per step, with no LAPACK call (jaxlib's batched ``potrf`` waits on the
+    intra-op thread pool it runs on, and two of them in one program can deadlock a 2-core CPU).
 
-    It replaces LAPACK's batched ``potrf`` on the CPU: jaxlib 0.10.2 splits a batched ``potrf``
-    over the intra-op thread pool and waits for the pieces on that pool, so two of them in one
-    program can deadlock on a 2-core machine (both workers wait for work queued behind them).
-    Right-looking: column j of L is column j of the updated M over the root of its pivot, then M loses
-    ``l_j l_j^T``; the solves run column by column the same way. O(n) traced operations, no
-    custom call. On a 2-core CPU, for 1024 systems already on the device, it takes 1.2-1.6x LAPACK's
-    time at n = 12 and 1.7-2.2x at n = 18 (float32 in two runs, float64 in one); that is the price of
-    never hanging.
+    Right-looking: column j of L is column j of the updated M over the root of its pivot, then M
+    loses ``l_j l_j^T``; the triangular solves run column by column the same way. O(n) traced
+    operations. Only the lower triangle of M is read.
     """
     n = M.shape[-1]
     batch = jnp.broadcast_shapes(M.shape[:-2], B.shape[:-2])
@@ -284,25 +279,26 @@ def spd_solve_columns(M, B):
     return jnp.stack(xs, -2)
 
 
-def spd_solve(M, b):
+def spd_solve(M, b, *, impl: str = "auto"):
     """Solve ``M x = b`` for a symmetric positive-definite M (..., n, n) by Cholesky.
 
-    ``b`` is (..., n) or (..., n, k). With the unrolled formulation (:func:`use_unrolled`) and
+    ``b`` is (..., n) or (..., n, k). With ``impl="unrolled"`` (see :func:`resolve_impl`) and
     n <= :data:`UNROLL_MAX` the factorisation and the solves are unrolled into elementwise
-    operations (fusible, no cuSOLVER/cuBLAS call); with the dense one, :func:`spd_solve_columns`;
-    beyond ``UNROLL_MAX``, ``jax.scipy.linalg.cho_solve``.
-    Only the lower triangle of M is read.
+    operations (fusible, no cuSOLVER/cuBLAS call); otherwise :func:`spd_solve_columns`. No size
+    reaches LAPACK. Only the lower triangle of M is read.
     """
+    impl = resolve_impl(impl)
     M = jnp.asarray(M)
     b = jnp.asarray(b)
     n = M.shape[-1]
-    if n > UNROLL_MAX or n == 0:
-        return jsl.cho_solve(jsl.cho_factor(M, lower=True), b)
     dtype = jnp.result_type(M.dtype, b.dtype)
     M = M.astype(dtype)
     b = b.astype(dtype)
     vector = b.ndim == M.ndim - 1
-    if not use_unrolled():
+    if n == 0:
+        return jnp.zeros(jnp.broadcast_shapes(M.shape[:-2], b.shape[:-1] if vector else b.shape[:-2])
+                         + ((0,) if vector else (0, b.shape[-1])), dtype)
+    if impl == "dense" or n > UNROLL_MAX:
         return spd_solve_columns(M, b[..., None])[..., 0] if vector else spd_solve_columns(M, b)
     if vector:
         Ms = unpack_matrix(M)

@@ -14,12 +14,14 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import block_diag
 
-from jaxvm import dynamics, lie
+from jaxvm import checks, dynamics, kinematics, lie
 from jaxvm.model import Model
 
 
 def mass_matrix_dot(model: Model, q, v):
     """Mdot = sum_k dM/dq_k qdot_k (M depends on q only, eq. 2.13)."""
+    kinematics.check_q(model, q, "mass_matrix_dot")
+    checks.shape("v", v, (model.nv,), "mass_matrix_dot")
     return jnp.einsum("kij,k->ij", dynamics.mass_matrix_derivatives(model, q), v[model.m:])
 
 
@@ -29,6 +31,7 @@ def boundedness(model: Model, samples):
     Property 1 of the paper (eq. 2): 0 < d1 <= ||M(q)|| <= d2 < inf. M does not depend on the
     base pose g_0b at all, so no base configuration needs sampling.
     """
+    checks.trailing("samples", samples, (model.n,), "boundedness")
     s = jax.vmap(lambda q: jnp.linalg.svd(dynamics.mass_matrix(model, q), compute_uv=False))(samples)
     return jnp.min(s), jnp.max(s)
 

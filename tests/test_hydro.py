@@ -494,13 +494,11 @@ def test_batched_jitted_step_and_gradient():
     assert rel < 1e-6
 
 
-def test_unrolled_formulation_handles_full_added_mass(monkeypatch):
+def test_unrolled_formulation_handles_full_added_mass():
     """The accelerator ("unrolled") path computes the hydrodynamic wrenches on scalars inside the
     articulated-body algorithm: the same accelerations as the dense path, for RexROV's full added
     mass in a current (jitted, its parameters traced) and for the BlueROV2 + arm with the
     inertia box and an accelerating current (eager: the CPU compiler is slow on the unrolled arm)."""
-    from jaxvm import linalg
-
     rng = np.random.default_rng(12)
     cur, rate = jnp.array([0.3, 0.1, -0.2]), jnp.array([0.05, -0.02, 0.01])
     model, h = marine.rexrov(F64)
@@ -515,12 +513,10 @@ def test_unrolled_formulation_handles_full_added_mass(monkeypatch):
     for kw in (dict(), dict(current=cur), dict(current=cur, current_rate=rate)):
         cases.append((f"bluerov2_alpha5 box {sorted(kw)}", arm, h_arm, s_arm, tau_arm, kw, False))
     for name, m, hh, st, t, kw, jit in cases:
-        def fd(m, hh, st, t, kw=kw):
-            return hydro.forward_dynamics(m, hh, st, t, **kw)
-        monkeypatch.setattr(linalg, "IMPLEMENTATION", "dense")
-        dense = fd(m, hh, st, t)
-        monkeypatch.setattr(linalg, "IMPLEMENTATION", "unrolled")
-        unrolled = (jax.jit(fd) if jit else fd)(m, hh, st, t)
+        def fd(m, hh, st, t, impl, kw=kw):
+            return hydro.forward_dynamics(m, hh, st, t, **kw, impl=impl)
+        dense = fd(m, hh, st, t, "dense")
+        unrolled = (jax.jit(fd, static_argnames="impl") if jit else fd)(m, hh, st, t, "unrolled")
         err = float(jnp.abs(unrolled - dense).max() / jnp.abs(dense).max())
         report(name, rel=err)
         assert err < 1e-13, name
