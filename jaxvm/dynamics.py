@@ -80,7 +80,7 @@ def rnea(ops, model: Model, R, q, v, vdot=None, f_ext=None, with_gravity: bool =
     generalised forces ``M vdot + C v + n - sum_i P_i^T (f_ext_i + W_i)``, W from ``body_wrench``.
     Gravity enters as a base acceleration ``-(R_0b^T g, 0)``; ``vdot=None`` means zero
     accelerations (the bias forces)."""
-    dtype = jnp.result_type(v)
+    dtype = ops.dtype(v)
     frames, X, I = ops.joint_frames(model, q), ops.joint_twists(model), ops.inertias(model)
     Rm = ops.matrix(R)
     _, qd = ops.split(model, v)
@@ -115,7 +115,7 @@ def aba(ops, model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vec
     Gravity is a base acceleration offset ``a_g = -(R^T g, 0)``; the base block is
     ``(H^T I^A_0 H) vdot_b = tau_b - H^T (I^A_0 a_g + p^A_0)``, an m x m Cholesky solve.
     """
-    dtype = jnp.result_type(v)
+    dtype = ops.dtype(v)
     frames, X, I = ops.joint_frames(model, q), ops.joint_twists(model), ops.inertias(model)
     Rm = ops.matrix(R)
     _, qd = ops.split(model, v)

@@ -373,7 +373,7 @@ def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box
     ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (eqs. 2.43-2.57)."""
     g = vecs[0]
     v, w = ops.head(V), ops.tail(V)
-    u = vecs[1] if has_current else ops.zeros(3, jnp.result_type(*jax.tree_util.tree_leaves(V)))
+    u = vecs[1] if has_current else ops.zeros(3, ops.dtype(V))
     vr = ops.sub(v, u)
     F = _restoring(ops, c, g)
     # linear + quadratic damping at the drag centre, on the relative twist
@@ -390,7 +390,7 @@ def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box
         F = ops.add(F, _to_origin(ops, ops.join(ops.mv(Q, f), ops.mv(Q, t)), cc))
     if has_current:
         A = c["added_mass"]
-        z = ops.zeros(3, jnp.result_type(*jax.tree_util.tree_leaves(V)))
+        z = ops.zeros(3, ops.dtype(V))
         # d/dt (R^T v_c) = -w x (R^T v_c) + R^T vdot_c (body-frame derivative of the fluid twist)
         udot = ops.neg(ops.cross(w, u))
         if has_rate:

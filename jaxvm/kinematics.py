@@ -7,6 +7,11 @@ of body i in its own frame, with (paper eq. 37)
 
 ``J_i`` is the geometric Jacobian of body i relative to the base frame (eq. 2.3). Index 0 is the
 base (g_bb = identity, P_0 = [H, 0]).
+
+The tree algorithms of :mod:`jaxvm.dynamics` are written once on the leaf operations of an
+implementation, :func:`ops` (``"dense"``: :class:`DenseOps`, ``"unrolled"``: :class:`UnrolledOps`):
+the representation of vectors, frames and inertias, the spatial algebra on them (Ad, ad and their
+duals, eq. 2.64), and the traversals of the tree (``down``: base to leaves, ``up``: leaves to base).
 """
 
 from __future__ import annotations
@@ -350,8 +355,19 @@ class UnrolledOps:
         return (0.0,) * k
 
     @staticmethod
+    def dtype(x):
+        """The dtype the structural zeros stand for: none (they are Python numbers)."""
+        return None
+
+    @staticmethod
     def inertias(model: Model):
-        return [la.unpack_matrix(model.inertia[i]) for i in range(model.n + 1)]
+        """The body inertias as symmetric scalar rows (entry (i, j) and (j, i) the same scalar, read
+        from the lower triangle, so that the traced sums built from them are shared)."""
+        out = []
+        for i in range(model.n + 1):
+            A = la.unpack_matrix(model.inertia[i])
+            out.append([[A[max(r, c)][min(r, c)] for c in range(6)] for r in range(6)])
+        return out
 
     @staticmethod
     def joint_twists(model: Model):
@@ -580,6 +596,10 @@ class DenseOps:
     @staticmethod
     def zeros(k, dtype=None):
         return jnp.zeros(k, dtype)
+
+    @staticmethod
+    def dtype(x):
+        return jnp.result_type(x)
 
     @staticmethod
     def inertias(model: Model):
