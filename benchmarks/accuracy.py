@@ -92,13 +92,9 @@ def mjx_finals(mj, mx, model, state, tau, checkpoints, dtype):
 
 
 def jaxvm_finals(model, state, tau, checkpoints, dt, impl):
-    saved, jaxvm.linalg.IMPLEMENTATION = jaxvm.linalg.IMPLEMENTATION, impl  # read when traced
-    try:
-        t = time.perf_counter()
-        fn = jax.jit(core.rk4_fn(CHUNK, dt)).lower(model, state, tau).compile()
-        compile_s = time.perf_counter() - t
-    finally:
-        jaxvm.linalg.IMPLEMENTATION = saved
+    t = time.perf_counter()
+    fn = jax.jit(core.rk4_fn(CHUNK, dt, impl)).lower(model, state, tau).compile()
+    compile_s = time.perf_counter() - t
     return [to_mujoco(s) for s in _chunked(lambda s: fn(model, s, tau), state, checkpoints)], compile_s
 
 

@@ -146,9 +146,9 @@ def fd_fn(fd):
     return jax.vmap(fd, in_axes=(None, 0, 0))
 
 
-def rk4_fn(steps, dt):
+def rk4_fn(steps, dt, impl="auto"):
     def rollout(model, state, tau):
-        system = jaxvm.System.make(model, integrator="rk4")
+        system = jaxvm.System.make(model, integrator="rk4", impl=impl)
 
         def body(s, _):
             return jaxvm.step(system, s, tau, dt), None
@@ -307,7 +307,7 @@ def main(argv=None):
         benchmark="core", device=dev.device_kind, platform=dev.platform,
         jax_version=jax.__version__, jaxlib_version=jax.lib.__version__ if hasattr(jax, "lib") else None,
         python=platform.python_version(), host_cpus=os.cpu_count(), dtype=args.dtype, dt=dt,
-        jaxvm_implementation="unrolled" if jaxvm.linalg.use_unrolled() else "dense",
+        jaxvm_implementation=jaxvm.linalg.resolve_impl("auto"),
         reps=args.reps, statistic="median", integrator="jaxvm rk4 (RKMK4) / MuJoCo mjINT_RK4",
         system=dict(name="6R arm on an SE3 base", base="SE3", n_joints=model.n, nv=model.nv,
                     bodies=model.n + 1),

@@ -165,7 +165,7 @@ def main(argv=None):
     device = jax.devices()[0]
     result = dict(device=getattr(device, "device_kind", str(device)), backend=jax.default_backend(),
                   platform=platform.platform(), jax=jax.__version__, dtype=a.dtype, dt=a.dt, current=CURRENT,
-                  jaxvm_implementation=jaxvm.linalg.IMPLEMENTATION, quick=a.quick, systems={})
+                  jaxvm_implementation=jaxvm.linalg.resolve_impl("auto"), quick=a.quick, systems={})
     os.makedirs(a.out, exist_ok=True)
     tag = a.tag or ("quick" if a.quick else result["device"].replace(" ", "_").lower())
     path = os.path.join(a.out, f"hydro_{tag}.json")

@@ -97,7 +97,7 @@ def main(argv=None):
     with open(path, "w") as f:
         json.dump(dict(benchmark="space DEM vs full", device=dev.device_kind, jax=jax.__version__,
                        preset=args.preset, dtype="float32", integrator="rkmk4", steps_per_call=args.steps,
-                       implementation="unrolled" if jaxvm.linalg.use_unrolled() else "dense", rows=rows), f,
+                       implementation=jaxvm.linalg.resolve_impl("auto"), rows=rows), f,
                   indent=1)
     print("wrote", path)
 

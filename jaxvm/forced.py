@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import dynamics, lie
+from jaxvm import dynamics, lie, linalg
 from jaxvm import hydro as hydro_lib
 from jaxvm.model import Model, State
 
@@ -209,35 +209,36 @@ def state(base_motion, t, q, qdot) -> State:
     return State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]), t=t)
 
 
-def _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, with_gravity):
+def _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, with_gravity, impl):
     st = State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]))
     return dynamics.inverse_dynamics(model, st, jnp.concatenate([Vdot, qddot]),
-                                     with_gravity=with_gravity)[6:]
+                                     with_gravity=with_gravity, impl=impl)[6:]
 
 
-def required_torque(model: Model, base_motion, t, q, qdot, qddot) -> TorqueTerms:
+def required_torque(model: Model, base_motion, t, q, qdot, qddot, *, impl: str = "auto") -> TorqueTerms:
     """Joint torques realising ``(q, qdot, qddot)`` at time t under the base motion (eq. 3.24),
     split into tracking, inertial and gravity terms (eq. 3.20; see the module docstring).
 
-    ``base_motion`` is a callable ``t -> (R, p, V, Vdot)`` or that tuple itself.
+    ``base_motion`` is a callable ``t -> (R, p, V, Vdot)`` or that tuple itself; ``impl`` as in
+    :func:`jaxvm.inverse_dynamics`.
     """
     check_model(model)
     R, p, V, Vdot = evaluate(base_motion, t)
     dtype = jnp.result_type(q.dtype, V.dtype)
     eye, z3, z6 = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.zeros(6, dtype)
-    total = _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, True)
-    tracking = _joint_rows(model, eye, z3, q, qdot, z6, z6, qddot, False)
-    grav = _joint_rows(model, R, p, q, jnp.zeros_like(qdot), z6, z6, jnp.zeros_like(qddot), True)
+    total = _joint_rows(model, R, p, q, qdot, V, Vdot, qddot, True, impl)
+    tracking = _joint_rows(model, eye, z3, q, qdot, z6, z6, qddot, False, impl)
+    grav = _joint_rows(model, R, p, q, jnp.zeros_like(qdot), z6, z6, jnp.zeros_like(qddot), True, impl)
     return TorqueTerms(total=total, tracking=tracking, inertial=total - tracking - grav, gravity=grav)
 
 
-def joint_mass_matrix(model: Model, q):
+def joint_mass_matrix(model: Model, q, *, impl: str = "auto"):
     """``M_qq(q)``: the joint block of the system inertia matrix (eq. 3.11)."""
-    return dynamics.mass_matrix(model, q)[6:, 6:]
+    return dynamics.mass_matrix(model, q, impl=impl)[6:, 6:]
 
 
 def forward_dynamics(model: Model, base_motion, t, q, qdot, tau, hydro=None, current=None, current_rate=None,
-                     f_ext=None):
+                     f_ext=None, *, impl: str = "auto"):
     """Joint accelerations of the forced arm (eq. 3.16): ``qdd = M_qq^-1 (tau - tau_0)`` with
     ``tau_0`` the joint rows of the inverse dynamics at ``qdd = 0`` under the prescribed base
     acceleration (:func:`required_torque`'s total).
@@ -245,18 +246,19 @@ def forward_dynamics(model: Model, base_motion, t, q, qdot, tau, hydro=None, cur
     With ``hydro`` (a :class:`jaxvm.hydro.Hydro`) the arm is in water: the added mass enters
     ``M_qq`` and the hydrodynamic wrenches (with ``current``, ``current_rate``) ``tau_0``
     (eq. 2.58); ``f_ext`` (nb, 6) are extra body wrenches, as in :func:`jaxvm.forward_dynamics`.
+    ``impl`` as there; the solve is :func:`jaxvm.linalg.spd_solve` (no LAPACK call).
     """
     if hydro is None and f_ext is None:
-        bias = required_torque(model, base_motion, t, q, qdot, jnp.zeros_like(q)).total
-        return jnp.linalg.solve(joint_mass_matrix(model, q), tau - bias)
+        bias = required_torque(model, base_motion, t, q, qdot, jnp.zeros_like(q), impl=impl).total
+        return linalg.spd_solve(joint_mass_matrix(model, q, impl=impl), tau - bias, impl=impl)
     R, p, V, Vdot = evaluate(base_motion, t)
     st = State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]))
     vdot = jnp.concatenate([Vdot, jnp.zeros_like(q)])
     if hydro is None:
-        bias = dynamics.inverse_dynamics(model, st, vdot, f_ext)[6:]
-        return jnp.linalg.solve(joint_mass_matrix(model, q), tau - bias)
-    bias = hydro_lib.inverse_dynamics(model, hydro, st, vdot, current, current_rate)
+        bias = dynamics.inverse_dynamics(model, st, vdot, f_ext, impl=impl)[6:]
+        return linalg.spd_solve(joint_mass_matrix(model, q, impl=impl), tau - bias, impl=impl)
+    bias = hydro_lib.inverse_dynamics(model, hydro, st, vdot, current, current_rate, impl=impl)
     if f_ext is not None:
         bias = bias - hydro_lib.generalized_forces(model, st, f_ext)
-    Mqq = dynamics.mass_matrix(hydro_lib.augmented_model(model, hydro), q)[6:, 6:]
-    return jnp.linalg.solve(Mqq, tau - bias[6:])
+    Mqq = joint_mass_matrix(hydro_lib.augmented_model(model, hydro), q, impl=impl)
+    return linalg.spd_solve(Mqq, tau - bias[6:], impl=impl)

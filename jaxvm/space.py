@@ -32,45 +32,45 @@ def check_floating(model: Model):
         raise ValueError(f"spacecraft functions need an SE3 base, got {model.base!r}")
 
 
-def _blocks(model: Model, q):
-    M = dynamics.mass_matrix(model, q)
+def _blocks(model: Model, q, impl):
+    M = dynamics.mass_matrix(model, q, impl=impl)
     m = model.m
     return M[:m, :m], M[m:, :m], M[m:, m:]
 
 
-def reduced_mass_matrix(model: Model, q):
+def reduced_mass_matrix(model: Model, q, *, impl: str = "auto"):
     """M_r = M_qq - M_qV M_VV^-1 M_qV^T (eq. 2.85 with its inverse restored), (n, n)."""
     check_floating(model)
-    Mvv, Mqv, Mqq = _blocks(model, q)
-    return Mqq - Mqv @ linalg.spd_solve(Mvv, Mqv.T)
+    Mvv, Mqv, Mqq = _blocks(model, q, impl)
+    return Mqq - Mqv @ linalg.spd_solve(Mvv, Mqv.T, impl=impl)
 
 
-def base_twist_from_momentum(model: Model, R, p, q, qdot, h0):
+def base_twist_from_momentum(model: Model, R, p, q, qdot, h0, *, impl: str = "auto"):
     """Base body twist V with total inertial momentum h0 (eq. 2.79, non-zero momentum allowed)."""
     check_floating(model)
-    Mvv, Mqv, _ = _blocks(model, q)
+    Mvv, Mqv, _ = _blocks(model, q, impl)
     mu_b = lie.adjoint(R, p).T @ h0
-    return linalg.spd_solve(Mvv, mu_b - Mqv.T @ qdot)
+    return linalg.spd_solve(Mvv, mu_b - Mqv.T @ qdot, impl=impl)
 
 
-def free_floating_state(model: Model, R, p, q, qdot, h0=None) -> State:
+def free_floating_state(model: Model, R, p, q, qdot, h0=None, *, impl: str = "auto") -> State:
     """The full State of a free-floating system with joint rates qdot and inertial momentum h0."""
     h0 = jnp.zeros(6, q.dtype) if h0 is None else h0
-    V = base_twist_from_momentum(model, R, p, q, qdot, h0)
+    V = base_twist_from_momentum(model, R, p, q, qdot, h0, impl=impl)
     return State(R=R, p=p, q=q, v=jnp.concatenate([V, qdot]))
 
 
-def reduced_forward_dynamics(model: Model, state: State, tau_q, f_ext=None):
+def reduced_forward_dynamics(model: Model, state: State, tau_q, f_ext=None, *, impl: str = "auto"):
     """(Vdot, qddot) of the free-floating system from the reduced equations (eqs. 2.87, 2.88)."""
     check_floating(model)
-    Mvv, Mqv, _ = _blocks(model, state.q)
-    b = dynamics.bias_forces(model, state, f_ext)
+    Mvv, Mqv, _ = _blocks(model, state.q, impl)
+    b = dynamics.bias_forces(model, state, f_ext, impl=impl)
     m = model.m
     bV, bq = b[:m], b[m:]
-    Mvv_inv_bV = linalg.spd_solve(Mvv, bV)
-    Mr = reduced_mass_matrix(model, state.q)
-    qddot = linalg.spd_solve(Mr, tau_q - bq + Mqv @ Mvv_inv_bV)
-    Vdot = -linalg.spd_solve(Mvv, Mqv.T @ qddot) - Mvv_inv_bV
+    Mvv_inv_bV = linalg.spd_solve(Mvv, bV, impl=impl)
+    Mr = reduced_mass_matrix(model, state.q, impl=impl)
+    qddot = linalg.spd_solve(Mr, tau_q - bq + Mqv @ Mvv_inv_bV, impl=impl)
+    Vdot = -linalg.spd_solve(Mvv, Mqv.T @ qddot, impl=impl) - Mvv_inv_bV
     return Vdot, qddot
 
 
@@ -106,7 +106,7 @@ def generalized_jacobian(model: Model, state: State, name: str, h0=None):
     check_floating(model)
     m = model.m
     J = kinematics.body_jacobian(model, state.q, name)
-    Mvv, Mqv, _ = _blocks(model, state.q)
+    Mvv, Mqv, _ = _blocks(model, state.q, "auto")
     JV, Jq = J[:, :m], J[:, m:]
     J_star = Jq - JV @ linalg.spd_solve(Mvv, Mqv.T)
     h0 = jnp.zeros(6, state.q.dtype) if h0 is None else h0
@@ -118,7 +118,7 @@ def reaction_null_space(model: Model, q):
     """Orthonormal basis (n, k) of joint rates that leave the base angular velocity zero at zero
     momentum (the reaction null space); k = n - 3 for a generic arm with n >= 3."""
     check_floating(model)
-    Mvv, Mqv, _ = _blocks(model, q)
+    Mvv, Mqv, _ = _blocks(model, q, "auto")
     A = linalg.spd_solve(Mvv, Mqv.T)[3:]  # (3, n): base angular velocity per joint rate
     _, _, Vt = jnp.linalg.svd(A, full_matrices=True)
     return Vt[min(3, model.n):].T  # A has full row rank away from dynamic singularities

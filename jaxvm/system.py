@@ -152,7 +152,8 @@ class System:
             R, p, V, _ = forced.evaluate(self.base_motion, state.t)
             return State(R=R, p=p, q=state.q, v=jnp.concatenate([V, state.v[6:]]), t=state.t)
         if self.reduced:
-            s = space.free_floating_state(self.model, state.R, state.p, state.q, state.v[self.model.m:], momentum)
+            s = space.free_floating_state(self.model, state.R, state.p, state.q, state.v[self.model.m:], momentum,
+                                          **self._impl_kwargs())
             return dataclasses.replace(s, t=state.t)
         return state
 
@@ -174,9 +175,8 @@ class System:
         return dynamics.forward_dynamics(model, state, tau, self.f_ext, **kw)
 
     def _impl_kwargs(self) -> dict:
-        # The one place where ``impl`` reaches the dynamics: ``dict(impl=self.impl)`` once the
-        # dynamics functions take the keyword (api.md); until then they pick it themselves.
-        return {}
+        # the one place where the option ``impl`` reaches the dynamics
+        return dict(impl=self.impl)
 
 
 def _plain_function(x) -> bool:

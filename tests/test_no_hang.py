@@ -27,8 +27,7 @@ SCRIPT = textwrap.dedent("""
 
 
     def rollout(model, state, taus, dt):
-        # the one place that steps: switch it to the System API here (api.md)
-        return jaxvm.rollout(model, state, taus, dt, "rkmk4")
+        return jaxvm.rollout(jaxvm.System.make(model, integrator="rkmk4"), state, taus, dt)
 
 
     nv, batch = int(sys.argv[1]), int(sys.argv[2])
