@@ -46,7 +46,7 @@ import jax.numpy as jnp
 
 from jaxvm import checks, kinematics, lie
 from jaxvm import linalg as la
-from jaxvm.model import Model, State
+from jaxvm.model import Model, State, check_rotation
 from jaxvm.system import INTEGRATORS, System
 
 __all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "euler_rate_matrix", "rk4", "rkmk4", "rollout", "step"]
@@ -208,6 +208,8 @@ def _check_state(system, state, where):
     checks.shape("state.p", state.p, (3,), where)
     checks.shape("state.q", state.q, (model.n,), where)
     checks.shape("state.v", state.v, (model.nv,), where)
+    if system.base_motion is None:  # a prescribed base's pose comes from base_motion, not from state.R
+        check_rotation(state.R, what=f"{where}: state.R")
     if state.t is not None:
         checks.shape("state.t", state.t, (), where)
     elif system.base_motion is not None:

@@ -317,16 +317,26 @@ def check_state(model: Model, state: State, atol: float | None = None) -> State:
         x = np.asarray(getattr(state, name))
         if not np.all(np.isfinite(x)):
             raise ValueError(f"State.{name} contains NaN or inf")
-    R = np.asarray(state.R, np.float64)
-    tol = ROTATION_ATOL.get(np.dtype(jnp.result_type(state.R)), 1e-4) if atol is None else atol
+    check_rotation(state.R, atol)
+    return state
+
+
+def check_rotation(R, atol: float | None = None, what: str = "State.R") -> None:
+    """Raise ``ValueError`` naming ``what`` unless every concrete R (..., 3, 3) is a rotation:
+    ``max |R^T R - I| <= atol`` (default :data:`ROTATION_ATOL` of R's dtype) and ``det R > 0``.
+    Traced values (under ``jit``/``vmap``) and NaN entries pass: the first are unknown, the second
+    are reported where finiteness is checked."""
+    if isinstance(R, jax.core.Tracer):
+        return
+    tol = ROTATION_ATOL.get(np.dtype(jnp.result_type(R)), 1e-4) if atol is None else atol
+    R = np.asarray(R, np.float64)
     err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
     det = np.linalg.det(R)
     if np.any(err > tol) or np.any(det <= 0):
-        i = np.unravel_index(np.argmax(np.where(det <= 0, np.inf, err)), err.shape)
+        i = np.unravel_index(np.argmax(np.where(det <= 0, np.inf, np.nan_to_num(err, nan=-1.0))), err.shape)
         at = f" at batch index {tuple(int(k) for k in i)}" if err.ndim else ""
-        raise ValueError(f"State.R{at} is not a rotation matrix: max |R^T R - I| = {float(err[i]):.3g} "
+        raise ValueError(f"{what}{at} is not a rotation matrix: max |R^T R - I| = {float(err[i]):.3g} "
                          f"(allowed {tol:g}), det R = {float(det[i]):.6g} (must be +1); R = {R[i].tolist()}")
-    return state
 
 
 # -- validation --------------------------------------------------------------------------------

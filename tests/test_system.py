@@ -197,3 +197,23 @@ def test_make_and_step_reject_bad_arguments():
         jaxvm.step(jaxvm.System.make(model, base_motion=forced.roll_motion(0.1, 1.0)), s, jnp.zeros(model.n), DT)
     with pytest.raises(TypeError, match="reduced must be a bool"):
         jaxvm.System.make(model, reduced="yes")
+
+
+def test_step_and_rollout_reject_a_base_rotation_that_is_not_one():
+    """A State built by hand with R = 2 I (gravity doubled) or a reflection is an error where it
+    enters a step or a rollout called with concrete values (issue 21.6); under jit the check is
+    skipped (no values at trace time) and the step's projection keeps R on SO(3)."""
+    model = random_model(np.random.default_rng(0))
+    s = _state("rigid")
+    system = jaxvm.System.make(model)
+    tau = jnp.zeros(model.nv)
+    for bad in (2.0 * jnp.eye(3, dtype=s.R.dtype), jnp.diag(jnp.array([1.0, 1.0, -1.0], s.R.dtype))):
+        hand_built = jaxvm.State(R=bad, p=s.p, q=s.q, v=s.v)
+        with pytest.raises(ValueError, match=r"jaxvm.step: state.R is not a rotation matrix"):
+            jaxvm.step(system, hand_built, tau, DT)
+        with pytest.raises(ValueError, match=r"jaxvm.rollout: state.R is not a rotation matrix"):
+            jaxvm.rollout(system, hand_built, jnp.zeros((2, model.nv)), DT)
+    nan = jaxvm.State(R=jnp.full((3, 3), jnp.nan, s.R.dtype), p=s.p, q=s.q, v=s.v)
+    assert not np.isfinite(np.asarray(jaxvm.step(system, nan, tau, DT).v)).any()  # NaN propagates, no error
+    np.testing.assert_allclose(jaxvm.step(system, s, tau, DT).R, jax.jit(jaxvm.step, static_argnums=3)(
+        system, s, tau, DT).R, atol=1e-14)
