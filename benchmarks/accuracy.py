@@ -4,9 +4,8 @@
 For a batch of random states and forces (``core.make_inputs``), each candidate integrates K RK4
 steps in float32 from the same initial states; the reference is jaxvm's dense path in float64 from
 the same inputs before rounding to float32, and MJX's float32 runs are compared with MJX in float64. The
-two float64 runs are compared too, with and without the base force: jaxvm's generalised force is
-collocated with the body twist (a body-fixed base force), MJX's ``qfrc_applied`` with MuJoCo's free
-joint (a world-fixed base force, ``benchmarks/core.py`` rotates it once, at the initial attitude).
+two float64 runs are compared too: both apply the same body-fixed generalised forces (MJX through the
+motors of ``core.actuated_mjcf``), so they agree to rounding and neither reference carries a model error.
 Each float32 run is repeated under ``jax_default_matmul_precision`` "default" and
 "highest": on Hopper GPUs "default" lets float32 matrix products use TF32 (10-bit mantissa), which
 elementwise code does not use.
@@ -54,15 +53,6 @@ def _cast(tree, dtype):
         tree)
 
 
-def to_mujoco(state):
-    """(qpos, qvel) of a batch of jaxvm states in MuJoCo's free-joint convention (w >= 0 quaternion)."""
-    quat = jax.vmap(jaxvm.lie.rot_to_quat)(state.R)
-    quat = quat * jnp.sign(quat[:, :1] + (quat[:, :1] == 0))
-    qpos = jnp.concatenate([state.p, quat, state.q], -1)
-    qvel = jnp.concatenate([jnp.einsum("bij,bj->bi", state.R, state.v[:, :3]), state.v[:, 3:]], -1)
-    return np.asarray(qpos, np.float64), np.asarray(qvel, np.float64)
-
-
 CHUNK = 16
 """Steps per compiled call: every checkpoint is a multiple of it, so each candidate compiles once."""
 
@@ -83,19 +73,15 @@ def mjx_finals(mj, mx, model, state, tau, checkpoints, dtype):
     t = time.perf_counter()
     fn = jax.jit(core.mjx_fn(CHUNK)).lower(mx, d).compile()
     compile_s = time.perf_counter() - t
-    finals = []
-    for out in _chunked(lambda d: fn(mx, d), d, checkpoints):
-        qpos = np.array(out.qpos, np.float64)
-        qpos[:, 3:7] *= np.sign(qpos[:, 3:4] + (qpos[:, 3:4] == 0))
-        finals.append((qpos, np.array(out.qvel, np.float64)))
-    return finals, compile_s
+    return [core.mjx_final(out) for out in _chunked(lambda d: fn(mx, d), d, checkpoints)], compile_s
 
 
 def jaxvm_finals(model, state, tau, checkpoints, dt, impl):
     t = time.perf_counter()
     fn = jax.jit(core.rk4_fn(CHUNK, dt, impl)).lower(model, state, tau).compile()
     compile_s = time.perf_counter() - t
-    return [to_mujoco(s) for s in _chunked(lambda s: fn(model, s, tau), state, checkpoints)], compile_s
+    finals = _chunked(lambda s: fn(model, s, tau), state, checkpoints)
+    return [tuple(np.asarray(x, np.float64) for x in core.to_mujoco(s)) for s in finals], compile_s
 
 
 def worker(path_in, path_out, what, checkpoints, dt, precision):
@@ -122,18 +108,6 @@ def run_worker(inputs, what, checkpoints, dt, precision):
                         ",".join(map(str, checkpoints)), str(dt), precision], check=True, timeout=1800)
         z = np.load(out)
         return list(zip(z["qpos"], z["qvel"], strict=True)), float(z["compile_s"])
-
-
-def errors(cand, ref):
-    (qp, qv), (rp, rv) = cand, ref
-    scale = np.maximum(np.abs(rv).max(1), 1.0)
-    ev = np.abs(qv - rv).max(1) / scale
-    ep = np.abs(qp - rp).max(1)
-    finite = np.isfinite(ev)
-    return dict(qvel_rel_median=float(np.median(ev[finite])), qvel_rel_max=float(ev[finite].max()),
-                qvel_rel_p999=float(np.quantile(ev[finite], 0.999)), qpos_abs_median=float(np.median(ep[finite])),
-                qpos_abs_max=float(ep[finite].max()), nonfinite=int((~finite).sum()),
-                worst_state=int(np.argmax(np.where(finite, ev, -1))))
 
 
 def main(argv=None):
@@ -187,14 +161,8 @@ def main(argv=None):
                       for k, r in zip(checkpoints, refs["jaxvm"], strict=True)]
     if mj is not None:
         refs["mjx"] = mjx_finals(mj, mx, model64, s64, tau64, checkpoints, jnp.float64)[0]
-        # jaxvm holds the base force constant in the body frame, MJX's qfrc_applied in the world
-        # frame: the two float64 runs differ by that alone, which the zero-base-force run shows
-        free = tau64.at[:, :3].set(0.0)
-        same_j = jaxvm_finals(model64, s64, free, checkpoints, args.dt, "dense")[0]
-        same_m = mjx_finals(mj, mx, model64, s64, free, checkpoints, jnp.float64)[0]
-        for row, m, j, sm, sj in zip(result["rows"], refs["mjx"], refs["jaxvm"], same_m, same_j, strict=True):
-            row["mjx_float64_vs_jaxvm_float64"] = errors(m, j)
-            row["mjx_float64_vs_jaxvm_float64_no_base_force"] = errors(sm, sj)
+        for row, m, j in zip(result["rows"], refs["mjx"], refs["jaxvm"], strict=True):
+            row["mjx_float64_vs_jaxvm_float64"] = core.state_errors(m, j)
     save()
     for precision in ("default", "highest"):
         for what in candidates:
@@ -204,7 +172,7 @@ def main(argv=None):
             name = "mjx" if what == "mjx" else f"jaxvm_{what}"
             ref_of = refs["mjx" if what == "mjx" else "jaxvm"]  # float64 run of the same program
             for row, out, ref in zip(result["rows"], outs, ref_of, strict=True):
-                row[f"{name}_float32_{precision}"] = dict(errors(out, ref), compile_s=compile_s)
+                row[f"{name}_float32_{precision}"] = dict(core.state_errors(out, ref), compile_s=compile_s)
             save()
             print(name, precision, json.dumps([r[f"{name}_float32_{precision}"] for r in result["rows"]]),
                   flush=True)

@@ -9,7 +9,16 @@ below), in float32 by default:
   Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
   ``jaxvm.to_mjcf`` (no geoms, contacts disabled, ``opt.integrator = RK4``, ``impl="jax"``),
-  with the same generalised forces applied through ``qfrc_applied``.
+  with the same generalised forces as ``ctrl`` of the motors of :func:`actuated_mjcf` (body-fixed
+  base wrench, as jaxvm's);
+* MuJoCo C RK4: env-steps/s of MuJoCo's threaded ``mujoco.rollout`` (float64, ``--mujoco-threads``,
+  default all cores) on the same MuJoCo model, the same states and ctrl, K steps a call;
+  ``ratio_rk4_vs_mujoco_c`` is jaxvm RK4 over it in the same run.
+
+Error columns: the first ``--ref-batch`` states of each timed jaxvm (and MJX) call are compared
+with MuJoCo C's float64 rollout from the same states (:func:`state_errors`); the two agree to
+~1e-13 in float64 (jaxvm RKMK4 and MuJoCo's RK4 are both 4th order), so in a float32 run the
+error is that of float32 arithmetic.
 
 Method: every function is lowered and compiled outside the timing (compile time is reported
 separately), run twice to warm up, then timed ``--reps`` times with ``block_until_ready``; each
@@ -165,35 +174,62 @@ def fused_fn(model, steps, dt, block):
     return rollout
 
 
-def mjx_setup(model, dt):
-    import mujoco
-    from mujoco import mjx
+def actuated_mjcf(model) -> str:
+    """``jaxvm.to_mjcf(model)`` (no geoms) with one motor per generalised force: six on a site at the
+    base frame's origin (site transmission, gear a unit wrench in the site frame: a body-fixed base
+    force and torque, as jaxvm's tau is collocated with the body twist, eq. 2.14) and one per joint.
+    ``ctrl = tau`` then applies the same generalised forces as jaxvm at every RK4 stage (MuJoCo's
+    ``qfrc_applied`` would hold the base force fixed in the world frame)."""
+    xml = jaxvm.to_mjcf(model, geoms=False)
+    free = '<freejoint name="base"/>'
+    if free not in xml:
+        raise ValueError("actuated_mjcf: the benchmark system needs an SE3 base (a free joint)")
+    xml = xml.replace(free, free + '\n      <site name="base_origin" pos="0 0 0" size="0.01"/>', 1)
+    motors = [f'    <motor site="base_origin" gear="{" ".join("1" if j == i else "0" for j in range(6))}"/>'
+              for i in range(6)]
+    motors += [f'    <motor joint="{model.body_names[k + 1]}_joint" gear="1"/>' for k in range(model.n)]
+    return xml.replace("</mujoco>", "  <actuator>\n" + "\n".join(motors) + "\n  </actuator>\n</mujoco>")
 
-    mj = mujoco.MjModel.from_xml_string(jaxvm.to_mjcf(model, geoms=False))
+
+def mujoco_model(model, dt):
+    """The MuJoCo model of the benchmark system: :func:`actuated_mjcf`, RK4 at dt, no contacts."""
+    import mujoco
+
+    mj = mujoco.MjModel.from_xml_string(actuated_mjcf(model))
     mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     mj.opt.timestep = dt
     mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    mx = mjx.put_model(mj, impl="jax")
-    return mj, mx
+    return mj
+
+
+def mjx_setup(model, dt):
+    from mujoco import mjx
+
+    mj = mujoco_model(model, dt)
+    return mj, mjx.put_model(mj, impl="jax")
+
+
+def to_mujoco(state):
+    """(qpos, qvel) of a batch of jaxvm states in MuJoCo's free-joint convention (world linear, body
+    angular velocity; the quaternion with w >= 0), as in :func:`jaxvm.mjcf.to_mujoco_state`."""
+    quat = jax.vmap(jaxvm.lie.rot_to_quat)(state.R)
+    quat = quat * jnp.sign(quat[:, :1] + (quat[:, :1] == 0))
+    qpos = jnp.concatenate([state.p, quat, state.q], -1)
+    qvel = jnp.concatenate([jnp.einsum("bij,bj->bi", state.R, state.v[:, :3]), state.v[:, 3:]], -1)
+    return qpos, qvel
 
 
 def mjx_data(mj, mx, model, state, tau):
-    """Batched MJX Data holding the same states (MuJoCo's free-joint velocity convention)."""
+    """Batched MJX Data holding the same states, the generalised forces as the motors' ctrl."""
     from mujoco import mjx
 
     d0 = mjx.make_data(mx, impl="jax")
-    R, p, q, v = state.R, state.p, state.q, state.v
-    quat = jax.vmap(jaxvm.lie.rot_to_quat)(R)
-    qpos = jnp.concatenate([p, quat, q], -1)
-    qvel = jnp.concatenate([jnp.einsum("bij,bj->bi", R, v[:, :3]), v[:, 3:]], -1)
-    # jaxvm's tau is collocated with the body twist; MuJoCo's qfrc with (world linear, body angular)
-    # velocity: qfrc = T^T tau with T = blockdiag(R^T, I, I), i.e. the force rotated to the world.
-    qfrc = jnp.concatenate([jnp.einsum("bij,bj->bi", R, tau[:, :3]), tau[:, 3:]], -1)
+    qpos, qvel = to_mujoco(state)
 
-    def one(qp, qv, f):
-        return d0.replace(qpos=qp, qvel=qv, qfrc_applied=f)
+    def one(qp, qv, u):
+        return d0.replace(qpos=qp, qvel=qv, ctrl=u)
 
-    return jax.vmap(one)(qpos, qvel, qfrc)
+    return jax.vmap(one)(qpos, qvel, tau)
 
 
 def mjx_fn(steps):
@@ -208,17 +244,66 @@ def mjx_fn(steps):
     return jax.vmap(rollout, in_axes=(None, 0))
 
 
-def agreement(out_j, out_m, steps):
-    """Max |difference| of qpos/qvel between the jaxvm RK4 and MJX RK4 rollouts of one timed
-    batch (same initial states, same forces, float32): checks that both simulate one system."""
-    qpos_j = jnp.concatenate([out_j.p, jax.vmap(jaxvm.lie.rot_to_quat)(out_j.R), out_j.q], -1)
-    qvel_j = jnp.concatenate([jnp.einsum("bij,bj->bi", out_j.R, out_j.v[:, :3]), out_j.v[:, 3:]], -1)
-    qm = np.array(out_m.qpos)
-    qm[:, 3:7] *= np.sign(qm[:, 3:4])  # same quaternion hemisphere (w >= 0)
-    return dict(steps=steps, batch=int(qm.shape[0]),
-                max_abs_qpos_diff=float(np.abs(qm - np.asarray(qpos_j)).max()),
-                max_abs_qvel_diff=float(np.abs(np.asarray(out_m.qvel) - np.asarray(qvel_j)).max()),
-                max_abs_qvel=float(np.abs(np.asarray(qvel_j)).max()))
+class MujocoC:
+    """MuJoCo C's threaded ``mujoco.rollout`` (a persistent pool of ``nthread`` threads, float64) on
+    the :func:`mujoco_model` of the benchmark system: K steps of a batch under constant ctrl."""
+
+    def __init__(self, model, dt, nthread):
+        import mujoco
+        from mujoco import rollout
+
+        self.mujoco, self.mj, self.nthread = mujoco, mujoco_model(model, dt), nthread
+        self.datas = [mujoco.MjData(self.mj) for _ in range(max(nthread, 1))]
+        self.pool = rollout.Rollout(nthread=nthread)
+        self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def inputs(self, state, tau, steps):
+        """(models, initial_state, control, output buffer) for ``steps`` steps of a jaxvm batch."""
+        mujoco, mj, d = self.mujoco, self.mj, self.datas[0]
+        qpos, qvel = (np.asarray(x, np.float64) for x in to_mujoco(state))
+        init = np.empty((qpos.shape[0], mujoco.mj_stateSize(mj, self.spec)))
+        for b in range(qpos.shape[0]):
+            d.qpos[:], d.qvel[:] = qpos[b], qvel[b]
+            mujoco.mj_getState(mj, d, init[b], self.spec)
+        ctrl = np.broadcast_to(np.asarray(tau, np.float64)[:, None], (qpos.shape[0], steps, mj.nu))
+        ctrl = np.ascontiguousarray(ctrl)
+        return [mj] * qpos.shape[0], init, ctrl, np.empty((qpos.shape[0], steps, init.shape[1]))
+
+    def run(self, models, init, ctrl, out):
+        """The rollout into ``out`` (shapes and types as :meth:`inputs` makes them: no checks)."""
+        self.pool.rollout(models, self.datas, init, ctrl, skip_checks=True, nstep=ctrl.shape[1], state=out)
+        return out
+
+    def final(self, out):
+        """(qpos, qvel) after the last step, from a full-physics state (time, qpos, qvel, ...)."""
+        nq, nv = self.mj.nq, self.mj.nv
+        qpos = out[:, -1, 1:1 + nq].copy()
+        qpos[:, 3:7] *= np.sign(qpos[:, 3:4] + (qpos[:, 3:4] == 0))
+        return qpos, out[:, -1, 1 + nq:1 + nq + nv].copy()
+
+    def close(self):
+        self.pool.close()
+
+
+def state_errors(cand, ref):
+    """Error of a batch of (qpos, qvel) against a reference: per state ``max_i |dqvel_i| /
+    max(max_i |qvel_ref_i|, 1)`` and ``max_i |dqpos_i|``; their median and maximum over the batch."""
+    (qp, qv), (rp, rv) = ((np.asarray(a, np.float64), np.asarray(b, np.float64)) for a, b in (cand, ref))
+    scale = np.maximum(np.abs(rv).max(1), 1.0)
+    ev = np.abs(qv - rv).max(1) / scale
+    ep = np.abs(qp - rp).max(1)
+    finite = np.isfinite(ev)
+    return dict(qvel_rel_median=float(np.median(ev[finite])), qvel_rel_max=float(ev[finite].max()),
+                qvel_rel_p999=float(np.quantile(ev[finite], 0.999)), qpos_abs_median=float(np.median(ep[finite])),
+                qpos_abs_max=float(ep[finite].max()), max_abs_qvel_ref=float(np.abs(rv).max()),
+                nonfinite=int((~finite).sum()), worst_state=int(np.argmax(np.where(finite, ev, -1))))
+
+
+def mjx_final(out_m):
+    """(qpos, qvel) of an MJX batch (quaternion with w >= 0)."""
+    qpos = np.array(out_m.qpos, np.float64)
+    qpos[:, 3:7] *= np.sign(qpos[:, 3:4] + (qpos[:, 3:4] == 0))
+    return qpos, np.array(out_m.qvel, np.float64)
 
 
 # -- driver -----------------------------------------------------------------------------------------
@@ -275,6 +360,12 @@ def main(argv=None):
     ap.add_argument("--min-rep-s", type=float, default=0.05)
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--no-mujoco-c", action="store_true", help="skip MuJoCo C's threaded mujoco.rollout")
+    ap.add_argument("--mujoco-threads", type=int, default=None, help="mujoco.rollout threads (default: all cores)")
+    ap.add_argument("--mujoco-c-max-log2", type=int, default=None,
+                    help="largest batch timed on MuJoCo C (default: all on CPU, 16 on GPU)")
+    ap.add_argument("--ref-batch", type=int, default=4096,
+                    help="the error columns compare the first this many states of a batch with MuJoCo C (float64)")
     ap.add_argument("--fused", default="auto", choices=["auto", "on", "off"],
                     help="time jaxvm.fused.rollout (auto: on a GPU)")
     ap.add_argument("--fused-block", type=int, default=128)
@@ -306,7 +397,8 @@ def main(argv=None):
     result = dict(
         benchmark="core", device=dev.device_kind, platform=dev.platform,
         jax_version=jax.__version__, jaxlib_version=jax.lib.__version__ if hasattr(jax, "lib") else None,
-        python=platform.python_version(), host_cpus=os.cpu_count(), dtype=args.dtype, dt=dt,
+        python=platform.python_version(), host_cpus=os.cpu_count(), load_average_at_start=os.getloadavg(),
+        dtype=args.dtype, dt=dt,
         jaxvm_implementation=jaxvm.linalg.resolve_impl("auto"),
         reps=args.reps, statistic="median", integrator="jaxvm rk4 (RKMK4) / MuJoCo mjINT_RK4",
         system=dict(name="6R arm on an SE3 base", base="SE3", n_joints=model.n, nv=model.nv,
@@ -330,6 +422,14 @@ def main(argv=None):
 
     if not args.no_mjx:
         mj, mx = mjx_setup(model, dt)
+    mjc = None
+    if not args.no_mujoco_c and not str(result["mujoco_version"]).startswith("unavailable"):
+        mjc = MujocoC(model, dt, args.mujoco_threads or os.cpu_count())
+        result["mujoco_c"] = dict(nthread=mjc.nthread, api="mujoco.rollout.Rollout(nthread).rollout",
+                                  control="ctrl of the actuated_mjcf motors", dtype="float64")
+    mjc_max = args.mujoco_c_max_log2 if args.mujoco_c_max_log2 is not None else (16 if gpu else max_log2)
+    result["error_metric"] = ("max over the first --ref-batch states of max_i |dqvel_i| / max(max_i |qvel_ref_i|, 1) "
+                              "after the call's K steps, against MuJoCo C's float64 RK4 from the same states")
 
     fd = fd_fn(jaxvm.forward_dynamics)
     fd_base = None
@@ -442,8 +542,8 @@ def main(argv=None):
         if "mjx_steps_per_s" in row:
             row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
 
-    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'fused st/s':>11} {'MJX st/s':>11} {'ratio':>7}"
-           f" {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
+    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'err':>8} {'MuJoCo C':>11} {'xC':>6} "
+           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
     print(hdr, flush=True)
     for B in order:
         if args.budget_s and time.perf_counter() - t_start > args.budget_s:
@@ -469,6 +569,21 @@ def main(argv=None):
         row.update(rk4_s_per_call=t, rk4_steps_per_s=B * K / t, rk4_reps_s=raw)
         out_j = c(model, *sets[0])
         row["rk4_finite"] = bool(jnp.all(jnp.isfinite(out_j.v)))
+        ref = None
+        if mjc is not None:
+            nref = min(B, args.ref_batch)
+            if B <= 2**mjc_max:
+                mjc_args = mjc.inputs(*sets[0], K)
+                t, raw, _ = time_compiled(mjc.run, [mjc_args], args.reps, args.min_rep_s)
+                row.update(mujoco_c_s_per_call=t, mujoco_c_steps_per_s=B * K / t, mujoco_c_reps_s=raw,
+                           ratio_rk4_vs_mujoco_c=row["rk4_steps_per_s"] * t / (B * K))
+                qp, qv = mjc.final(mjc_args[-1])
+                ref = qp[:nref], qv[:nref]
+                del mjc_args
+            else:  # the reference alone, on the first nref states
+                head = jax.tree_util.tree_map(lambda x, n=nref: x[:n], sets[0])
+                ref = mjc.final(mjc.run(*mjc.inputs(*head, K)))
+            row["rk4_vs_mujoco_c"] = state_errors([x[:nref] for x in to_mujoco(out_j)], ref)
         time_fused(row, sets[0], out_j)
         if ("mjx", B) in compiled:
             c = compiled.pop(("mjx", B))
@@ -476,11 +591,11 @@ def main(argv=None):
             d = mjx_data(mj, mx, model, *sets[0])
             t, raw, _ = time_compiled(c, [(mx, d)], args.reps, args.min_rep_s)
             row.update(mjx_s_per_call=t, mjx_steps_per_s=B * K / t, mjx_reps_s=raw)
-            out_m = c(mx, d)
-            row["mjx_finite"] = bool(jnp.all(jnp.isfinite(out_m.qvel)))
-            if "agreement_with_mjx" not in result and B >= 4:
-                result["agreement_with_mjx"] = agreement(out_j, out_m, K)
-                print("jaxvm vs MJX after the timed rollout:", result["agreement_with_mjx"], flush=True)
+            out_m = mjx_final(c(mx, d))
+            row["mjx_finite"] = bool(np.all(np.isfinite(out_m[1])))
+            row["rk4_vs_mjx"] = state_errors(to_mujoco(out_j), out_m)
+            if ref is not None:
+                row["mjx_vs_mujoco_c"] = state_errors([x[:len(ref[0])] for x in out_m], ref)
             row["ratio_rk4_vs_mjx"] = row["rk4_steps_per_s"] / row["mjx_steps_per_s"]
             if "fused_steps_per_s" in row:
                 row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
@@ -489,10 +604,14 @@ def main(argv=None):
         result["rows"].append(row)
         save()
         plot(result, png_path)
+        nan = float("nan")
         print(f"{B:>8} {K:>4} {row['fd_evals_per_s']:>11.3e} {row['rk4_steps_per_s']:>11.3e} "
-              f"{row.get('fused_steps_per_s', float('nan')):>11.3e} "
-              f"{row.get('mjx_steps_per_s', float('nan')):>11.3e} {row.get('ratio_rk4_vs_mjx', float('nan')):>7.2f}"
-              f" {row.get('baseline_fd_evals_per_s', float('nan')):>10.3e} | {row['fd_compile_s']:.1f} "
+              f"{row.get('rk4_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e} "
+              f"{row.get('mujoco_c_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mujoco_c', nan):>6.2f} "
+              f"{row.get('fused_steps_per_s', nan):>11.3e} "
+              f"{row.get('mjx_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mjx', nan):>7.2f} "
+              f"{row.get('mjx_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e}"
+              f" {row.get('baseline_fd_evals_per_s', nan):>10.3e} | {row['fd_compile_s']:.1f} "
               f"{row['rk4_compile_s']:.1f} {row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
 
     for row in result["rows"]:  # fused kernels that were still compiling: wait while the budget allows
@@ -504,6 +623,8 @@ def main(argv=None):
             print(f"{B:>8} fused {row.get('fused_steps_per_s', float('nan')):.3e} env-steps/s", flush=True)
             save()
     pool.shutdown(wait=False, cancel_futures=True)
+    if mjc is not None:
+        mjc.close()
     result["rows"].sort(key=lambda r: r["batch"])
     rows = result["rows"]
     best = dict(fd_evals_per_s=max(r["fd_evals_per_s"] for r in rows),
@@ -511,6 +632,9 @@ def main(argv=None):
     if any("mjx_steps_per_s" in r for r in rows):
         best["mjx_steps_per_s"] = max(r.get("mjx_steps_per_s", 0) for r in rows)
         best["ratio_best_rk4_vs_best_mjx"] = best["rk4_steps_per_s"] / best["mjx_steps_per_s"]
+    if any("mujoco_c_steps_per_s" in r for r in rows):
+        best["mujoco_c_steps_per_s"] = max(r.get("mujoco_c_steps_per_s", 0) for r in rows)
+        best["ratio_best_rk4_vs_best_mujoco_c"] = best["rk4_steps_per_s"] / best["mujoco_c_steps_per_s"]
     if any("fused_steps_per_s" in r for r in rows):
         best["fused_steps_per_s"] = max(r.get("fused_steps_per_s", 0) for r in rows)
         if "mjx_steps_per_s" in best:
