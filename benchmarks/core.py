@@ -155,9 +155,9 @@ def fd_fn(fd):
     return jax.vmap(fd, in_axes=(None, 0, 0))
 
 
-def rk4_fn(steps, dt, impl="auto"):
+def rk4_fn(steps, dt, impl="auto", stages="auto"):
     def rollout(model, state, tau):
-        system = jaxvm.System.make(model, integrator="rk4", impl=impl)
+        system = jaxvm.System.make(model, integrator="rk4", impl=impl, stages=stages)
 
         def body(s, _):
             return jaxvm.step(system, s, tau, dt), None
@@ -359,6 +359,8 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--min-rep-s", type=float, default=0.05)
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--stages", default="auto", choices=["auto", "scan", "inline"],
+                    help="the System option of the jaxvm RK4 series (how the RK4 stages are traced)")
     ap.add_argument("--no-mjx", action="store_true")
     ap.add_argument("--no-mujoco-c", action="store_true", help="skip MuJoCo C's threaded mujoco.rollout")
     ap.add_argument("--mujoco-threads", type=int, default=None, help="mujoco.rollout threads (default: all cores)")
@@ -399,7 +401,7 @@ def main(argv=None):
         jax_version=jax.__version__, jaxlib_version=jax.lib.__version__ if hasattr(jax, "lib") else None,
         python=platform.python_version(), host_cpus=os.cpu_count(), load_average_at_start=os.getloadavg(),
         dtype=args.dtype, dt=dt,
-        jaxvm_implementation=jaxvm.linalg.resolve_impl("auto"),
+        jaxvm_implementation=jaxvm.linalg.resolve_impl("auto"), stages=jaxvm.integrate.resolve_stages(args.stages),
         reps=args.reps, statistic="median", integrator="jaxvm rk4 (RKMK4) / MuJoCo mjINT_RK4",
         system=dict(name="6R arm on an SE3 base", base="SE3", n_joints=model.n, nv=model.nv,
                     bodies=model.n + 1),
@@ -481,7 +483,7 @@ def main(argv=None):
     for B in order:
         t0 = time.perf_counter()
         s, t = abstract_inputs(B)
-        jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt), (model, s, t))}
+        jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt, stages=args.stages), (model, s, t))}
         if use_fused:
             jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
         if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):

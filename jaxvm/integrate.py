@@ -47,21 +47,43 @@ import jax.numpy as jnp
 from jaxvm import checks, kinematics, lie
 from jaxvm import linalg as la
 from jaxvm.model import Model, State, check_rotation
-from jaxvm.system import INTEGRATORS, System
+from jaxvm.system import INTEGRATORS, STAGES, System
 
-__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "euler_rate_matrix", "rk4", "rkmk4", "rollout", "step"]
+__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "resolve_stages", "rk4", "rkmk4",
+           "rollout", "step"]
 
 
 # -- one RK4 tableau, one RKMK4 ------------------------------------------------------------------
-def rk4(f, y0, dt, add=operator.add, mul=operator.mul, k1=None):
+def rk4(f, y0, dt, add=operator.add, mul=operator.mul, k1=None, loop=False):
     """Classical RK4 ``y+ = y + h/6 (k1 + 2 k2 + 2 k3 + k4)`` on a pytree y with ``f(y) -> y'``.
 
     ``add``/``mul`` combine the leaves: Python's operators for arrays, :func:`jaxvm.linalg.add` /
     :func:`jaxvm.linalg.mul` for unrolled scalars (structural zeros drop out). ``k1``, when
-    given, is ``f(y0)`` already evaluated. ``None`` leaves (e.g. an unset time) stay ``None``."""
+    given, is ``f(y0)`` already evaluated. ``None`` leaves (e.g. an unset time) stay ``None``.
+
+    ``loop=True`` (arrays only, ``k1`` not given) evaluates the four stages in one ``lax.scan``
+    over the tableau's rows ``(c_i h, b_i / b_1)`` = (0, 1), (h/2, 2), (h/2, 2), (h, 1), from
+    k_0 = 0 and a zero sum: ``f`` is traced once instead of four times (a quarter of the program
+    to compile), with the same operations in the same order (``y0 + 0 * 0`` is y0, ``0 + 1 * k1``
+    is k1), so the result is the same to the last bit."""
     def axpy(h, k, y):
         return jax.tree_util.tree_map(lambda a, b: add(a, mul(h, b)), y, k)
 
+    if loop:
+        if k1 is not None:
+            raise ValueError("rk4: k1 is evaluated inside the loop; loop=True takes k1=None")
+
+        def stage(carry, row):
+            k, acc = carry
+            c, w = row
+            k = f(axpy(c, k, y0))
+            return (k, jax.tree_util.tree_map(lambda a, b: a + w * b, acc, k)), None
+
+        zero = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(f, y0))
+        dtype = jax.tree_util.tree_leaves(zero)[0].dtype
+        rows = (jnp.stack([0.0, 0.5 * dt, 0.5 * dt, dt]).astype(dtype), jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype))
+        (_, acc), _ = jax.lax.scan(stage, (zero, zero), rows)
+        return jax.tree_util.tree_map(lambda y, a: y + (dt / 6) * a, y0, acc)
     k1 = f(y0) if k1 is None else k1
     k2 = f(axpy(0.5 * dt, k1, y0))
     k3 = f(axpy(0.5 * dt, k2, y0))
@@ -87,14 +109,14 @@ ARRAY_OPS = GroupOps(operator.add, operator.mul, lie.right_exp, _dexp_inv_right)
 SCALAR_OPS = GroupOps(la.add, la.mul, lie.right_exp_scalars, lie.dexp_inv_right_scalars)
 
 
-def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None):
+def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None, loop=False):
     """One Runge-Kutta-Munthe-Kaas 4 step in exponential coordinates g = g_n exp(xi).
 
     ``g' = g V^`` gives ``xi' = dexp^-1_{-xi}(V)`` (right trivialisation): xi' = V + 1/2 [xi, V]
     + 1/12 [xi, [xi, V]] + O(xi^4); :func:`jaxvm.lie.dexp_inv` is the left-trivialised
     dexp^-1_xi (for g' = V^ g), hence the argument -xi (with +xi the method is only 2nd order).
     Classical RK4 (:func:`rk4`) on ``y = (xi, q, v, t)`` with ``xi_0 = 0``; ``field(R, p, q, v, t)
-    -> (V, qdot, vdot, tdot)`` at a stage. Returns ``(R, p, q, v, t)``.
+    -> (V, qdot, vdot, tdot)`` at a stage; ``loop`` as in :func:`rk4`. Returns ``(R, p, q, v, t)``.
     """
     def f(y):
         xi, q, v, t = y
@@ -102,7 +124,7 @@ def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None):
         V, qd, vd, td = field(Rs, ps, q, v, t)
         return ops.dexp_inv_right(xi, V), qd, vd, td
 
-    xi, q, v, t = rk4(f, y0, dt, ops.add, ops.mul, k1)
+    xi, q, v, t = rk4(f, y0, dt, ops.add, ops.mul, k1, loop)
     R1, p1 = ops.right_exp(R, p, xi)
     return R1, p1, q, v, t
 
@@ -112,22 +134,23 @@ def _at(t, h):
     return None if t is None else t + h
 
 
-def _step_euler(field, model, s, dt):
+def _step_euler(field, model, s, dt, loop):
     _, _, vdot, _ = field(s.R, s.p, s.q, s.v, s.t)
     v = s.v + dt * vdot
     R, p = lie.right_exp(s.R, s.p, dt * kinematics.base_twist(model, v))
     return State(R=R, p=p, q=s.q + dt * v[model.m:], v=v)
 
 
-def _step_rkmk4(field, model, s, dt):
+def _step_rkmk4(field, model, s, dt, loop):
     # the first stage at xi = 0 (exp(0) = I, dexp^-1_0 = I) is evaluated at the state itself
-    k1 = field(s.R, s.p, s.q, s.v, s.t)
+    # (inside the loop, at exp(0), which is the same)
+    k1 = None if loop else field(s.R, s.p, s.q, s.v, s.t)
     y0 = (jnp.zeros(6, s.v.dtype), s.q, s.v, s.t)
-    R, p, q, v, _ = rkmk4(field, s.R, s.p, y0, dt, ARRAY_OPS, k1)
+    R, p, q, v, _ = rkmk4(field, s.R, s.p, y0, dt, ARRAY_OPS, k1, loop)
     return State(R=R, p=p, q=q, v=v)
 
 
-def _step_cf4(field, model, s, dt):
+def _step_cf4(field, model, s, dt, loop):
     V1, qd1, a1, _ = field(s.R, s.p, s.q, s.v, s.t)
     R2, p2 = lie.right_exp(s.R, s.p, 0.5 * dt * V1)
     V2, qd2, a2, _ = field(R2, p2, s.q + 0.5 * dt * qd1, s.v + 0.5 * dt * a1, _at(s.t, 0.5 * dt))
@@ -150,14 +173,14 @@ def euler_rate_matrix(theta):
     return jnp.array([[1.0, sp * tt, cp * tt], [0.0, cp, -sp], [0.0, sp / ct, cp / ct]])
 
 
-def _step_rk4_euler_zyx(field, model, s, dt):
+def _step_rk4_euler_zyx(field, model, s, dt, loop):
     def fun(y):
         p, theta, q, v, t = y
         R = lie.euler_zyx_to_rot(theta)
         V, qd, vd, td = field(R, p, q, v, t)
         return R @ V[:3], euler_rate_matrix(theta) @ V[3:], qd, vd, td
 
-    p, theta, q, v, _ = rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v, s.t), dt)
+    p, theta, q, v, _ = rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v, s.t), dt, loop=loop)
     return State(R=lie.euler_zyx_to_rot(theta), p=p, q=q, v=v)
 
 
@@ -168,7 +191,7 @@ def _quat_mul(a, b):
                       w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def _step_rk4_quaternion(field, model, s, dt):
+def _step_rk4_quaternion(field, model, s, dt, loop):
     def fun(y):
         p, quat, q, v, t = y
         R = lie.quat_to_rot(quat)
@@ -176,7 +199,7 @@ def _step_rk4_quaternion(field, model, s, dt):
         dquat = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, v.dtype), V[3:]]))
         return R @ V[:3], dquat, qd, vd, td
 
-    p, quat, q, v, _ = rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v, s.t), dt)
+    p, quat, q, v, _ = rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v, s.t), dt, loop=loop)
     return State(R=lie.quat_to_rot(quat / jnp.linalg.norm(quat)), p=p, q=q, v=v)
 
 
@@ -188,6 +211,18 @@ _STEPPERS = {
     "rk4_euler_zyx": _step_rk4_euler_zyx,
     "rk4_quaternion": _step_rk4_quaternion,
 }
+
+
+def resolve_stages(stages: str) -> str:
+    """Check a System's ``stages`` option and resolve ``"auto"``: ``"scan"`` (the four RK4 stages in
+    one ``lax.scan``, the vector field traced once per step instead of four times) on the CPU,
+    ``"inline"`` (four traced copies, which XLA may fuse across) on other backends. Raises
+    ``ValueError`` naming ``stages`` otherwise."""
+    if not isinstance(stages, str) or stages not in STAGES:
+        raise ValueError(f"stages must be one of {STAGES}, got {stages!r}")
+    if stages == "auto":
+        return "scan" if jax.default_backend() == "cpu" else "inline"
+    return stages
 
 
 # -- the public entry points -----------------------------------------------------------------------
@@ -241,7 +276,7 @@ def _step(system: System, state: State, tau, dt) -> State:
         u = _torque(system, tau, sc, "jaxvm.step")
         return kinematics.base_twist(model, sc.v), sc.v[model.m:], system.acceleration(sc, u), td
 
-    new = _STEPPERS[system.integrator](field, model, state, dt)
+    new = _STEPPERS[system.integrator](field, model, state, dt, resolve_stages(system.stages) == "scan")
     t = _at(state.t, dt)
     new = system.constrain(State(R=new.R, p=new.p, q=new.q, v=new.v, t=t), momentum)
     if system.orthonormalize and system.base_motion is None:

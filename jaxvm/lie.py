@@ -153,6 +153,14 @@ def reorthonormalize(R):
     return small_matmul(R, 1.5 * jnp.eye(3, dtype=R.dtype) - 0.5 * E)
 
 
+def reorthonormalize_scalars(R):
+    """:func:`reorthonormalize` on unrolled scalars (a tuple of 3 rows, :mod:`jaxvm.linalg`),
+    the same operations in the same order."""
+    E = la.matmul(la.transpose(R), R)
+    S = tuple(tuple(la.sub(1.5 if i == j else 0.0, la.mul(0.5, E[i][j])) for j in range(3)) for i in range(3))
+    return la.matmul(R, S)
+
+
 def _so3_coefficients(w):
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with Taylor branches."""
     return so3_coefficients(_dot3(w, w))

@@ -18,7 +18,9 @@ kind of system the same way (:mod:`jaxvm.integrate`):
 
 Options are static (part of the pytree's treedef, so a jit cache key): ``integrator`` (one of
 :data:`INTEGRATORS`), ``impl`` (the dynamics' implementation, ``"auto"``, ``"dense"`` or
-``"unrolled"``) and ``orthonormalize``: with it on (the default) every step ends with one
+``"unrolled"``), ``stages`` (``"auto"``, ``"scan"`` or ``"inline"``: whether the RK4-tableau integrators
+trace their stages once in a ``lax.scan`` or four times; the same numbers either way,
+:func:`jaxvm.integrate.resolve_stages`) and ``orthonormalize``: with it on (the default) every step ends with one
 Newton step of the polar projection of R onto SO(3) (:func:`jaxvm.lie.reorthonormalize`),
 which removes the rounding drift of long float32 rollouts (``|R^T R - I|`` stays at rounding
 level) and changes no digit that matters in float64: the exponential updates leave R on the
@@ -43,6 +45,10 @@ INTEGRATORS = ("euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion"
 
 IMPLS = ("auto", "dense", "unrolled")
 
+STAGES = ("auto", "scan", "inline")
+"""Values of the ``stages`` option: how the RK4-tableau integrators trace their stages
+(:func:`jaxvm.integrate.resolve_stages`)."""
+
 _DATA = ("model", "hydro", "current", "current_rate", "f_ext")
 
 
@@ -65,26 +71,27 @@ class System:
     integrator: str = "rkmk4"
     impl: str = "auto"
     orthonormalize: bool = True
+    stages: str = "auto"
 
     def tree_flatten(self):
         motion_is_data = self.base_motion is not None and not _plain_function(self.base_motion)
         children = tuple(getattr(self, k) for k in _DATA) + ((self.base_motion if motion_is_data else None),)
         aux = (None if motion_is_data else self.base_motion, motion_is_data, self.reduced, self.integrator,
-               self.impl, self.orthonormalize)
+               self.impl, self.orthonormalize, self.stages)
         return children, aux
 
     @classmethod
     def tree_unflatten(cls, aux, children):
-        static_motion, motion_is_data, reduced, integrator, impl, ortho = aux
+        static_motion, motion_is_data, reduced, integrator, impl, ortho, stages = aux
         fields = dict(zip(_DATA, children[:-1], strict=True))
         motion = children[-1] if motion_is_data else static_motion
         return cls(**fields, base_motion=motion, reduced=reduced, integrator=integrator, impl=impl,
-                   orthonormalize=ortho)
+                   orthonormalize=ortho, stages=stages)
 
     @staticmethod
     def make(model: Model, hydro=None, current=None, current_rate=None, base_motion=None, f_ext=None,
              reduced: bool = False, integrator: str = "rkmk4", impl: str = "auto",
-             orthonormalize: bool = True) -> System:
+             orthonormalize: bool = True, stages: str = "auto") -> System:
         """Validate every argument (errors name it) and build the system."""
         where = "jaxvm.System.make"
         if not isinstance(model, Model):
@@ -127,11 +134,13 @@ class System:
             raise ValueError(f"{where}: integrator must be one of {INTEGRATORS}, got {integrator!r}")
         if impl not in IMPLS:
             raise ValueError(f"{where}: impl must be one of {IMPLS}, got {impl!r}")
+        if not isinstance(stages, str) or stages not in STAGES:
+            raise ValueError(f"{where}: stages must be one of {STAGES}, got {stages!r}")
         if not isinstance(orthonormalize, bool):
             raise TypeError(f"{where}: orthonormalize must be a bool, got {orthonormalize!r}")
         return System(model=model, hydro=hydro, current=current, current_rate=current_rate,
                       base_motion=base_motion, f_ext=f_ext, reduced=reduced, integrator=integrator, impl=impl,
-                      orthonormalize=orthonormalize)
+                      orthonormalize=orthonormalize, stages=stages)
 
     @property
     def nu(self) -> int:

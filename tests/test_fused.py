@@ -48,7 +48,7 @@ def test_pallas_rollout_matches_and_differentiates():
     # one interpreted call gives the final states and, through the custom VJP (backward by the
     # unfused rollout), a gradient that is checked against central differences of the XLA path
     def fused_loss(u):
-        out = fused.rollout(model, states, u, dt, steps, block=4, interpret=True)
+        out = fused.rollout(model, states, u, dt, steps, block=4, interpret=True, unroll=2)  # 3 = 2 + 1 steps
         return jnp.sum(out.v ** 2), out
 
     (_, out), g = jax.value_and_grad(fused_loss, has_aux=True)(taus)

@@ -30,10 +30,10 @@ def arm(seed=0, gravity=None):
     return model
 
 
-@functools.partial(jax.jit, static_argnames=("integrator",))
-def advance(model, state, tau, dt, n_steps, integrator):
+@functools.partial(jax.jit, static_argnames=("integrator", "stages"))
+def advance(model, state, tau, dt, n_steps, integrator, stages="auto"):
     """n_steps steps of length dt under a constant tau (dt and n_steps are traced: no retrace)."""
-    system = jaxvm.System.make(model, integrator=integrator)
+    system = jaxvm.System.make(model, integrator=integrator, stages=stages)
     return jax.lax.fori_loop(0, n_steps, lambda i, s: jaxvm.step(system, s, tau, dt), state)
 
 
@@ -81,6 +81,22 @@ def test_rk4_is_an_alias_of_rkmk4():
     for a, b in zip(jax.tree_util.tree_leaves(rk4), jax.tree_util.tree_leaves(rkmk4), strict=True):
         np.testing.assert_array_equal(a, b)
     assert set(jaxvm.INTEGRATORS) == {"euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion"}
+
+
+def test_stages_scan_and_inline_agree():
+    """The RK4 tableau's stages traced once in a lax.scan or four times inline: the same numbers
+    (same operations in the same order), for RKMK4 and the classical-RK4 baseline; a bad value is
+    an error naming the option."""
+    model, state, tau = _convergence_problem()
+    assert jaxvm.integrate.resolve_stages("auto") == ("scan" if jax.default_backend() == "cpu" else "inline")
+    for integrator in ("rkmk4", "rk4_quaternion"):
+        scan, inline = (advance(model, state, tau, 0.01, 5, integrator, stages) for stages in ("scan", "inline"))
+        for a, b in zip(jax.tree_util.tree_leaves(scan), jax.tree_util.tree_leaves(inline), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+    with pytest.raises(ValueError, match="stages must be one of"):
+        jaxvm.System.make(model, stages="unrolled")
+    with pytest.raises(ValueError, match="stages must be one of"):
+        jaxvm.integrate.resolve_stages("fast")
 
 
 def test_reference_solutions_agree():
