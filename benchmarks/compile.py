@@ -30,8 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -78,15 +76,11 @@ def measure(program, impl, stages, batch, steps, cache_dir):
 
 
 def run_child(program, impl, stages, batch, steps, cache_dir, timeout_s):
+    from benchmarks import core
+
     cmd = [sys.executable, os.path.abspath(__file__), "--child", program, impl, stages, str(batch), str(steps),
            cache_dir or ""]
-    try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=True)
-    except subprocess.TimeoutExpired:
-        return dict(error=f"no compile within the {timeout_s} s deadline")
-    except subprocess.CalledProcessError as e:
-        return dict(error=e.stderr[-2000:])
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return core.run_json_child(cmd, timeout_s)
 
 
 def main(argv=None):
@@ -108,18 +102,11 @@ def main(argv=None):
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
 
-    import jax
-
     sys.path.insert(0, os.path.dirname(HERE))
     from benchmarks import core
 
-    dev = jax.devices()[0]
-    tag = args.tag or ("cpu" if dev.platform == "cpu" else core.device_slug(dev.device_kind))
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"compile_{tag}.json")
-    result = dict(benchmark="compile", device=dev.device_kind, platform=dev.platform, jax_version=jax.__version__,
-                  python=platform.python_version(), host_cpus=os.cpu_count(), batch=args.batch,
-                  rollout_steps=args.steps, dtype="float32", integrator="rk4 (RKMK4)",
+    path, result = core.result_file("compile", args.out, args.tag)
+    result.update(batch=args.batch, rollout_steps=args.steps, dtype="float32", integrator="rk4 (RKMK4)",
                   system="6R arm on an SE3 base (benchmarks/core.py)", rows=[])
     for program in args.programs.split(","):
         for impl in args.impls.split(","):

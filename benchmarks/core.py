@@ -312,6 +312,31 @@ def device_slug(s):
     return "".join(c if c.isalnum() else "_" for c in s).strip("_").lower()
 
 
+def result_file(benchmark, out, tag=None):
+    """``(path, result)`` of a benchmark's JSON: ``<out>/<benchmark>_<tag>.json`` (tag: "cpu" or the
+    device name) and the record's header (device, platform, versions, host)."""
+    dev = jax.devices()[0]
+    tag = tag or ("cpu" if dev.platform == "cpu" else device_slug(dev.device_kind))
+    os.makedirs(out, exist_ok=True)
+    return os.path.join(out, f"{benchmark}_{tag}.json"), dict(
+        benchmark=benchmark, device=dev.device_kind, platform=dev.platform, jax_version=jax.__version__,
+        python=platform.python_version(), host_cpus=os.cpu_count())
+
+
+def run_json_child(cmd, timeout_s):
+    """Run a benchmark's child process under a deadline: the JSON object on its last output line, or
+    ``{"error": ...}`` (deadline passed, or the child failed: its stderr's end)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=True)
+    except subprocess.TimeoutExpired:
+        return dict(error=f"not done within the {timeout_s} s deadline")
+    except subprocess.CalledProcessError as e:
+        return dict(error=e.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def plot(result, path):
     import matplotlib
 

@@ -20,8 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 
@@ -60,15 +58,11 @@ def measure(what, batch, steps, block, warps, unroll, interpret, reps, min_rep_s
 
 
 def run_child(cfg, args):
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", json.dumps(cfg)]
+    from benchmarks import core
+
     t = time.perf_counter()
-    try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=args.compile_timeout_s, check=True)
-        row = json.loads(out.stdout.strip().splitlines()[-1])
-    except subprocess.TimeoutExpired:
-        row = dict(error=f"not compiled and timed within the {args.compile_timeout_s} s deadline")
-    except subprocess.CalledProcessError as e:
-        row = dict(error=e.stderr[-2000:])
+    row = core.run_json_child([sys.executable, os.path.abspath(__file__), "--child", json.dumps(cfg)],
+                              args.compile_timeout_s)
     row["wall_s"] = time.perf_counter() - t
     return row
 
@@ -93,17 +87,11 @@ def main(argv=None):
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
 
-    import jax
-
     sys.path.insert(0, os.path.dirname(HERE))
     from benchmarks import core
 
-    dev = jax.devices()[0]
-    tag = args.tag or ("cpu" if dev.platform == "cpu" else core.device_slug(dev.device_kind))
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"fused_{tag}.json")
-    result = dict(benchmark="fused", device=dev.device_kind, platform=dev.platform, jax_version=jax.__version__,
-                  python=platform.python_version(), batch=args.batch, steps_per_call=args.steps, dtype="float32",
+    path, result = core.result_file("fused", args.out, args.tag)
+    result.update(batch=args.batch, steps_per_call=args.steps, dtype="float32",
                   interpret=args.interpret, system="6R arm on an SE3 base (benchmarks/core.py)", rows=[])
     common = dict(batch=args.batch, steps=args.steps, interpret=args.interpret, reps=args.reps,
                   min_rep_s=args.min_rep_s, block=0, warps=0, unroll=1)
