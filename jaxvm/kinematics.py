@@ -191,12 +191,8 @@ def inertia_to_parent(frame, Ic):
 
 def base_twist_scalars(model: Model, v):
     """``H V~`` as 6 scalars with structural zeros for the directions the base group lacks."""
-    cols = BASE_GROUPS[model.base]
     vs = la.unpack_vector(v, model.nv)
-    out = [0.0] * 6
-    for j, c in enumerate(cols):
-        out[c] = vs[j]
-    return tuple(out)
+    return la.matvec(model.H.tolist(), vs[:model.m])
 
 
 def link_poses(model: Model, q):
@@ -222,6 +218,8 @@ def world_link_poses(model: Model, state: State):
 
 def base_twist(model: Model, v):
     """The full 6-vector body twist ``V_0b^b = H V~`` (eq. 2.4) from the velocity state v."""
+    if model.base_pitch:  # a screw column (0, 0, p, 0, 0, 1): H is not a 0/1 selection
+        return v[..., :model.m] @ jnp.asarray(model.H.T, v.dtype)
     cols = BASE_GROUPS[model.base]
     zero = jnp.zeros(v.shape[:-1], v.dtype)
     out = [zero] * 6
@@ -385,7 +383,8 @@ class UnrolledOps:
     @staticmethod
     def base_columns(model: Model, cols):
         """``H^T`` applied to a collection of n 6-vectors: (m, n) rows."""
-        return [[c[b] for c in cols] for b in BASE_GROUPS[model.base]]
+        rows = [la.matTvec(model.H.tolist(), c) for c in cols]
+        return [[r[j] for r in rows] for j in range(model.m)]
 
     @staticmethod
     def leaf_articulation(model: Model):
@@ -421,22 +420,19 @@ class UnrolledOps:
 
     @staticmethod
     def base_values(model: Model, F):
-        """``H^T F`` of a 6-vector (H selects the base group's directions)."""
-        return tuple(F[c] for c in BASE_GROUPS[model.base])
+        """``H^T F`` of a 6-vector (structural zeros of H skipped)."""
+        return la.matTvec(model.H.tolist(), F)
 
     @staticmethod
     def base_block(model: Model, A):
         """``H^T A H`` of a 6x6 matrix."""
-        cols = BASE_GROUPS[model.base]
-        return [[A[a][b] for b in cols] for a in cols]
+        H = model.H.tolist()
+        return [list(row) for row in la.matmul(la.transpose(H), la.matmul(A, H))]
 
     @staticmethod
     def lift_base(model: Model, x):
         """``H x``: base-group coordinates as a 6-vector."""
-        out = [0.0] * 6
-        for j, c in enumerate(BASE_GROUPS[model.base]):
-            out[c] = x[j]
-        return tuple(out)
+        return la.matvec(model.H.tolist(), x)
 
     @staticmethod
     def solve(M, b):
@@ -643,10 +639,15 @@ class DenseOps:
 
     @staticmethod
     def base_values(model: Model, F):
+        if model.base_pitch:  # H^T F with a screw column
+            return F @ jnp.asarray(model.H, F.dtype)
         return F[..., np.asarray(BASE_GROUPS[model.base], int)]
 
     @staticmethod
     def base_block(model: Model, A):
+        if model.base_pitch:
+            H = jnp.asarray(model.H, A.dtype)
+            return H.T @ A @ H
         cols = np.asarray(BASE_GROUPS[model.base], int)
         return A[..., cols[:, None], cols[None, :]]
 
