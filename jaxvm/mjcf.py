@@ -7,7 +7,11 @@ feature that MuJoCo understands is honoured), then maps it:
   (``base=`` may select a subgroup of SE3 instead, e.g. ``"SO3"``);
 * the joints that :func:`to_mjcf` writes for subgroup bases, on the root body, -> that base:
   a ball joint -> SO3; slides x, y, z -> T3; slides x, y -> T2; slides x, y + hinge z -> SE2
-  (or ``base="SE2_nonholonomic"``); slides x, y, z + hinge z -> Schoenflies; a single slide x
+  (or ``base="SE2_nonholonomic"``); slides x, y, z + hinge z -> Schoenflies; slide z + hinge z ->
+  C1 (cylindrical); the same with a joint equality ``base_z = p * base_yaw`` (``polycoef="0 p 0 0
+  0"``) -> helical / pseudo-planar with pitch p (MuJoCo has no screw joint, so the coupling is a
+  soft equality constraint there: exact in jaxvm, enforced to the solver's softness in
+  MuJoCo); a single slide x
   or hinge z only with ``base="T1"`` / ``base="SO2"`` (otherwise it is an arm joint on a fixed
   base);
 * no joint between the world and the robot -> a fixed base (the world frame);
@@ -44,7 +48,9 @@ import mujoco
 import numpy as np
 
 from jaxvm.model import (
+    BASE_GROUPS,
     MJ_MINVAL,
+    PITCHED_GROUPS,
     BaseBody,
     Link,
     Model,
@@ -117,6 +123,7 @@ _ROOT_PATTERNS = {
     ("sx", "sy"): "T2",
     ("sx", "sy", "hz"): "SE2",
     ("sx", "sy", "sz", "hz"): "Schoenflies",
+    ("sz", "hz"): "C1",
     ("sx",): "T1",
     ("hz",): "SO2",
 }
@@ -137,10 +144,29 @@ def _joint_signature(mj, j):
     return "hz" if label == "z" and np.allclose(mj.jnt_pos[j], 0, atol=1e-12) else None
 
 
+# The screw groups: the root joints of their p = 0 group plus the equality base_z = p * base_yaw.
+_SCREW_OF = {"C1": "helical", "Schoenflies": "pseudo_planar"}
+
+
+def _screw_pitch(mj, joints):
+    """(index of the equality, pitch p) if the model's one equality is a joint equality
+    ``slide z = p * hinge z`` between two of the root's ``joints``; ``None`` otherwise."""
+    if mj.neq != 1 or int(mj.eq_type[0]) != int(mujoco.mjtEq.mjEQ_JOINT):
+        return None
+    j1, j2 = int(mj.eq_obj1id[0]), int(mj.eq_obj2id[0])
+    coef = np.asarray(mj.eq_data[0][:5], float)
+    sig = {j: _joint_signature(mj, j) for j in joints}
+    if sig.get(j1) != "sz" or sig.get(j2) != "hz" or coef[0] != 0 or np.any(coef[2:] != 0):
+        return None
+    return 0, float(coef[1])
+
+
 def _root_group(mj, b, joints, base, body_name):
     """The base group of a world child whose joints make a vehicle, or None for an arm root."""
     sig = tuple(_joint_signature(mj, j) for j in joints)
     group = _ROOT_PATTERNS.get(sig)
+    if group in _SCREW_OF and _screw_pitch(mj, joints) is not None:
+        group = _SCREW_OF[group]
     if group is None:
         if any(int(mj.jnt_type[j]) in (_BALL, _FREE) for j in joints):
             raise ValueError(
@@ -183,9 +209,6 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
     mj = _load(source)
     if mj.ntendon:
         raise ValueError(f"unsupported element: tendon {_name(mj, mujoco.mjtObj.mjOBJ_TENDON, 0, 'tendon')!r}")
-    if mj.neq:
-        raise ValueError(
-            f"unsupported element: equality constraint {_name(mj, mujoco.mjtObj.mjOBJ_EQUALITY, 0, 'equality')!r}")
     if mj.nbody < 2:
         raise ValueError(f"{_describe(source)} has no bodies: MuJoCo compiled only the world body, "
                          "so there is no robot to model")
@@ -205,6 +228,12 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         has_dof[mj.body_parentid[b]] |= has_dof[b]
     roots = [b for b in range(1, mj.nbody) if mj.body_parentid[b] == 0 and has_dof[b]]
     vehicles = [(b, g) for b in roots if (g := _root_group(mj, b, joints_of[b], base, body_name)) is not None]
+    pitch = 0.0
+    if vehicles and vehicles[0][1] in PITCHED_GROUPS:
+        pitch = _screw_pitch(mj, joints_of[vehicles[0][0]])[1]
+    elif mj.neq:  # only the screw coupling of a helical / pseudo-planar base is understood
+        raise ValueError(
+            f"unsupported element: equality constraint {_name(mj, mujoco.mjtObj.mjOBJ_EQUALITY, 0, 'equality')!r}")
     if vehicles and len(roots) > 1:
         raise ValueError(f"unsupported: several moving root bodies {[body_name[b] for b in roots]}; "
                          "jaxvm models one vehicle per model")
@@ -313,7 +342,8 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         gravity[:] = 0.0
     if mj.opt.density or mj.opt.viscosity:
         warnings.warn("fluid forces (option density/viscosity) are ignored by jaxvm", stacklevel=2)
-    return build_model(group, link_objs, base_body=base_body, sites=sites, gravity=gravity, dtype=dtype)
+    return build_model(group, link_objs, base_body=base_body, sites=sites, gravity=gravity, dtype=dtype,
+                       base_pitch=pitch)
 
 
 def _fmt(x):
@@ -326,8 +356,10 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
     The SE3 base becomes a free joint on the root body; a fixed base puts the arm on the world.
     Inertias are exact (``fullinertia``); capsule geoms between joint origins are for looks only
     (no contacts). Subgroup bases are exported with their equivalent MuJoCo joints (SO3: ball;
-    T3/T2/T1: slides; SE2/SO2/Schoenflies: slides and a z hinge), whose velocity coordinates
-    differ from jaxvm's body twist.
+    T3/T2/T1: slides; SE2/SO2/Schoenflies: slides and a z hinge; C1: slide z and hinge z),
+    whose velocity coordinates differ from jaxvm's body twist. MuJoCo has no helical joint: a
+    helical or pseudo-planar base is written as the joints of C1 / Schoenflies plus the joint
+    equality ``base_z = pitch * base_yaw``, which MuJoCo enforces as a soft constraint.
     """
     I = np.asarray(model.inertia, float)
     n = model.n
@@ -385,6 +417,9 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         "SE2_nonholonomic": slides("xy") + yaw,
         "Schoenflies": slides("xyz") + yaw,
         "SO2": yaw,
+        "C1": slides("z") + yaw,
+        "helical": slides("z") + yaw,
+        "pseudo_planar": slides("xyz") + yaw,
     }
     g = np.asarray(model.gravity, float)
     lines = [f'<mujoco model="{name}">', f'  <option gravity="{_fmt(g)}">', '    <flag contact="disable"/>',
@@ -405,7 +440,11 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         for c in children[0]:
             lines += body_xml(c, 6)
         lines.append("    </body>")
-    lines += ["  </worldbody>", "</mujoco>"]
+    lines.append("  </worldbody>")
+    if model.base in PITCHED_GROUPS:  # the screw: z = p * yaw (MuJoCo has no helical joint)
+        lines += ["  <equality>", f'    <joint name="base_screw" joint1="base_z" joint2="base_yaw" '
+                  f'polycoef="0 {model.base_pitch:.17g} 0 0 0"/>', "  </equality>"]
+    lines.append("</mujoco>")
     return "\n".join(lines)
 
 
@@ -417,15 +456,33 @@ def _rz(theta):
 
 def _translations(model: Model) -> list[int]:
     """Translational base directions (indices into V~ = into the base columns of v)."""
-    from jaxvm.model import BASE_GROUPS
-
     return [j for j, c in enumerate(BASE_GROUPS[model.base]) if c < 3]
 
 
-def _check_base(model: Model):
+def _translation_axes(model: Model) -> list[int]:
+    """The world axes (0, 1, 2 = x, y, z) of :func:`_translations`, in the same order."""
+    return [c for c in BASE_GROUPS[model.base] if c < 3]
+
+
+def _check_base(model: Model, velocities: bool = False):
     if model.base == "SE2_nonholonomic":
         raise ValueError("state conversion is undefined for the 'SE2_nonholonomic' base: its MuJoCo "
                          "model (slides x, y + hinge z) has 3 velocities where jaxvm has 2")
+    if velocities and model.base in PITCHED_GROUPS:
+        raise ValueError(f"no square velocity transform for the {model.base!r} base: its MuJoCo model has a slide z "
+                         "tied to the z hinge by an equality constraint, one velocity more than jaxvm; MuJoCo's "
+                         "qvel is G v with G the identity but for the slide z row (pitch * yaw rate) and, for "
+                         "pseudo_planar, Rz(yaw) on x, y")
+
+
+def _screw_pose(model: Model, R, p):
+    """(yaw, expected R, expected p) of a helical / pseudo-planar pose: the angle turned is
+    p_z / pitch (not wrapped to (-pi, pi]: a screw that turned 2 pi has risen one pitch)."""
+    pitch = model.base_pitch
+    yaw = p[2] / pitch if pitch else np.arctan2(R[1, 0], R[0, 0])
+    p_expected = np.array([p[0], p[1], pitch * yaw]) if model.base == "pseudo_planar" else np.array(
+        [0.0, 0.0, pitch * yaw])
+    return yaw, _rz(yaw), p_expected
 
 
 def _check_in_subgroup(model: Model, R, p, R_expected, p_expected, tol=1e-6):
@@ -438,9 +495,12 @@ def to_mujoco_state(model: Model, state: State):
     """(qpos, qvel) of the :func:`to_mjcf` MuJoCo model (and of from_mjcf's source for SE3/fixed).
 
     SE3: ``qpos = [p, quat(R), q]``, ``qvel = [R v_b, w_b, qdot]``; SO3 (ball): ``[quat(R), q]``,
-    ``[w_b, qdot]``; T3/T2/T1 (slides): position and world velocity; SE2/Schoenflies/SO2 (slides +
-    z hinge): ``[x, y, (z,) yaw]`` and ``[R v_b, w_z]``. For a subgroup base the pose must lie in
-    the subgroup itself (e.g. SE2: ``R = Rz(yaw)``, ``p_z = 0``); ``ValueError`` otherwise.
+    ``[w_b, qdot]``; T3/T2/T1 (slides): position and world velocity; SE2/Schoenflies/SO2/C1
+    (slides + z hinge): ``[x, y, (z,) yaw]`` and ``[R v_b, w_z]`` (C1: ``[z, yaw]``, ``[v_z,
+    w_z]``); helical and pseudo-planar (slides + z hinge + the screw equality): ``[(x, y,) pitch *
+    yaw, yaw]``, ``[(R v_b,) pitch * w_z, w_z]``, with yaw = ``p_z / pitch``. For a subgroup base
+    the pose must lie in the subgroup itself (e.g. SE2: ``R = Rz(yaw)``, ``p_z = 0``; helical:
+    ``p = (0, 0, pitch * yaw)``); ``ValueError`` otherwise.
     """
     _check_base(model)
     R, p = np.asarray(state.R, float), np.asarray(state.p, float)
@@ -454,15 +514,22 @@ def to_mujoco_state(model: Model, state: State):
     if base == "SO3":
         _check_in_subgroup(model, R, p, R, np.zeros(3))
         return np.concatenate([_rot_to_quat(R), q]), v.copy()
-    trans = _translations(model)
+    if base in PITCHED_GROUPS:
+        yaw, R_expected, p_expected = _screw_pose(model, R, p)
+        _check_in_subgroup(model, R, p, R_expected, p_expected)
+        n_t = m - 1  # x, y of pseudo_planar
+        qvel_t = R[:n_t, :n_t] @ v[:n_t]
+        return (np.concatenate([p[:n_t], [p_expected[2], yaw], q]),
+                np.concatenate([qvel_t, [model.base_pitch * v[n_t], v[n_t]], v[m:]]))
+    trans, axes = _translations(model), _translation_axes(model)
     n_t = len(trans)
     yaw = np.arctan2(R[1, 0], R[0, 0]) if n_t < m else 0.0
     p_expected = np.zeros(3)
-    p_expected[:n_t] = p[:n_t]
+    p_expected[axes] = p[axes]
     _check_in_subgroup(model, R, p, _rz(yaw), p_expected)
-    qpos = np.concatenate([p[:n_t], [yaw] if n_t < m else [], q])
+    qpos = np.concatenate([p[axes], [yaw] if n_t < m else [], q])
     qvel = v.copy()
-    qvel[:n_t] = R[:n_t, :n_t] @ v[:n_t]
+    qvel[:n_t] = R[np.ix_(axes, axes)] @ v[:n_t]
     return qpos, qvel
 
 
@@ -485,12 +552,20 @@ def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
     if base == "SO3":
         return State.make(model, R=_qpos_rotation(qpos[:4], "ball joint's"), p=np.zeros(3), q=qpos[4:], v=qvel,
                           dtype=dtype)
-    n_t = len(_translations(model))
+    if base in PITCHED_GROUPS:  # qpos = [(x, y,) z, yaw, q]: z follows from the yaw
+        n_t = m - 1
+        yaw = qpos[n_t + 1]
+        R = _rz(yaw)
+        p = np.array([*qpos[:n_t], *np.zeros(2 - n_t), model.base_pitch * yaw])
+        v = np.concatenate([R[:n_t, :n_t].T @ qvel[:n_t], [qvel[n_t + 1]], qvel[m + 1:]])
+        return State.make(model, R=R, p=p, q=qpos[m + 1:], v=v, dtype=dtype)
+    axes = _translation_axes(model)
+    n_t = len(axes)
     R = _rz(qpos[n_t]) if n_t < m else np.eye(3)
     p = np.zeros(3)
-    p[:n_t] = qpos[:n_t]
+    p[axes] = qpos[:n_t]
     v = qvel.copy()
-    v[:n_t] = R[:n_t, :n_t].T @ qvel[:n_t]
+    v[:n_t] = R[np.ix_(axes, axes)].T @ qvel[:n_t]
     return State.make(model, R=R, p=p, q=qpos[m:], v=v, dtype=dtype)
 
 
@@ -500,12 +575,12 @@ def velocity_transform(model: Model, state: State) -> np.ndarray:
     ``T = blockdiag(R^T, I)`` on the translational base directions (all of R^T for SE3, its
     z-rotation block for SE2/Schoenflies, the identity for T3/T2/T1), the identity elsewhere.
     """
-    _check_base(model)
+    _check_base(model, velocities=True)
     T = np.eye(model.nv)
-    trans = _translations(model)
+    trans, axes = _translations(model), _translation_axes(model)
     if trans:
         R = np.asarray(state.R, float)
-        T[np.ix_(trans, trans)] = R.T[:len(trans), :len(trans)]
+        T[np.ix_(trans, trans)] = R.T[np.ix_(axes, axes)]
     return T
 
 
@@ -517,12 +592,12 @@ def velocity_transform_rate(model: Model, state: State) -> np.ndarray:
     """
     from jaxvm.kinematics import base_twist
 
-    _check_base(model)
+    _check_base(model, velocities=True)
     out = np.zeros(model.nv)
     trans = _translations(model)
     if trans:
         V = np.asarray(base_twist(model, state.v), float)
-        out[trans] = -np.cross(V[3:], V[:3])[:len(trans)]
+        out[trans] = -np.cross(V[3:], V[:3])[_translation_axes(model)]
     return out
 
 

@@ -23,7 +23,10 @@ import numpy as np
 
 from jaxvm import lie
 
-# Selected twist components (v_x, v_y, v_z, w_x, w_y, w_z) for each base group: the columns of H.
+# Selected twist components (v_x, v_y, v_z, w_x, w_y, w_z) for each base group: the columns of H
+# (Tables 2.1-2.2 and their ten proper subgroups of SE(3), in normal form about the base z axis).
+# For the groups of PITCHED_GROUPS the w_z column also moves along z: it is (0, 0, p, 0, 0, 1),
+# the screw of pitch p (metres of travel per radian), see :func:`selection_matrix`.
 BASE_GROUPS: dict[str, tuple[int, ...]] = {
     "SE3": (0, 1, 2, 3, 4, 5),
     "SO3": (3, 4, 5),
@@ -35,18 +38,43 @@ BASE_GROUPS: dict[str, tuple[int, ...]] = {
     "SO2": (5,),
     "fixed": (),
     "SE2_nonholonomic": (0, 5),  # wheeled base of section 2.6: [v_x, w_z]
+    "C1": (2, 5),  # cylindrical C(z): translation along and rotation about z (Table 2.2's C(1))
+    "helical": (5,),  # helical H(z, p): the screw exp(s (0, 0, p, 0, 0, 1)^), one DoF (Table 2.2's H)
+    "pseudo_planar": (0, 1, 5),  # pseudo-planar Y(z, p): translations in the xy plane + the screw about z
 }
+
+PITCHED_GROUPS = ("helical", "pseudo_planar")
+"""Base groups whose rotation about z is a screw with the pitch ``Model.base_pitch``: their H
+column of w_z is (0, 0, p, 0, 0, 1). With p = 0 they are SO2 and SE2."""
 
 JOINT_TYPES = ("revolute", "prismatic")
 
 
-def selection_matrix(base: str) -> np.ndarray:
-    """H of eq. (2.4): ``V_0b^b = H V~``, a 6 x m matrix of unit columns."""
+def selection_matrix(base: str, pitch: float = 0.0) -> np.ndarray:
+    """H of eq. (2.4): ``V_0b^b = H V~``, a 6 x m matrix.
+
+    Unit columns e_c for the components ``BASE_GROUPS[base]``; for the helical and pseudo-planar
+    groups (:data:`PITCHED_GROUPS`) the w_z column is the screw ``(0, 0, pitch, 0, 0, 1)``, so
+    that the base advances ``pitch`` metres along z per radian turned about z. ``pitch`` must be
+    zero for the other groups; ``ValueError`` otherwise, or for an unknown group or a pitch that
+    is not a finite number.
+    """
     if base not in BASE_GROUPS:
         raise ValueError(f"unknown base group {base!r}; choose one of {sorted(BASE_GROUPS)}")
+    try:
+        pitch = float(pitch)
+    except (TypeError, ValueError):
+        raise ValueError(f"base_pitch must be a real number, got {pitch!r}") from None
+    if not np.isfinite(pitch):
+        raise ValueError(f"base_pitch must be finite, got {pitch}")
+    if pitch != 0.0 and base not in PITCHED_GROUPS:
+        raise ValueError(f"base_pitch is defined for the groups {PITCHED_GROUPS} only, got base_pitch={pitch} "
+                         f"for base {base!r}")
     cols = BASE_GROUPS[base]
     H = np.zeros((6, len(cols)))
     H[cols, range(len(cols))] = 1.0
+    if base in PITCHED_GROUPS:
+        H[2, cols.index(5)] = pitch
     return H
 
 
@@ -153,6 +181,9 @@ class Model:
       offset_rot, offset_pos: (n, 3, 3), (n, 3) the fixed offsets G_k.
       site_rot, site_pos: (s, 3, 3), (s, 3) site frames in their bodies.
       gravity: (3,) gravitational acceleration in the inertial frame.
+
+    ``base_pitch`` (static): the screw pitch of a helical or pseudo-planar base (metres along z
+    per radian about z), zero for every other group; it enters H (:func:`selection_matrix`).
     """
 
     inertia: jax.Array
@@ -170,6 +201,7 @@ class Model:
     body_names: tuple[str, ...] = dataclasses.field(metadata=dict(static=True))
     site_names: tuple[str, ...] = dataclasses.field(metadata=dict(static=True))
     site_body: tuple[int, ...] = dataclasses.field(metadata=dict(static=True))
+    base_pitch: float = dataclasses.field(default=0.0, metadata=dict(static=True))
 
     # -- static sizes and structure ------------------------------------------------------------
     @property
@@ -188,7 +220,8 @@ class Model:
 
     @property
     def H(self) -> np.ndarray:
-        return selection_matrix(self.base)
+        """H of eq. (2.4) (:func:`selection_matrix` of the base group and its pitch)."""
+        return selection_matrix(self.base, self.base_pitch)
 
     @property
     def is_revolute(self) -> np.ndarray:
@@ -428,8 +461,13 @@ def build_model(
     sites: Sequence[Site] = (),
     gravity: Sequence[float] = (0.0, 0.0, -9.81),
     dtype=None,
+    base_pitch: float = 0.0,
 ) -> Model:
     """Build and validate a :class:`Model`.
+
+    ``base_pitch``: the screw pitch p of a ``"helical"`` or ``"pseudo_planar"`` base, metres of
+    travel along the base z axis per radian about it (H's w_z column (0, 0, p, 0, 0, 1),
+    :func:`selection_matrix`); it must be zero for the other groups.
 
     ``dtype``: the parameter dtype, float32 or float64; ``None`` is JAX's default float (float64
     under ``jax_enable_x64``, float32 otherwise; see :func:`float_dtype`).
@@ -444,7 +482,7 @@ def build_model(
     parents first; a parent that is the body itself or a later body would make a cycle).
     """
     dtype = float_dtype(dtype, "build_model: dtype")
-    selection_matrix(base)  # validates the group name
+    selection_matrix(base, base_pitch)  # validates the group name and the pitch
     base_body = base_body or BaseBody()
     names = [base_body.name]
     inertias = []
@@ -528,4 +566,5 @@ def build_model(
         body_names=tuple(names),
         site_names=tuple(s_names),
         site_body=tuple(s_body),
+        base_pitch=float(base_pitch),
     )
