@@ -2,6 +2,8 @@
 
 * :func:`mass_matrix_dot`          Mdot = sum_k dM/dq_k qdot_k (M depends on q only, eq. 2.13)
 * :func:`boundedness`              extreme singular values of M over joint samples (Property 1)
+* :func:`unbounded_joints`         the prismatic joints that break Property 1, and the rotations
+                                   (base or revolute joints) that make M grow with them
 * :func:`skew_residual`            ||N + N^T|| with N = Mdot - 2C (Property 2, paper eq. 38)
 * :func:`power_residual`           v^T (Mdot - 2C) v, zero for every valid Coriolis form
 * :func:`euler_angle_mass_matrix`  the Euler-angle inertia matrix J^-T M J^-1 (eq. 2.46, paper
@@ -10,8 +12,11 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import block_diag
 
 from jaxvm import checks, dynamics, kinematics, lie
@@ -29,11 +34,88 @@ def boundedness(model: Model, samples):
     """(min, max) singular value of M(q) over a batch of joint configurations ``samples`` (B, n).
 
     Property 1 of the paper (eq. 2): 0 < d1 <= ||M(q)|| <= d2 < inf. M does not depend on the
-    base pose g_0b at all, so no base configuration needs sampling.
+    base pose g_0b at all, so no base configuration needs sampling. The bounds over samples are
+    bounds over all q only where :func:`unbounded_joints` is empty: a prismatic joint downstream
+    of a rotation makes M grow like q_k^2, and the largest value here then grows with the range
+    sampled.
     """
     checks.trailing("samples", samples, (model.n,), "boundedness")
     s = jax.vmap(lambda q: jnp.linalg.svd(dynamics.mass_matrix(model, q), compute_uv=False))(samples)
     return jnp.min(s), jnp.max(s)
+
+
+class UnboundedJoint(NamedTuple):
+    """A prismatic joint that breaks Property 1 (see :func:`unbounded_joints`).
+
+    Attributes:
+      joint: index k of the joint (velocity index ``m + k``); body: the body it moves.
+      causes: the rotational degrees of freedom upstream of it whose inertia grows with q_k:
+        ``"base w_x"``/``"base w_y"``/``"base w_z"`` (the base's rotation, a column of H) or the
+        name of a body moved by a revolute joint on the path from the base to joint k.
+      growth: the largest ``d^2 M_ii / dq_k^2 / 2`` over those degrees of freedom i, the
+        coefficient of ``q_k^2`` in M: the moment of inertia about rotation i of the bodies that
+        joint k carries grows as ``m |w_i x a_k|^2 q_k^2`` (m their mass, a_k the joint axis).
+    """
+
+    joint: int
+    body: str
+    causes: tuple[str, ...]
+    growth: float
+
+    def __str__(self) -> str:
+        return (f"prismatic joint {self.joint} (body {self.body!r}) makes M grow like {self.growth:.3g} q^2: "
+                f"it moves its bodies away from the rotation axes of {', '.join(self.causes)}")
+
+
+def unbounded_joints(model: Model, configurations: int = 3, seed: int = 0,
+                     rtol: float = 1e-9) -> tuple[UnboundedJoint, ...]:
+    """The joints for which M(q) is unbounded (Property 1 fails), and why (paper section 3.1).
+
+    M depends on q only (eq. 2.13). A revolute joint changes M through rotations alone, so a tree
+    of revolute joints (on any base) has M bounded for all q: its entries are sums of products of
+    sines and cosines. A prismatic joint k translates the bodies it carries by ``a_k q_k``, and
+    their moment of inertia about every rotation upstream of it, the base's rotations (the
+    angular columns of H) and the revolute joints on the path from the base, grows like
+    ``m |w x a_k|^2 q_k^2`` unless that rotation axis w stays parallel to a_k (Ghorbel et al.
+    1998, cited in the paper, sec. 3.1): then ``||M(q)|| -> inf`` as ``q_k -> inf`` and no d2 of
+    eq. (2) exists. A prismatic joint with no rotation upstream (a fixed or translating base,
+    prismatic joints only) keeps M bounded.
+
+    M is exactly quadratic in each prismatic q_k (the Jacobian columns upstream of joint k are
+    affine in q_k, eq. 2.64), so the coefficient of q_k^2 is ``(M(s) + M(-s) - 2 M(0)) / (2 s^2)``
+    at q_k = +-s, 0; it is evaluated at ``configurations`` random settings of the other joints
+    (an axis that is parallel at one setting may not be at another) and a diagonal entry above
+    ``rtol`` times the largest entry of M marks a cause. Returns one :class:`UnboundedJoint` per
+    offending joint, in joint order (empty: M is bounded over all q). Runs eagerly (numpy): its
+    answer is structural.
+    """
+    rot_base = [j for j in range(model.m) if np.any(model.H[3:, j] != 0)]  # the base's rotations
+    labels = {j: "base " + ("w_x", "w_y", "w_z")[int(np.argmax(np.abs(model.H[3:, j])))] for j in rot_base}
+    mass = jax.jit(jax.vmap(lambda q: dynamics.mass_matrix(model, q)))
+    rng = np.random.default_rng(seed)
+    support = model.support
+    out = []
+    for k in np.nonzero(~model.is_revolute)[0]:
+        upstream = [model.m + i for i in range(model.n) if model.is_revolute[i] and support[k + 1, i]]
+        dofs = rot_base + upstream
+        if not dofs:
+            continue
+        base_q = rng.uniform(-np.pi, np.pi, size=(configurations, model.n))
+        s = 10.0
+        qs = np.repeat(base_q[:, None], 3, axis=1)
+        qs[:, :, k] = [0.0, s, -s]
+        M = np.asarray(mass(jnp.asarray(qs.reshape(-1, model.n), model.inertia.dtype)), float)
+        M = M.reshape(configurations, 3, model.nv, model.nv)
+        quad = (M[:, 1] + M[:, 2] - 2 * M[:, 0]) / (2 * s * s)
+        scale = np.abs(M[:, 0]).max()
+        growth = np.abs(np.diagonal(quad, axis1=-2, axis2=-1)).max(axis=0)
+        causes = [i for i in dofs if growth[i] > rtol * scale]
+        if causes:
+            out.append(UnboundedJoint(
+                joint=int(k), body=model.body_names[k + 1],
+                causes=tuple(labels[i] if i < model.m else model.body_names[i - model.m + 1] for i in causes),
+                growth=float(max(growth[i] for i in causes))))
+    return tuple(out)
 
 
 def skew_matrix(model: Model, q, v, form: str = "skew"):

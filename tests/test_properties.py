@@ -159,3 +159,35 @@ def test_euler_angle_mass_matrix_gives_the_same_kinetic_energy():
     with pytest.raises(ValueError, match="SE3 or SO3"):
         properties.euler_angle_mass_matrix(random_model(rng, base="SE2", parents=(None,), prismatic=()),
                                            jnp.zeros(1), jnp.zeros(3))
+
+
+def test_unbounded_joints_name_the_prismatic_joints_and_their_causes():
+    """Property 1 holds for revolute trees and fails for a prismatic joint downstream of a rotation
+    (paper sec. 3.1): M grows like m |w x a|^2 q^2, and unbounded_joints names the joint and the
+    rotations. Closed form: a revolute joint about z carrying a prismatic joint along x with a
+    body of mass m, I_zz = J + m q^2 exactly, so the growth coefficient is m."""
+    rng = np.random.default_rng(41)
+    model = random_model(rng)  # SE3 base, revolute joints but joint 2, which is prismatic
+    (bad,) = properties.unbounded_joints(model)
+    assert (bad.joint, bad.body) == (2, "link2")
+    assert bad.causes == ("base w_x", "base w_y", "base w_z", "link0", "link1"), bad.causes
+    q = np.zeros(model.n)
+    lam = []
+    for qk in (np.pi, 100.0):
+        q[2] = qk
+        lam.append(float(np.linalg.eigvalsh(np.asarray(jaxvm.mass_matrix(model, q))).max()))
+    print(f"\n{bad}; largest eigenvalue of M {lam[0]:.4g} at q_2 = pi, {lam[1]:.4g} at q_2 = 100")
+    assert lam[1] / lam[0] > 100 and lam[1] / 100.0 ** 2 > 0.5 * bad.growth
+
+    revolute = random_model(rng, prismatic=())
+    assert properties.unbounded_joints(revolute) == ()
+    assert properties.unbounded_joints(random_model(rng, base="T3", prismatic=(0, 1, 2, 3, 4, 5))) == ()
+
+    def arm(second_axis):
+        links = [jaxvm.Link("turn", None, "revolute", axis=(0, 0, 1), mass=1.0, inertia=np.eye(3) * 0.1),
+                 jaxvm.Link("slide", "turn", "prismatic", axis=second_axis, mass=2.5, inertia=np.eye(3) * 0.01)]
+        return jaxvm.build_model("fixed", links, dtype=jnp.float64)
+
+    (radial,) = properties.unbounded_joints(arm((1, 0, 0)))
+    assert radial.causes == ("turn",) and abs(radial.growth - 2.5) < 1e-9, radial
+    assert properties.unbounded_joints(arm((0, 0, 1))) == ()  # sliding along the rotation axis: bounded
