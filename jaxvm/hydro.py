@@ -62,6 +62,13 @@ class BodyHydro:
         damping wrench at ``drag_center`` is ``-(D_l V_d + D_q (|V_d| * V_d))`` with V_d the
         relative twist at that point.
       drag_center: point of the body where the damping acts (body frame origin by default).
+      munk_removed: 0/1 flags for the body axes x, y, z about which the Munk moment is removed
+        (default none). The added-mass Coriolis wrench ``C_A(V_r) V_r = (w x a, v_r x a + w x b)``,
+        ``(a, b) = M_A V_r``, keeps every term (Kirchhoff, eq. 2.57); a flagged axis k loses the
+        Munk moment ``(v_r x a)_k`` and, so that ``C_A`` stays skew-symmetric (no energy is
+        made), the force partner ``w_P x a`` with ``w_P = P w``, ``P = diag(flags)``. This is the
+        8-entry zeroing of MSS ``remus100.m`` for flags (0, 1, 1), used on hulls without the fins
+        and body lift that oppose the Munk moment in reality.
     """
 
     added_mass: Sequence | None = None
@@ -70,6 +77,7 @@ class BodyHydro:
     drag_linear: Sequence | None = None
     drag_quadratic: Sequence | None = None
     drag_center: Sequence[float] = (0.0, 0.0, 0.0)
+    munk_removed: Sequence[float] = (0.0, 0.0, 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,7 +106,8 @@ class Hydro:
     """Hydrodynamic parameters of a system (a pytree; build it with :func:`build`).
 
     Per body (index as in ``Model.inertia``): ``added_mass`` (nb, 6, 6), ``volume`` (nb,),
-    ``cob`` (nb, 3), ``drag_linear``/``drag_quadratic`` (nb, 6, 6), ``drag_center`` (nb, 3);
+    ``cob`` (nb, 3), ``drag_linear``/``drag_quadratic`` (nb, 6, 6), ``drag_center`` (nb, 3),
+    ``munk_removed`` (nb, 3) or ``None`` for none (see :class:`BodyHydro`);
     MuJoCo's inertia box (``box`` full side lengths, ``box_rot`` principal axes in the body
     frame, ``box_com``); fluid ``density`` and dynamic ``viscosity``; thrusters
     ``thruster_matrix`` (6, k) with ``thruster_lower``/``thruster_upper``; ``joint_limit`` (n,)
@@ -121,6 +130,7 @@ class Hydro:
     thruster_upper: jax.Array
     joint_limit: jax.Array
     inertia_box: bool = dataclasses.field(default=False, metadata=dict(static=True))
+    munk_removed: jax.Array | None = None
 
 
 def _matrix6(value, what, body, psd):
@@ -201,7 +211,7 @@ def build(model: Model, bodies: Mapping[str, BodyHydro] | None = None, density: 
         raise ValueError(f"density must be positive, got {density}")
     if not np.isfinite(viscosity) or viscosity < 0:
         raise ValueError(f"viscosity must be non-negative, got {viscosity}")
-    A, vol, cob, Dl, Dq, dc, box, box_rot, box_com = ([] for _ in range(9))
+    A, vol, cob, Dl, Dq, dc, munk, box, box_rot, box_com = ([] for _ in range(10))
     I = np.asarray(model.inertia, float)
     for i, name in enumerate(model.body_names):
         b = bodies.get(name, BodyHydro())
@@ -215,6 +225,11 @@ def build(model: Model, bodies: Mapping[str, BodyHydro] | None = None, density: 
         Dl.append(_matrix6(b.drag_linear, "linear damping", name, psd=False))
         Dq.append(_matrix6(b.drag_quadratic, "quadratic damping", name, psd=False))
         dc.append(_vector3(b.drag_center, "drag centre", name))
+        flags = _vector3(b.munk_removed, "munk_removed", name)
+        if not np.all((flags == 0) | (flags == 1)):
+            raise ValueError(f"body {name!r}: munk_removed must be 0/1 flags for the axes x, y, z, "
+                             f"got {flags.tolist()}")
+        munk.append(flags)
         bx, Q, c = inertia_box(I[i])
         box.append(bx)
         box_rot.append(Q)
@@ -248,6 +263,7 @@ def build(model: Model, bodies: Mapping[str, BodyHydro] | None = None, density: 
     return Hydro(
         added_mass=arr(A, (nb, 6, 6)), volume=arr(vol, (nb,)), cob=arr(cob, (nb, 3)),
         drag_linear=arr(Dl, (nb, 6, 6)), drag_quadratic=arr(Dq, (nb, 6, 6)), drag_center=arr(dc, (nb, 3)),
+        munk_removed=arr(munk, (nb, 3)) if np.any(munk) else None,
         box=arr(box, (nb, 3)), box_rot=arr(box_rot, (nb, 3, 3)), box_com=arr(box_com, (nb, 3)),
         density=arr(density, ()), viscosity=arr(viscosity, ()), thruster_matrix=arr(B, B.shape),
         thruster_lower=arr(lo, lo.shape), thruster_upper=arr(hi, hi.shape), joint_limit=arr(lim, (model.n,)),
@@ -329,6 +345,8 @@ def _dense_params(model: Model, hydro: Hydro):
     c = dict(mass=I[:, 0, 0], mc=jnp.stack([I[:, 5, 1], I[:, 3, 2], I[:, 4, 0]], -1),  # m c from the m c^ block
              disp=hydro.density * hydro.volume, cob=hydro.cob, added_mass=hydro.added_mass,
              drag_linear=hydro.drag_linear, drag_quadratic=hydro.drag_quadratic, drag_center=hydro.drag_center)
+    if hydro.munk_removed is not None:
+        c.update(munk_removed=hydro.munk_removed)
     if hydro.inertia_box:
         k_lin, k_quad, k_ang, k_ang_quad = _box_coefficients(hydro)
         c.update(box_rot=hydro.box_rot, box_com=hydro.box_com, box_lin=k_lin[:, 0], box_quad=k_quad,
@@ -366,11 +384,12 @@ def _restoring(ops, c, g):
     return ops.join(ops.add(ops.scale(c["mass"], g), fb), ops.add(ops.cross(c["mc"], g), ops.cross(c["cob"], fb)))
 
 
-def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box: bool):
+def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box: bool, munk: bool = False):
     """All hydrodynamic and gravitational wrenches on one body (or, dense, on all of them), body
     frame about its origin, from its twist V and ``vecs`` (gravity, the current and its rate in the
     body frame): restoring + damping(V_r) + inertia box(V_r) + the current terms of the added mass
-    ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (eqs. 2.43-2.57)."""
+    ``A Vdot_c + ad_{V_r}^T A V_r - ad_V^T A V`` (eqs. 2.43-2.57) + (``munk``) the removed Munk
+    terms ``(w_P x a, P (v_r x a))`` of :class:`BodyHydro`."""
     g = vecs[0]
     v, w = ops.head(V), ops.tail(V)
     u = vecs[1] if has_current else ops.zeros(3, ops.dtype(V))
@@ -399,6 +418,10 @@ def _body_wrench(ops, c, V, vecs, has_current: bool, has_rate: bool, inertia_box
         F = ops.add(F, ops.mv(A, ops.join(udot, z)))
         F = ops.sub(F, ops.coad_neg(ops.join(vr, w), ops.sub(AV, Au)))
         F = ops.add(F, ops.coad_neg(V, AV))
+    if munk:  # C_A(V_r) V_r holds (w x a, v_r x a + ...): give back the flagged skew pair
+        P = c["munk_removed"]
+        a = ops.head(ops.mv(c["added_mass"], ops.join(vr, w)))
+        F = ops.add(F, ops.join(ops.cross(ops.emul(P, w), a), ops.emul(P, ops.cross(vr, a))))
     return F
 
 
@@ -406,10 +429,11 @@ def _wrench_hook(model: Model, hydro: Hydro, current, current_rate, dtype):
     """``(body_wrench, world_vectors)`` for the hook of :mod:`jaxvm.dynamics` (its module docstring)."""
     vectors = _world_vectors(model, current, current_rate, dtype)
     has_current, has_rate = len(vectors) > 1, len(vectors) > 2
+    munk = hydro.munk_removed is not None  # None (the default): nothing is added to the program
 
     def body_wrench(ops, V, vecs):
         def one(c, V, x):
-            return _body_wrench(ops, c, V, x, has_current, has_rate, hydro.inertia_box)
+            return _body_wrench(ops, c, V, x, has_current, has_rate, hydro.inertia_box, munk)
         return ops.bodies(one, _params(ops, model, hydro), V, vecs)
 
     return body_wrench, vectors

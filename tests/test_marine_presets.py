@@ -12,7 +12,7 @@ import jaxvm
 from jaxvm import presets
 from jaxvm.presets import marine
 
-PRESETS = {f.__name__: f for f in (marine.remus100, marine.bluerov2_heavy, marine.rexrov,
+PRESETS = {f.__name__: f for f in (marine.remus100, marine.remus100_prestero, marine.bluerov2_heavy, marine.rexrov,
                                     marine.bluerov2_alpha5, marine.rexrov_arm6)}
 
 
@@ -41,6 +41,83 @@ def test_remus100_numbers():
     assert 0.02 < k[0] < 0.04 and 0.9 < k[1] == k[2] < 1.0
     assert abs(p["w_roll"] - 6.2067) < 1e-3 and abs(p["w_pitch"] - 0.9030) < 1e-3
     assert abs(p["thrust"] - 116.26) < 0.01
+
+
+def test_remus100_is_mss_lamb_and_munk_option():
+    """The preset's numbers are MSS's: Lamb's k-factors (closed forms checked against the
+    ellipsoid integrals alpha_0 = a b^2 int dl / ((a^2 + l)^(3/2) (b^2 + l)), beta_0 = a b^2 int
+    dl / ((a^2 + l)^(1/2) (b^2 + l)^2)), not the Python Vehicle Simulator's beta_0 with the
+    logarithm in the denominator. The Munk pitch moment at u = 1.5 m/s, w = 0.1 m/s is
+    (m k2 - m k1) u w = 4.29 N m with munk=True, 0 with munk=False (MSS's zeroing), and the
+    Python simulator's one-sided zeroing would leave m k1 u w = 0.13 N m."""
+    from scipy.integrate import quad
+
+    a, b = 0.8, 0.095
+    k1, k2, kp = marine.lamb_k_factors(a, b)
+    alpha0 = a * b * b * quad(lambda t: 1 / ((a * a + t) ** 1.5 * (b * b + t)), 0, np.inf, epsabs=0, epsrel=1e-13)[0]
+    beta0 = a * b * b * quad(lambda t: 1 / ((a * a + t) ** 0.5 * (b * b + t) ** 2), 0, np.inf, epsabs=0,
+                             epsrel=1e-13)[0]
+    np.testing.assert_allclose([k1, k2], [alpha0 / (2 - alpha0), beta0 / (2 - beta0)], rtol=1e-9)
+    assert abs(k1 - 0.02704) < 1e-5 and abs(k2 - 0.9487) < 1e-4 and abs(kp - 0.8506) < 1e-4
+    e = np.sqrt(1 - (b / a) ** 2)
+    beta0_pvs = 1 / e ** 2 - (1 - e ** 2) / (2 * e ** 3 * np.log((1 + e) / (1 - e)))  # remus100.py as written
+    assert abs(beta0_pvs / (2 - beta0_pvs) - 1.0264) < 1e-4  # k2 = 1.026 there, 0.949 here
+    p = marine.remus100_parameters()
+    np.testing.assert_allclose(np.diag(p["MA"]), [p["m"] * k1, p["m"] * k2, p["m"] * k2, 0.3 * p["Ix"], kp * p["Iy"],
+                                                  kp * p["Iy"]], rtol=1e-14)
+    assert p["D_lin"][5] == p["MA"][5, 5] + p["Iz"]  # T_yaw = 1 s (MSS), not 5 s
+
+    u, w = 1.5, 0.1  # FRD heave w down = -z in the preset's FLU axes
+    pitch = {}
+    for munk in (True, False):
+        model, h = marine.remus100(jnp.float64, munk=munk)
+        state = jaxvm.State.make(model, v=[u, 0, -w, 0, 0, 0])
+        for impl in ("dense", "unrolled"):
+            tau = np.asarray(jaxvm.hydro.inverse_dynamics(model, h, state, jnp.zeros(6), impl=impl))
+            pitch[munk, impl] = -tau[4]  # FRD pitch moment of C(v) v: -(FLU y)
+    munk_moment = (p["MA"][2, 2] - p["MA"][0, 0]) * u * w
+    assert abs(munk_moment - 4.29) < 5e-3 and abs(p["MA"][0, 0] * u * w - 0.13) < 5e-3
+    for impl in ("dense", "unrolled"):
+        assert abs(abs(pitch[True, impl]) - munk_moment) < 1e-12, pitch
+        assert abs(pitch[False, impl]) < 1e-12, pitch
+    print(f"\nREMUS 100 pitch moment at u = 1.5, w = 0.1 m/s: {abs(pitch[True, 'dense']):.3f} N m with Munk, "
+          f"{abs(pitch[False, 'dense']):.1e} without; k1, k2, k' = {k1:.5f}, {k2:.4f}, {kp:.4f}")
+
+
+def test_remus100_prestero_against_its_tables():
+    """remus100_prestero carries Prestero's (2001) numbers: mass W/g, Table A.4 inertia and CG,
+    Table C.5 added mass, Table C.2/C.3 drag; jaxvm's Kirchhoff Coriolis of that added mass gives
+    his added-mass cross terms (Tables C.6, C.7 = 0, C.8) to their printed 3 digits (Mrp, Npq:
+    4.81 from Kpdot - Nrdot against 4.86 printed, 1 %)."""
+    c = marine.PRESTERO_COEFFICIENTS
+    model, h = marine.remus100_prestero(jnp.float64)
+    S = np.diag([1.0, -1, -1, 1, -1, -1])
+    assert abs(float(model.inertia[0, 0, 0]) - 2.99e2 / 9.81) < 1e-12
+    np.testing.assert_allclose(S @ np.asarray(h.added_mass[0]) @ S, -np.array([
+        [c["Xudot"], 0, 0, 0, 0, 0], [0, c["Yvdot"], 0, 0, 0, c["Yrdot"]], [0, 0, c["Zwdot"], 0, c["Zqdot"], 0],
+        [0, 0, 0, c["Kpdot"], 0, 0], [0, 0, c["Mwdot"], 0, c["Mqdot"], 0], [0, c["Nvdot"], 0, 0, 0, c["Nrdot"]]]),
+        rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.diag(S @ np.asarray(h.drag_quadratic[0]) @ S),
+                               [1.62, 1.31e3, 1.31e2, 0.13, 1.88e2, 94.0], rtol=1e-14)
+    assert abs(float(h.volume[0]) * 1030 * 9.81 - 308.0) < 1e-10
+    # the added-mass part of C(v) v: the preset against the same preset without added mass
+    no_added = jaxvm.hydro.build(model, {"remus100": jaxvm.hydro.BodyHydro(
+        volume=float(h.volume[0]), drag_quadratic=np.asarray(h.drag_quadratic[0]))}, density=1030.0, dtype=jnp.float64)
+    rng = np.random.default_rng(3)
+    for nu in rng.normal(size=(4, 6)):
+        u, v, w, p, q, r = nu
+        state = jaxvm.State.make(model, v=S @ nu)
+        CA = S @ (np.asarray(jaxvm.hydro.inverse_dynamics(model, h, state, jnp.zeros(6)))
+                  - np.asarray(jaxvm.hydro.inverse_dynamics(model, no_added, state, jnp.zeros(6))))
+        terms = [[c["Xwq"] * w * q, c["Xqq"] * q * q, c["Xvr"] * v * r, c["Xrr"] * r * r],
+                 [c["Yura"] * u * r, c["Ywp"] * w * p, c["Ypq"] * p * q],
+                 [c["Zuqa"] * u * q, c["Zvp"] * v * p, c["Zrp"] * r * p],
+                 [0.0],
+                 [c["Muwa"] * u * w, c["Muqa"] * u * q, c["Mvp"] * v * p, c["Mrp"] * r * p],
+                 [c["Nuva"] * u * v, c["Nura"] * u * r, c["Nwp"] * w * p, c["Npq"] * p * q]]
+        table = np.array([sum(t) for t in terms])
+        scale = np.array([sum(abs(x) for x in t) for t in terms])
+        assert np.all(np.abs(-CA - table) <= 0.011 * scale + 1e-12), (-CA, table)
 
 
 def test_bluerov2_heavy_numbers_and_allocation():

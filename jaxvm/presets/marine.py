@@ -36,28 +36,56 @@ def _rz(a):
 REMUS_RHO = 1026.0
 
 
-def remus100_parameters():
-    """The numbers of Fossen's ``remus100`` (Python Vehicle Simulator, ``vehicles/remus100.py``;
-    Fossen 2021, Handbook of Marine Craft Hydrodynamics and Motion Control, sec. 8.4.2).
+def lamb_k_factors(a, b):
+    """Lamb's k-factors of a prolate spheroid with semi-axes a > b (Lamb 1932, Art. 373; Fossen
+    2021 sec. 8.4.2; MSS ``GNC/imlay61.m``): with ``e = sqrt(1 - (b/a)^2)``::
 
-    Spheroid hull L = 1.6 m, diameter 0.19 m, rho = 1026 kg/m^3: m = 4/3 pi rho a b^2,
-    Ix = 2/5 m b^2, Iy = Iz = 1/5 m (a^2 + b^2) about the CG, CG 0.02 m below the CO, CB at the CO,
-    W = B; added mass diag(m k1, m k2, m k2, 0.3 Ix, k' Iy, k' Iy) from Lamb's k-factors; the
-    low-speed linear damping of the time constants T_surge = T_sway = T_heave = 20 s, T_yaw = 1 s
-    and damping ratios zeta_roll = 0.3, zeta_pitch = 0.8; quadratic surge drag 1/2 rho Cd pi b^2
-    with Cd = 0.42 (Allen et al. 2000). Returned in Fossen's FRD axes.
+        alpha_0 = 2 (1 - e^2) / e^3 (1/2 ln((1 + e)/(1 - e)) - e)
+        beta_0  = 1/e^2 - (1 - e^2) / (2 e^3) ln((1 + e)/(1 - e))
+        k1 = alpha_0 / (2 - alpha_0),  k2 = beta_0 / (2 - beta_0),
+        k' = e^4 (beta_0 - alpha_0) / ((2 - e^2) (2 e^2 - (2 - e^2)(beta_0 - alpha_0)))
+
+    Returns ``(k1, k2, k')``: surge, sway/heave and pitch/yaw added-mass ratios.
     """
-    rho, L, diam = REMUS_RHO, 1.6, 0.19
-    a, b = L / 2, diam / 2
-    m = 4 / 3 * np.pi * rho * a * b * b
-    Ix, Iy = 2 / 5 * m * b * b, 1 / 5 * m * (a * a + b * b)
-    r_bg = np.array([0.0, 0.0, 0.02])
     e = np.sqrt(1 - (b / a) ** 2)
     log = np.log((1 + e) / (1 - e))
     alpha0 = 2 * (1 - e * e) / e ** 3 * (0.5 * log - e)
     beta0 = 1 / e ** 2 - (1 - e * e) / (2 * e ** 3) * log
     k1, k2 = alpha0 / (2 - alpha0), beta0 / (2 - beta0)
     kp = e ** 4 * (beta0 - alpha0) / ((2 - e * e) * (2 * e * e - (2 - e * e) * (beta0 - alpha0)))
+    return k1, k2, kp
+
+
+def remus100_parameters():
+    """The numbers of Fossen's REMUS 100 model as the MSS toolbox has them (``VESSELS/remus100.m``
+    with ``GNC/imlay61.m``; Fossen 2021, Handbook of Marine Craft Hydrodynamics and Motion
+    Control, 2nd ed., sec. 8.4.2), in Fossen's FRD axes. Each number and its formula:
+
+    * hull: a prolate spheroid, L = 1.6 m, diameter 0.19 m (a = L/2, b = 0.095 m), sea water
+      rho = 1026 kg/m^3; mass ``m = 4/3 pi rho a b^2`` (31.03 kg), ``Ix = 2/5 m b^2``,
+      ``Iy = Iz = 1/5 m (a^2 + b^2)`` about the CG; CG 0.02 m below the CO, CB at the CO, W = B
+      with g = 9.81 (MSS takes g at Trondheim's latitude, 9.82);
+    * added mass: ``diag(m k1, m k2, m k2, 0.3 Ix, k' Iy, k' Iy)`` with Lamb's k-factors
+      (:func:`lamb_k_factors`: k1 = 0.0270, k2 = 0.949, k' = 0.851) and Fossen's r44 = 0.3;
+    * linear damping from time constants and damping ratios: ``M_ii / T`` with T = 20 s in surge,
+      sway and heave and ``T6 = 1 s`` in yaw (MSS; the Python Vehicle Simulator has 5 s),
+      ``2 zeta omega M_ii`` with zeta = 0.3 in roll, 0.8 in pitch and ``omega = sqrt(W z_g /
+      M_ii)``; MSS and the Python simulator scale the surge, sway (and there yaw) terms by
+      ``exp(-3 U_r)``, which is not modelled (constant damping);
+    * quadratic surge drag ``1/2 rho Cd pi b^2``, Cd = 0.42 (Allen et al. 2000);
+    * thrust: the zero-speed thrust at 1525 rpm, ``rho D^4 K_T0 n^2`` (D = 0.14 m, K_T0 = 0.4566):
+      116 N, without the thrust deduction (1 - t) = 0.9 of both sources (104.6 N).
+
+    Not from Fossen's Python Vehicle Simulator ``vehicles/remus100.py``, which differs in
+    ``beta_0`` (it divides by the logarithm, ``(1 - e^2) / (2 e^3 ln(...))``, giving k2 = 1.026,
+    k' = 0.922) and in T_yaw = 5 s. Cross-flow drag, lift and the fins of both are not modelled.
+    """
+    rho, L, diam = REMUS_RHO, 1.6, 0.19
+    a, b = L / 2, diam / 2
+    m = 4 / 3 * np.pi * rho * a * b * b
+    Ix, Iy = 2 / 5 * m * b * b, 1 / 5 * m * (a * a + b * b)
+    r_bg = np.array([0.0, 0.0, 0.02])
+    k1, k2, kp = lamb_k_factors(a, b)
     MA = np.diag([m * k1, m * k2, m * k2, 0.3 * Ix, kp * Iy, kp * Iy])
     MRB = np.asarray(spatial_inertia(m, r_bg, np.diag([Ix, Iy, Iy])), float)
     M = MRB + MA
@@ -71,22 +99,101 @@ def remus100_parameters():
     # propeller thrust at n = +-1525 rpm and zero speed: rho D^4 K_T0 |n| n (D = 0.14 m, K_T0 = 0.4566)
     thrust = rho * 0.14 ** 4 * 0.4566 * (1525 / 60) ** 2
     return dict(m=m, Ix=Ix, Iy=Iy, Iz=Iy, r_bg=r_bg, r_bb=np.zeros(3), MA=MA, D_lin=D_lin, D_quad=D_quad,
-                volume=m / rho, rho=rho, thrust=thrust, L=L, diam=diam, w_roll=w_roll, w_pitch=w_pitch)
+                volume=m / rho, rho=rho, thrust=thrust, L=L, diam=diam, w_roll=w_roll, w_pitch=w_pitch,
+                k=(k1, k2, kp))
 
 
-def remus100(dtype=None, base: str = "SE3"):
-    """REMUS 100 AUV (Fossen's Python Vehicle Simulator ``remus100``; see
-    :func:`remus100_parameters`): neutrally buoyant, CG below CB, one propeller along x
-    limited to the zero-speed thrust at 1525 rpm (about +-116 N). The fins, the lift and the
-    cross-flow drag of Fossen's model are not modelled (only its linear and surge-quadratic
-    damping)."""
+def remus100(dtype=None, base: str = "SE3", munk: bool = True):
+    """REMUS 100 AUV with the numbers of Fossen's MSS model (:func:`remus100_parameters`):
+    neutrally buoyant, CG below CB, one propeller along x limited to the zero-speed thrust at
+    1525 rpm (about +-116 N). Fins, lift and cross-flow drag are not modelled (only the linear
+    and surge-quadratic damping).
+
+    ``munk``: keep the Munk moments of the added mass (``True``, Kirchhoff's full C_A, eq. 2.57)
+    or remove those in pitch and yaw as MSS ``remus100.m`` and the Python Vehicle Simulator do
+    (``False``; :class:`jaxvm.hydro.BodyHydro` ``munk_removed``). A hull with Munk moments and
+    no fins or body lift to oppose them is far more unstable in pitch and yaw: at u = 1.5 m/s
+    with w = 0.1 m/s the pitch moment ``(m k2 - m k1) u w`` is 4.29 N m with them, 0 N m with
+    MSS's zeroing and 0.13 N m (``m k1 u w``) with the Python simulator's, which zeroes one side
+    of the pair only.
+    """
     p = remus100_parameters()
     body = BaseBody("remus100", p["m"], np.diag([p["Ix"], p["Iy"], p["Iz"]]), com=_frd(p["r_bg"]))
     model = build_model(base, [], base_body=body, gravity=(0, 0, -9.81), dtype=dtype)
     th = hydro.Thrusters(np.array([[1.0], [0], [0], [0], [0], [0]]), [-p["thrust"]], [p["thrust"]])
     bh = hydro.BodyHydro(added_mass=_frd(p["MA"]), volume=p["volume"], cob=_frd(p["r_bb"]),
-                         drag_linear=p["D_lin"], drag_quadratic=p["D_quad"])
+                         drag_linear=p["D_lin"], drag_quadratic=p["D_quad"],
+                         munk_removed=(0.0, 0.0, 0.0) if munk else (0.0, 1.0, 1.0))
     return model, hydro.build(model, {"remus100": bh}, density=p["rho"], thrusters=th, dtype=model.inertia.dtype)
+
+
+PRESTERO_RHO, PRESTERO_G = 1030.0, 9.81
+
+PRESTERO_COEFFICIENTS = {
+    # Prestero (2001), Table A.4: CG wrt the origin at the CB (m); inertia about the CB (kg m^2)
+    "xg": 0.0, "yg": 0.0, "zg": 1.96e-2, "Ixx": 1.77e-1, "Iyy": 3.45, "Izz": 3.45,
+    # measured weight and buoyancy (N)
+    "W": 2.99e2, "B": 3.08e2,
+    # axial drag (kg/m)
+    "Xuu": -1.62,
+    # Table C.2: cross-flow drag
+    "Yvv": -1.31e3, "Yrr": 6.32e-1, "Zww": -1.31e2, "Zqq": -6.32e-1, "Mww": 3.18, "Mqq": -1.88e2,
+    "Nvv": -3.18, "Nrr": -9.40e1,
+    # Table C.3: rolling resistance
+    "Kpp": -1.30e-1,
+    # Table C.5: added mass
+    "Xudot": -9.30e-1, "Yvdot": -3.55e1, "Yrdot": 1.93, "Zwdot": -3.55e1, "Zqdot": -1.93, "Kpdot": -7.04e-2,
+    "Mwdot": -1.93, "Mqdot": -4.88, "Nvdot": 1.93, "Nrdot": -4.88,
+    # Table C.6 and C.8: added-mass cross terms (they follow from Table C.5, Kirchhoff)
+    "Xwq": -3.55e1, "Xqq": -1.93, "Xvr": 3.55e1, "Xrr": -1.93, "Yura": -9.30e-1, "Ywp": 3.55e1, "Ypq": 1.93,
+    "Zuqa": 9.30e-1, "Zvp": -3.55e1, "Zrp": 1.93, "Muqa": 1.93, "Muwa": 3.46e1, "Mvp": -1.93, "Mrp": 4.86,
+    "Nuva": -3.46e1, "Nura": 1.93, "Nwp": -1.93, "Npq": -4.86,
+    # Table C.9: propeller thrust and torque at the 1.5 m/s trim (N, N m)
+    "Xprop": 3.86, "Kprop": -5.43e-1,
+}
+"""Prestero, T. (2001), *Verification of a six-degree of freedom simulation model for the REMUS
+autonomous underwater vehicle*, MSc thesis, MIT/WHOI: the published coefficients (Tables A.4,
+C.2, C.3, C.5, C.6, C.8, C.9 and the axial drag), Fossen's sign convention and FRD body axes
+with the origin at the centre of buoyancy. ``Yvv`` is printed as -1.31e3 while ``Zww`` of the
+axisymmetric hull is -1.31e2; the preset uses the numbers as printed."""
+
+
+def remus100_prestero(dtype=None, base: str = "SE3"):
+    """REMUS 100 with Prestero's (2001) published coefficients (:data:`PRESTERO_COEFFICIENTS`).
+
+    Mass ``W / g`` (30.48 kg) with the CG at (0, 0, 0.0196) m below the CB (Table A.4) and the
+    measured buoyancy B = 308 N (9 N positive) at the body origin (the CB); inertia diag(Ixx,
+    Iyy, Izz) about the CB; the full 6x6 added mass of Table C.5 (with its Yrdot = Nvdot and
+    Zqdot = Mwdot couplings), whose Kirchhoff Coriolis terms are Tables C.6 and C.8 (the test
+    checks them); quadratic damping ``-X_uu, -Y_vv, ...`` on ``|V| V`` with the cross terms
+    Y_rr, Z_qq, M_ww, N_vv of Table C.2 and K_pp of Table C.3; one propeller along x with the
+    roll torque ratio Kprop / Xprop of Table C.9, limited to the trim thrust +-3.86 N. Not
+    modelled: body lift (Table C.4), the fins (Table C.10) and the lift parts of the combined
+    coefficients (Table B.1), so the Munk moment of the added mass acts unopposed.
+    """
+    c = PRESTERO_COEFFICIENTS
+    m = c["W"] / PRESTERO_G
+    body = BaseBody("remus100", m, np.diag([c["Ixx"], c["Iyy"], c["Izz"]]),
+                    com=_frd([c["xg"], c["yg"], c["zg"]]))
+    model = build_model(base, [], base_body=body, gravity=(0, 0, -PRESTERO_G), dtype=dtype)
+    MA = -np.array([[c["Xudot"], 0, 0, 0, 0, 0],
+                    [0, c["Yvdot"], 0, 0, 0, c["Yrdot"]],
+                    [0, 0, c["Zwdot"], 0, c["Zqdot"], 0],
+                    [0, 0, 0, c["Kpdot"], 0, 0],
+                    [0, 0, c["Mwdot"], 0, c["Mqdot"], 0],
+                    [0, c["Nvdot"], 0, 0, 0, c["Nrdot"]]])
+    Dq = -np.array([[c["Xuu"], 0, 0, 0, 0, 0],
+                    [0, c["Yvv"], 0, 0, 0, c["Yrr"]],
+                    [0, 0, c["Zww"], 0, c["Zqq"], 0],
+                    [0, 0, 0, c["Kpp"], 0, 0],
+                    [0, 0, c["Mww"], 0, c["Mqq"], 0],
+                    [0, c["Nvv"], 0, 0, 0, c["Nrr"]]])
+    th = hydro.Thrusters((_S6 @ np.array([1.0, 0, 0, c["Kprop"] / c["Xprop"], 0, 0]))[:, None],
+                         [-c["Xprop"]], [c["Xprop"]])
+    bh = hydro.BodyHydro(added_mass=_frd(MA), volume=c["B"] / (PRESTERO_RHO * PRESTERO_G),
+                         drag_quadratic=_frd(Dq))
+    return model, hydro.build(model, {"remus100": bh}, density=PRESTERO_RHO, thrusters=th,
+                              dtype=model.inertia.dtype)
 
 
 # -- BlueROV2 Heavy ---------------------------------------------------------------------------------
