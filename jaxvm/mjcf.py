@@ -21,7 +21,8 @@ feature that MuJoCo understands is honoured), then maps it:
   sites are re-expressed in the parent's frame).
 
 Unsupported elements raise ``ValueError`` naming the element: ball or free joints inside the arm,
-bodies with several joints, tendons and equality constraints. Joint armature, damping,
+bodies with several joints, tendons and equality constraints (but the screw equality of a
+helical or pseudo-planar base). Joint armature, damping,
 stiffness and friction loss are ignored with a warning; joint limits, actuators and contacts are
 ignored.
 

@@ -35,9 +35,14 @@ JIT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_
 def _rotated_box(rng, mass):
     x, y, z = rng.uniform(0.1, 0.6, size=3)
     d = mass * np.array([y * y + z * z, x * x + z * z, x * x + y * y]) / 12
-    q = rng.normal(size=4)
-    R = np.asarray(jaxvm.lie.quat_to_rot(jnp.asarray(q / np.linalg.norm(q))))
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, _unit(rng.normal(size=4)))
+    R = R.reshape(3, 3)
     return R @ np.diag(d) @ R.T, R
+
+
+def _unit(x):
+    return x / np.linalg.norm(x)
 
 
 def group_model(base, seed=0):
@@ -129,7 +134,8 @@ def test_group_matches_mujoco(base):
     G, Gdv = velocity_map(model, np.arctan2(state.R[1, 0], state.R[0, 0]), v)
     np.testing.assert_allclose(G @ v, qvel, rtol=0, atol=1e-14)
     errors = {}
-    for impl in ("dense", "unrolled") if base != "C1" else ("dense",):  # C1's H is a 0/1 selection
+    # the unrolled implementation once, on the group with both unit and screw columns
+    for impl in ("dense", "unrolled") if base == "pseudo_planar" else ("dense",):
         M, bias, vdot = jax.jit(lambda s, impl=impl: (
             jaxvm.mass_matrix(model, s.q, impl=impl), jaxvm.bias_forces(model, s, impl=impl),
             jaxvm.forward_dynamics(model, s, jnp.zeros(model.nv), impl=impl)), compiler_options=JIT_OPTIONS)(state)
@@ -140,14 +146,15 @@ def test_group_matches_mujoco(base):
     @jax.jit
     def coriolis(s):
         C = jaxvm.coriolis_matrix(model, s.q, s.v, "lagrange")
-        return (C @ s.v + jaxvm.gravity(model, s.g0b, s.q), jaxvm.system_momentum(model, s.q, s.v),
-                properties.skew_residual(model, s.q, s.v), jaxvm.total_energy(model, s))
+        H = jnp.asarray(model.H)
+        base_block = H.T @ jaxvm.lie.coad_skew(jaxvm.system_momentum(model, s.q, s.v)) @ H
+        return (C @ s.v + jaxvm.gravity(model, s.g0b, s.q), base_block, properties.skew_residual(model, s.q, s.v),
+                jaxvm.total_energy(model, s))
 
-    Cv_n, mu, skew, E0 = coriolis(state)
+    Cv_n, base_block, skew, E0 = coriolis(state)
     errors["Cv_n"] = np.abs(Cv_n - G.T @ (d.qfrc_bias + M_mj @ Gdv)).max()
     # the base block of the Table 2.2 Coriolis matrix is zero for the abelian C1 and H, not for Y
-    base_block = model.H.T @ np.asarray(jaxvm.lie.coad_skew(mu)) @ model.H
-    assert (np.abs(base_block).max() > 0.1) == (base == "pseudo_planar"), base_block
+    assert (np.abs(np.asarray(base_block)).max() > 0.1) == (base == "pseudo_planar"), base_block
     errors["skew"] = float(skew)
     print(f"\n{base} (p = {model.base_pitch}): " + ", ".join(f"{k}={e:.1e}" for k, e in errors.items()))
     assert max(errors.values()) < 1e-10, errors
@@ -155,7 +162,8 @@ def test_group_matches_mujoco(base):
     # from_mjcf reads the group (and the pitch, from the equality's polycoef) back
     again = jaxvm.from_mjcf(xml, dtype=jnp.float64)
     assert (again.base, again.base_pitch) == (base, model.base_pitch)
-    np.testing.assert_allclose(jaxvm.mass_matrix(again, state.q), jaxvm.mass_matrix(model, state.q), atol=1e-12)
+    for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(model), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
     # 1 s: jaxvm RK4 at dt = 5e-4 against MuJoCo's reduced ODE (DOP853, tolerance 1e-13)
     system = jaxvm.System.make(model, integrator="rk4", impl="dense")
