@@ -49,7 +49,8 @@ def test_remus100_is_mss_lamb_and_munk_option():
     dl / ((a^2 + l)^(1/2) (b^2 + l)^2)), not the Python Vehicle Simulator's beta_0 with the
     logarithm in the denominator. The Munk pitch moment at u = 1.5 m/s, w = 0.1 m/s is
     (m k2 - m k1) u w = 4.29 N m with munk=True, 0 with munk=False (MSS's zeroing), and the
-    Python simulator's one-sided zeroing would leave m k1 u w = 0.13 N m."""
+    Python simulator's one-sided zeroing would leave m k1 u w = 0.13 N m. The removed pair does
+    no work (power v . dtau = 0)."""
     from scipy.integrate import quad
 
     a, b = 0.8, 0.095
@@ -75,6 +76,12 @@ def test_remus100_is_mss_lamb_and_munk_option():
         for impl in ("dense", "unrolled"):
             tau = np.asarray(jaxvm.hydro.inverse_dynamics(model, h, state, jnp.zeros(6), impl=impl))
             pitch[munk, impl] = -tau[4]  # FRD pitch moment of C(v) v: -(FLU y)
+    # the removed terms are a skew pair: they change C v but do no work on v
+    nu = np.random.default_rng(7).normal(size=6)
+    dtau = [np.asarray(jaxvm.hydro.inverse_dynamics(*marine.remus100(jnp.float64, munk=munk),
+                                                    jaxvm.State.make(model, v=nu), jnp.zeros(6)))
+            for munk in (True, False)]
+    assert np.abs(dtau[0] - dtau[1]).max() > 1.0 and abs((dtau[0] - dtau[1]) @ nu) < 1e-12
     munk_moment = (p["MA"][2, 2] - p["MA"][0, 0]) * u * w
     assert abs(munk_moment - 4.29) < 5e-3 and abs(p["MA"][0, 0] * u * w - 0.13) < 5e-3
     for impl in ("dense", "unrolled"):
