@@ -296,7 +296,8 @@ def test_vmap_step_matches_loop_and_does_not_retrace():
 SUBGROUP = {
     "SE3": ("any", (0, 1, 2)), "SO3": ("any", ()), "SE2": ("z", (0, 1)), "T3": ("none", (0, 1, 2)),
     "Schoenflies": ("z", (0, 1, 2)), "T2": ("none", (0, 1)), "T1": ("none", (0,)), "SO2": ("z", ()),
-    "fixed": ("none", ()), "SE2_nonholonomic": ("z", (0, 1)),
+    "fixed": ("none", ()), "SE2_nonholonomic": ("z", (0, 1)), "C1": ("z", (2,)), "helical": ("z", (2,)),
+    "pseudo_planar": ("z", (0, 1, 2)),
 }
 
 
