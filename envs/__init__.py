@@ -24,7 +24,10 @@ TASKS = {
     "SpaceArm": ("envs.space_arm", "SpaceArmEnv"),
     "ShipArm": ("envs.ship_arm", "ShipArmEnv"),
     "AUVArm": ("envs.auv_arm", "AUVArmEnv"),
-    "ShipArmResidual": ("envs.residual", "ShipArmResidualEnv"),  # ShipArm, the action corrects its controller
+    # the task, its action a correction of the task's baseline controller (envs.residual)
+    "ShipArmResidual": ("envs.residual", "ShipArmResidualEnv"),
+    "SpaceArmResidual": ("envs.residual", "SpaceArmResidualEnv"),
+    "AUVArmResidual": ("envs.residual", "AUVArmResidualEnv"),
 }
 
 

@@ -28,7 +28,11 @@ the twist, the target and end-effector errors and the current estimate (set by r
 Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
 ``station = -w_station * |p - p_station|`` (m); ``attitude = -w_attitude * |log(R)|^2`` (rad^2);
 ``distance = -w_distance * d`` with ``d = |p_ee - target|``; ``hold = w_hold * [d < hold_radius]``;
-``effort = -w_effort * mean(a^2)`` over all commands. Termination: a non-finite state
+``effort = -w_effort * mean(a^2)`` over all commands; ``failure = -w_failure`` on the step that
+fails (below). Why: the other terms but ``hold`` are costs, so without it ending the episode early
+paid: PPO learned to drift off station within a few steps (0 % success). The default 200 is above
+the cost of any running episode (zero action: -118 before it drifts off, PD station keeping +42 on
+the training scenarios), so failing never pays. Termination: a non-finite state
 (``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
 ``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above
 ``max_joint_speed`` rad/s. Truncation at ``max_episode_steps``. ``info`` also reports
@@ -93,8 +97,8 @@ class AUVArmEnv(tc.ArmTask):
                  dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
                  hold_radius: float = 0.03,
                  w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
-                 w_effort: float = 0.01, max_station_error: float = 1.0, max_attitude_error: float = 1.0,
-                 max_joint_speed: float = 10.0, randomization=None):
+                 w_effort: float = 0.01, w_failure: float = 200.0, max_station_error: float = 1.0,
+                 max_attitude_error: float = 1.0, max_joint_speed: float = 10.0, randomization=None):
         if (model is None) != (hydro is None):
             raise ValueError("pass both model and hydro (a custom system), or neither (a preset)")
         tc.check_dtype(dtype)
@@ -119,7 +123,7 @@ class AUVArmEnv(tc.ArmTask):
         hold_margin = tc.check_number("hold_margin", hold_margin, tc.NONNEGATIVE)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
         tc.check_weights(w_station=w_station, w_attitude=w_attitude, w_distance=w_distance, w_hold=w_hold,
-                         w_effort=w_effort)
+                         w_effort=w_effort, w_failure=w_failure)
         max_station_error = tc.check_number("max_station_error", max_station_error, tc.POSITIVE)
         max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
         max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
@@ -139,7 +143,7 @@ class AUVArmEnv(tc.ArmTask):
             np.minimum(joint_accel * Mq + hold_margin * hold, np.asarray(hydro.joint_limit)), n,
             "torque_limit (joint_accel * M_qq diagonal + hold_margin * static load)")
         self.hold_radius, self.w_station, self.w_attitude = hold_radius, w_station, w_attitude
-        self.w_distance, self.w_hold, self.w_effort = w_distance, w_hold, w_effort
+        self.w_distance, self.w_hold, self.w_effort, self.w_failure = w_distance, w_hold, w_effort, w_failure
         self.max_station_error, self.max_attitude_error = max_station_error, max_attitude_error
         self.max_joint_speed = max_joint_speed
         self._set_randomization(dict(current=(0.3, 0.3, 0.05), current_bias=0.05, q0=0.2, base_offset=0.1,
@@ -213,10 +217,10 @@ class AUVArmEnv(tc.ArmTask):
         obs = jnp.concatenate([tc.rotation_6d(R), s.v[:6], tc.joint_features(self.model, s.q), qdot,
                                R.T @ (params["target"] - p), R.T @ err, -R.T @ p,
                                R.T @ (params["current"] + params["current_bias"])])
-        terms = dict(self.reach_terms(dist, action), station=-self.w_station * station,
-                     attitude=-self.w_attitude * att2)
         failure = ((station > self.max_station_error) | (att2 > self.max_attitude_error**2)
                    | jnp.any(jnp.abs(qdot) > self.max_joint_speed))
+        terms = dict(self.reach_terms(dist, action), station=-self.w_station * station,
+                     attitude=-self.w_attitude * att2, failure=self.failure_term(failure))
         return obs, terms, dict(distance=dist, station_error=station, attitude_error=jnp.sqrt(att2)), failure
 
     # -- the functional interface ----------------------------------------------------------------

@@ -1,26 +1,34 @@
-"""Residual policies: a learned correction on top of a baseline controller (ShipArm), as an env wrapper.
+"""Residual policies: a learned correction on top of a task's baseline controller, as an env wrapper.
 
-``ResidualEnv(env, kind, scale, fade)`` is the same functional task whose action is a correction of
-the compensating computed-torque controller of ``envs.baselines.ship_arm_policy`` (thesis eqs.
-3.19-3.21, a minimum-jerk path that arrives when the goal window opens). The registered task
-``ShipArmResidual`` (``envs.TASKS``, ``jaxvm/ShipArmResidual-v0``) is this wrapper around
-``envs.make_functional("ShipArm", **task_kwargs)``, configured by its kwargs ``residual`` (the
-kind), ``residual_scale`` and ``residual_fade``, so any trainer reaches it through the env registry::
+``ResidualEnv(env, kind, scale, fade)`` is the same functional task whose action corrects the
+task's reference baseline (the first of ``envs.baselines.task_baselines(env)``). Registered tasks
+(``envs.TASKS``, ``jaxvm/<name>-v0``), each this wrapper around ``envs.make_functional(<task>,
+**task_kwargs)`` configured by its own kwargs, so any trainer reaches them through the registry:
+
+* ``ShipArmResidual``: around the compensating computed-torque controller of
+  ``envs.baselines.ship_arm_policy`` (thesis eqs. 3.19-3.21, a minimum-jerk path that arrives
+  when the goal window opens); kwargs ``residual`` (the kind), ``residual_scale``, ``residual_fade``;
+* ``SpaceArmResidual``: around the generalized-Jacobian resolved-rate controller
+  (``envs.baselines.space_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``;
+* ``AUVArmResidual``: around PD station keeping plus the resolved-rate arm
+  (``envs.baselines.auv_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``::
 
     envs.make_functional("ShipArmResidual", residual="rate", residual_scale=[0.2, 1.0, 1.0, 2.0], w_shaping=0.0)
     python -m training.ppo --env ShipArmResidual --env-kwargs '{"residual": "rate", "w_shaping": 0.0}'
+    python -m training.ppo --env SpaceArmResidual --env-kwargs '{"residual_scale": 0.3}'
 
 ``scale`` is a number or one per action channel (e.g. a small rail shift: the carriage's mass
 turns reference noise into large forces).
 
-* ``kind="torque"``: the task's action is ``clip(baseline(s) + scale a)`` (normalised torques);
-* ``kind="reference"``: the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
+* ``kind="torque"`` (every task): the task's action is ``clip(baseline(s) + scale a)`` (normalised
+  torques, and for AUVArm thruster commands);
+* ``kind="reference"`` (ShipArm): the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
   action), ``q_d(t) + f(t) scale a``, at the path's velocity and acceleration: the policy bends the
   motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
   stabilised and compensates the ship's motion. ``f(t) = clip((t_w - t) / fade, 0, 1)`` fades the
   shift out over the ``fade`` seconds before the goal window opens at ``t_w`` (``fade=0``: no
   fade), so the policy can bend the path but not move its goal.
-* ``kind="rate"``: the action is the *rate* of the reference shift (m/s, rad/s per unit action):
+* ``kind="rate"`` (ShipArm): the action is the *rate* of the reference shift (m/s, rad/s per unit action):
   ``sigma_{k+1} = sigma_k + dt scale a_k``, tracked as ``q_d + f sigma``, ``qd_d + f scale a + f' sigma``.
   The shift is a state of the env (``state.sim.shift``, appended to the observation, so the
   task stays Markov): exploration noise is integrated into a smooth random walk instead of a
@@ -62,7 +70,8 @@ class ResidualSim:
 
 
 class ResidualEnv(FunctionalEnv):
-    """A task (``envs.ship_arm.ShipArmEnv``) whose action corrects the compensating controller.
+    """A task whose action corrects its reference baseline (``envs.baselines.task_baselines``); the
+    path kinds ``"reference"`` and ``"rate"`` need ``envs.ship_arm.ShipArmEnv``.
 
     For ``kind="torque"`` and ``"reference"`` the states are the task's own; for ``"rate"`` the
     sim is a :class:`ResidualSim` and the observation ends with the shift (``task_state`` gives the
@@ -71,9 +80,10 @@ class ResidualEnv(FunctionalEnv):
     def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
         if kind not in KINDS:
             raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
-        if not isinstance(env, ShipArmEnv):
-            raise ValueError(f"residual policies need the ShipArm task (envs.ship_arm.ShipArmEnv), "
-                             f"got {type(env).__name__}")
+        if kind != "torque" and not isinstance(env, ShipArmEnv):
+            raise ValueError(f"residual kind {kind!r} shifts ShipArm's path and needs envs.ship_arm.ShipArmEnv, "
+                             f"got {type(env).__name__}; other tasks take kind 'torque'")
+        self.baseline = next(iter(baselines.task_baselines(env).values()))  # ValueError for a task without one
         for name in ("observation_size", "action_size", "max_episode_steps", "dt", "dtype"):
             setattr(self, name, getattr(env, name))
         arr = np.asarray(scale, float).reshape(-1)
@@ -144,7 +154,7 @@ class ResidualEnv(FunctionalEnv):
         scale = jnp.asarray(self.scale, self.dtype)
         task = self.task_state(state)
         if self.kind == "torque":
-            return jnp.clip(baselines.ship_arm_policy(self.env, True)(task) + scale * a, -1.0, 1.0)
+            return jnp.clip(self.baseline(task) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
         f, df = self._fade(task.sim.t, t_arrive)  # the task's time (s)
         if self.kind == "reference":
@@ -177,24 +187,50 @@ class ResidualEnv(FunctionalEnv):
 
 # the set-up of the committed ShipArm PPO result (benchmarks/results/ppo_ship_*)
 DEFAULT_KIND, DEFAULT_SCALE, DEFAULT_FADE = "rate", (0.2, 1.0, 1.0, 2.0), 1.0
+# SpaceArm and AUVArm: a correction of up to half the actuator range on top of the baseline's command
+DEFAULT_TORQUE_SCALE = 0.5
 
 
 class ShipArmResidualEnv(ResidualEnv):
     """The task ``ShipArmResidual``: :class:`ResidualEnv` of kind ``residual`` (scale ``residual_scale``,
     fade ``residual_fade`` s) around ``envs.make_functional("ShipArm", **task_kwargs)``."""
 
+    task = "ShipArm"
+
     def __init__(self, residual: str = DEFAULT_KIND, residual_scale=DEFAULT_SCALE, residual_fade: float = DEFAULT_FADE,
                  **task_kwargs):
         from envs import make_functional
 
-        super().__init__(make_functional("ShipArm", **task_kwargs), residual, residual_scale, residual_fade)
+        super().__init__(make_functional(self.task, **task_kwargs), residual, residual_scale, residual_fade)
 
 
-def _signature():
-    """The residual's own keywords, then every ShipArmEnv keyword (what ``**task_kwargs`` accepts)."""
-    own = list(inspect.signature(ShipArmResidualEnv.__init__).parameters.values())[1:-1]
-    task = [p for p in inspect.signature(ShipArmEnv).parameters.values()]
+class SpaceArmResidualEnv(ResidualEnv):
+    """The task ``SpaceArmResidual``: ``clip(resolved rate + residual_scale a)`` (:class:`ResidualEnv`,
+    kind ``"torque"``) around ``envs.make_functional("SpaceArm", **task_kwargs)``."""
+
+    task = "SpaceArm"
+
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, **task_kwargs):
+        from envs import make_functional
+
+        super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0)
+
+
+class AUVArmResidualEnv(SpaceArmResidualEnv):
+    """The task ``AUVArmResidual``: ``clip(PD station keeping and resolved-rate arm + residual_scale a)``
+    (:class:`ResidualEnv`, kind ``"torque"``) around ``envs.make_functional("AUVArm", **task_kwargs)``."""
+
+    task = "AUVArm"
+
+
+def _signature(cls):
+    """The residual's own keywords, then every keyword of its task (what ``**task_kwargs`` accepts)."""
+    from envs import task_class
+
+    own = list(inspect.signature(cls.__init__).parameters.values())[1:-1]
+    task = [p for p in inspect.signature(task_class(cls.task)).parameters.values()]
     return inspect.Signature(own + task)
 
 
-ShipArmResidualEnv.__signature__ = _signature()
+for _cls in (ShipArmResidualEnv, SpaceArmResidualEnv, AUVArmResidualEnv):
+    _cls.__signature__ = _signature(_cls)

@@ -271,7 +271,7 @@ class ShipArmEnv(tc.ArmTask):
         failure = (jnp.abs(q[0]) > self.rail_limit) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
         terms = dict(effort=-self.w_effort * self.dt * effort_rate, goal=-self.w_goal * self.dt * e * in_window,
                      rest=-self.w_rest * self.dt * speed * in_window, shaping=-self.w_shaping * self.dt * e,
-                     failure=-self.w_failure * failure.astype(self.dtype))
+                     failure=self.failure_term(failure))
         return obs, terms, dict(goal_error=e, effort_rate=effort_rate, time=t), failure
 
     # -- the functional interface ----------------------------------------------------------------

@@ -25,7 +25,12 @@ Reward per step (the sum of these terms, each reported in ``info["reward_<name>"
 ``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m);
 ``hold = w_hold * [d < hold_radius]``;
 ``attitude = -w_attitude * |log(R0^T R)|^2`` (rad^2);
-``effort = -w_effort * mean(a^2)``.
+``effort = -w_effort * mean(a^2)``;
+``failure = -w_failure`` on the step that fails (below). Why: every other term but ``hold`` is a
+cost, so without it ending the episode early paid: PPO learned to fail within a few steps (return
+about -16 against -147 for a zero action held over 200 steps, 0 % success). The default 200 is
+above the cost of any running episode at the typical distances (zero action: -147, resolved rate:
+-59 on the training scenarios), so failing never pays.
 Termination: a non-finite state (``info["nonfinite"]``), or task failure (``info["failure"]``):
 base attitude change above ``max_attitude_error`` rad or a joint rate above ``max_joint_speed``
 rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
@@ -94,7 +99,8 @@ class SpaceArmEnv(tc.ArmTask):
                  max_episode_steps: int = 200, integrator: str = "rkmk4", dtype=jnp.float32,
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 1.0,
                  w_hold: float = 1.0, w_attitude: float = 10.0, w_effort: float = 0.01,
-                 max_attitude_error: float = 0.5, max_joint_speed: float = 10.0, randomization=None):
+                 w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
+                 randomization=None):
         tc.check_dtype(dtype)
         dem = tc.check_bool("dem", dem)
         if model is None:
@@ -113,7 +119,8 @@ class SpaceArmEnv(tc.ArmTask):
         dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
         tc.check_choice("integrator", integrator, jaxvm.INTEGRATORS)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
-        tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort)
+        tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort,
+                         w_failure=w_failure)
         max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
         max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         self.model, self.dem, self.end_effector, self.dtype = model, dem, end_effector, dtype
@@ -125,7 +132,7 @@ class SpaceArmEnv(tc.ArmTask):
             raise ValueError(f"q0 must have {n} entries, got shape {self.q0.shape}")
         self.torque_limit = tc.positive_vector(5.0 if torque_limit is None else torque_limit, n, "torque_limit")
         self.hold_radius, self.w_distance, self.w_hold = hold_radius, w_distance, w_hold
-        self.w_attitude, self.w_effort = w_attitude, w_effort
+        self.w_attitude, self.w_effort, self.w_failure = w_attitude, w_effort, w_failure
         self.max_attitude_error, self.max_joint_speed = max_attitude_error, max_joint_speed
         defaults = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target=0.3, torque_limit=0.2)
         if not self.dem:
@@ -204,8 +211,9 @@ class SpaceArmEnv(tc.ArmTask):
         q, qdot = full.q, full.v[6:]
         obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
                                R.T @ (params["target"] - p), R.T @ err, att])
-        terms = dict(self.reach_terms(dist, action), attitude=-self.w_attitude * att2)
         failure = (att2 > self.max_attitude_error**2) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
+        terms = dict(self.reach_terms(dist, action), attitude=-self.w_attitude * att2,
+                     failure=self.failure_term(failure))
         metrics = dict(distance=dist, attitude_error=jnp.sqrt(att2))
         return obs, terms, metrics, failure
 

@@ -379,3 +379,9 @@ class ArmTask(FunctionalEnv):
         return dict(distance=-self.w_distance * dist,
                     hold=self.w_hold * (dist < self.hold_radius).astype(dist.dtype),
                     effort=-self.w_effort * jnp.mean(action**2))
+
+    def failure_term(self, failure):
+        """``-w_failure`` on the step that fails, else 0: the reward term that makes ending an episode
+        early cost more than any episode that runs to its end (every other term of the tasks is
+        bounded per step, and mostly a cost, so without it a policy learns to fail fast)."""
+        return -self.w_failure * jnp.asarray(failure).astype(self.dtype)

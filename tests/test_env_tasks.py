@@ -263,8 +263,8 @@ def test_observation_bounds_follow_the_task_and_hold(name):
     for what, pushed in beyond_limits(name, env, s).items():
         out = step(pushed, jnp.zeros(env.action_size))
         assert bool(out.terminated) and bool(out.info["failure"]), what
-        if name == "ship":  # failing is penalised (every other term is a cost, so ending early would pay)
-            assert float(out.info["reward_failure"]) == -env.w_failure, what
+        # failing is penalised in every task (the other terms are mostly costs, so ending early would pay)
+        assert float(out.info["reward_failure"]) == -env.w_failure, what
         obs = np.asarray(out.obs)[block(layout, what)]
         assert np.any((obs < low[block(layout, what)]) | (obs > high[block(layout, what)])), what
 
@@ -296,9 +296,12 @@ def test_space_arm_reward_terms_against_mujoco_kinematics():
     R0 = Rotation.from_rotvec(np.asarray(s.params["base_rotvec"], float))
     angle = (R0.inv() * R).magnitude()
     expected = dict(distance=-env.w_distance * dist, hold=env.w_hold * float(dist < env.hold_radius),
-                    attitude=-env.w_attitude * angle**2, effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)))
+                    attitude=-env.w_attitude * angle**2, effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)),
+                    failure=0.0)
+    assert not bool(s.terminated)
     for k, v in expected.items():
         np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, atol=1e-6, err_msg=k)
+    np.testing.assert_allclose(float(s.reward), sum(expected.values()), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(float(s.info["distance"]), dist, rtol=1e-5)
     np.testing.assert_allclose(float(s.info["attitude_error"]), angle, rtol=1e-3, atol=1e-6)
     # observation blocks: target and end-effector error in the base frame
@@ -398,9 +401,11 @@ def test_auv_arm_reward_terms_against_mujoco_kinematics():
     angle = R.magnitude()  # the station attitude is the identity
     expected = dict(distance=-env.w_distance * dist, hold=env.w_hold * float(dist < env.hold_radius),
                     station=-env.w_station * np.linalg.norm(p), attitude=-env.w_attitude * angle**2,
-                    effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)))
+                    effort=-env.w_effort * float(np.mean(np.asarray(a) ** 2)), failure=0.0)
+    assert not bool(s.terminated)
     for k, v in expected.items():
         np.testing.assert_allclose(float(s.info[f"reward_{k}"]), v, rtol=1e-4, atol=1e-6, err_msg=k)
+    np.testing.assert_allclose(float(s.reward), sum(expected.values()), rtol=1e-4, atol=1e-5)
     Rm = R.as_matrix()
     c = np.asarray(s.params["current"] + s.params["current_bias"], float)
     np.testing.assert_allclose(s.obs[-12:], np.concatenate([Rm.T @ (target - p), Rm.T @ (d.site("end_effector").xpos
@@ -620,7 +625,8 @@ BAD_OPTIONS = [  # (task, kwargs, the key the error must name)
     (ShipArmEnv, dict(dtype=jnp.int32), "dtype"), (ShipArmEnv, dict(model="ship_4dof"), "model"),
     (SpaceArmEnv, dict(dem="False"), "dem"), (SpaceArmEnv, dict(dem=1), "dem"),
     (SpaceArmEnv, dict(max_episode_steps=0), "max_episode_steps"), (SpaceArmEnv, dict(hold_radius=0.0), "hold_radius"),
-    (SpaceArmEnv, dict(w_attitude=-10.0), "w_attitude"),
+    (SpaceArmEnv, dict(w_attitude=-10.0), "w_attitude"), (SpaceArmEnv, dict(w_failure=-1.0), "w_failure"),
+    (AUVArmEnv, dict(w_failure=float("inf")), "w_failure"),
     (SpaceArmEnv, dict(max_attitude_error=0.0), "max_attitude_error"),
     (SpaceArmEnv, dict(max_joint_speed=0.0), "max_joint_speed"),
     (SpaceArmEnv, dict(randomization={"base_inertia_scale": 1.0}), "base_inertia_scale"),

@@ -389,3 +389,49 @@ def test_rate_residual_env_is_a_checked_gymnasium_env_and_records_video(tmp_path
     total, frames = result
     assert frames == task.max_episode_steps + 1 and np.isfinite(total)
     assert (tmp_path / "eval.gif").stat().st_size > 1000
+
+
+def test_torque_residual_on_space_and_auv_and_the_held_out_evaluation(tmp_path):
+    """``SpaceArmResidual`` / ``AUVArmResidual`` (envs.residual, kind "torque"): a zero action is the
+    task's reference baseline, a residual adds ``scale a`` to it (clipped to [-1, 1]), and the path
+    kinds are refused off ShipArm. ``training.evaluate.make_policy_evaluator`` reports the task's
+    own actions (its effort is the baseline's for a zero policy, not the zero residual's), and the
+    wide scenarios spread beyond the training draws. A policy-only checkpoint acts like the full
+    one and is refused for resume."""
+    import envs
+    from envs import residual
+    from training import evaluate
+
+    kw = dict(max_episode_steps=4)
+    for name, task in (("SpaceArmResidual", "SpaceArm"), ("AUVArmResidual", "AUVArm")):
+        env = envs.make_functional(name, residual_scale=0.25, **kw)
+        assert env.env is envs.make_functional(task, **kw) and env.kind == "torque"
+        s = env.reset(jax.random.PRNGKey(3))
+        base = np.asarray(baselines.task_baselines(env.env)[next(iter(baselines.task_baselines(env.env)))](s))
+        a = np.linspace(-1.0, 1.0, env.action_size)
+        np.testing.assert_array_equal(np.asarray(env.task_action(s, jnp.zeros(env.action_size))), base)
+        np.testing.assert_allclose(np.asarray(env.task_action(s, a)), np.clip(base + 0.25 * a, -1, 1), atol=1e-6)
+        with pytest.raises(ValueError, match="ShipArm"):
+            residual.ResidualEnv(env.env, "rate")
+    space = envs.make_functional("SpaceArm", **kw)
+    narrow = np.asarray(evaluate.scenario_states(space, 64, 0)[1].params["base_inertia_scale"])
+    wide = np.asarray(evaluate.scenario_states(space, 64, 0, wide=True)[1].params["base_inertia_scale"])
+    assert np.abs(narrow - 1).max() <= 0.2 + 1e-6 < np.abs(wide - 1).max() <= 0.4 + 1e-6
+
+    cfg = ppo.PPOConfig(env="SpaceArmResidual", env_kwargs=dict(kw, residual_scale=0.25), num_envs=2,
+                        num_steps=4, num_minibatches=1, hidden=(8,))
+    runner = ppo.init_runner(cfg, ppo.config_env(cfg), JIT_OPTIONS)
+    zero = jax.tree_util.tree_map(jnp.zeros_like, runner.params)  # mean 0: the baseline itself
+    m = evaluate.make_policy_evaluator(cfg, episodes=3, seed=5)(zero, runner.obs_stats)
+    _, states0 = evaluate.scenario_states(space, 3, 5)
+    ref = evaluate.episode_metrics("SpaceArm", space, states0, *evaluate.run_episodes(
+        space, states0, lambda st, k: baselines.space_arm_policy(space)(st)))
+    for k in ("success", "effort", "attitude_max", "reach_error"):
+        np.testing.assert_allclose(m[k], ref[k], rtol=1e-5, atol=1e-7, err_msg=k)
+    assert np.all(m["effort"] > 0)
+    ppo.save_checkpoint(tmp_path / "policy", runner, cfg, ppo.config_env(cfg), policy_only=True)
+    obs = runner.env_state.env.obs
+    np.testing.assert_allclose(ppo.load_policy(tmp_path / "policy")(obs),
+                               ppo.make_policy(cfg, 3, runner.params, runner.obs_stats)(obs), rtol=1e-6)
+    with pytest.raises(ppo.CheckpointError):
+        ppo.restore_runner(tmp_path / "policy", runner)

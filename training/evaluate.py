@@ -39,6 +39,7 @@ Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import json
 import os
@@ -54,26 +55,88 @@ from training import trajopt
 TASKS = ("ShipArm", "SpaceArm", "AUVArm")
 """The tasks (``envs.TASKS`` names) whose metrics :func:`episode_metrics` knows."""
 
+WIDE = {
+    "SpaceArm": dict(q0=0.45, target=0.45, base_rotvec=0.3, torque_limit=0.35, base_inertia_scale=0.4),
+    "AUVArm": dict(current=(0.5, 0.5, 0.1), current_bias=0.1, q0=0.3, base_offset=0.15, target=0.15,
+                   torque_limit=0.35, added_mass_scale=0.4, drag_scale=0.4),
+    "ShipArm": dict(q_start=0.45, q_goal=0.45, torque_limit=0.35, payload_scale=0.6, Hs=2.0, Tp=4.0),
+}
+"""``--wide``: randomisation half-widths beyond the training ones (``env.randomization``; e.g. SpaceArm's
+base inertia +-40 % instead of +-20 %, AUVArm's current +-(0.5, 0.5, 0.1) m/s instead of +-(0.3, 0.3,
+0.05) and added mass and drag +-40 %, ShipArm's payload +-60 % instead of +-30 % and Hs 2.5 +- 2 m)."""
 
-def run_episodes(env, states0, act, steps=None):
-    """Roll out ``act(env_state, k) -> action`` from every state in the batch ``states0``.
 
-    Returns per-step arrays with leading axes (episodes, steps): the info dict, the actions and
-    ``terminated``; the step after a failure keeps running (no autoreset), ``alive`` marks the
-    steps before the first termination.
-    """
+def task_name(env) -> str:
+    """The :data:`TASKS` name of a task env or of the task inside a wrapper (``envs.residual``)."""
+    task = getattr(env, "env", env)
+    for name in TASKS:
+        if type(task) is envs.task_class(name):
+            return name
+    raise ValueError(f"no evaluation metrics for {type(task).__name__}; tasks: {TASKS}")
+
+
+def scenario_states(env, episodes: int, seed: int, wide: bool = False):
+    """The seeded held-out scenarios of a task env (``trajopt.scenarios``); ``wide``: drawn with the
+    :data:`WIDE` half-widths around the same nominal parameters (the dynamics are the env's)."""
+    if wide:
+        name = task_name(env)
+        env = copy.copy(env)  # the same task; only the draws of reset change
+        env.randomization = dict(env.randomization, **{k: v for k, v in WIDE[name].items() if k in env.randomization})
+    return trajopt.scenarios(env, episodes, seed)
+
+
+def make_policy_evaluator(config, episodes: int = 128, seed: int = 10_000, wide: bool = False, tol: float = 0.05):
+    """``evaluate(params, obs_stats) -> {metric: per-episode array}`` of the deterministic PPO policy
+    of ``config`` (``training.ppo.PPOConfig``) on ``episodes`` held-out scenarios of its task
+    (:func:`scenario_states`; a residual policy acts through its wrapper, as in training). The
+    rollout is compiled once, so a trainer can call it on every new set of parameters."""
+    from training.ppo import config_env, policy_action
+
+    policy_env = config_env(config)
+    env = getattr(policy_env, "env", policy_env)
+    system = task_name(env)
+    _, states0 = scenario_states(env, episodes, seed, wide)
+    pstates0 = states0 if policy_env is env else jax.vmap(policy_env.augment)(states0)
+
+    @jax.jit
+    def rollout(params, obs_stats):
+        act = lambda s, k: policy_action(config, policy_env.action_size, params, obs_stats, s.obs)  # noqa: E731
+        return episodes_fn(policy_env, act)(pstates0)
+
+    def evaluate_policy(params, obs_stats):
+        info, actions, term = jax.device_get(rollout(params, obs_stats))
+        return episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term), tol=tol)
+
+    return evaluate_policy
+
+
+def episodes_fn(env, act, steps=None):
+    """``states0 -> (info, actions, terminated)`` (not jitted): ``act(env_state, k) -> action`` rolled
+    out from every state of the batch ``states0``, vmapped over episodes, scanned over steps. The
+    actions are the task's: for a residual env (``envs.residual``) its ``task_action``."""
     steps = steps or env.max_episode_steps
+    task_action = getattr(env, "task_action", lambda s, a: a)
 
     def one(s0):
         def body(s, k):
             a = act(s, k)
             s2 = env.step(s, a)
-            return s2, (s2.info, a, s2.terminated)
+            return s2, (s2.info, task_action(s, a), s2.terminated)
 
         _, (info, actions, term) = jax.lax.scan(body, s0, jnp.arange(steps))
         return info, actions, term
 
-    info, actions, term = jax.jit(jax.vmap(one))(states0)
+    return jax.vmap(one)
+
+
+def run_episodes(env, states0, act, steps=None):
+    """Roll out ``act(env_state, k) -> action`` from every state in the batch ``states0``.
+
+    Returns per-step arrays with leading axes (episodes, steps): the info dict, the task's actions
+    and ``terminated``; the step after a failure keeps running (no autoreset), ``alive`` marks the
+    steps before the first termination.
+    """
+    info, actions, term = jax.jit(episodes_fn(env, act, steps))(states0)
     return jax.device_get(info), np.asarray(actions), np.asarray(term)
 
 
@@ -131,15 +194,15 @@ PLAN_NAMES = {"path": "trajopt (planned path + compensation)", "residual": "traj
 
 
 def evaluate(system: str, env, episodes: int = 128, seed: int = 0, policy=None, plan=None, trajopt_config=None,
-             tol: float = 0.05, log=print, mode: str = "residual") -> dict:
+             tol: float = 0.05, log=print, mode: str = "residual", wide: bool = False) -> dict:
     """Run every method on the same scenarios; returns ``{method: {metric: per-episode array}}``.
     ``policy(obs)`` or ``(policy, PPOConfig)`` (a residual policy); ``plan`` per-step values (B, T, A), or path
-    parameters (B, n, 2 + K) with ``mode="path"``."""
+    parameters (B, n, 2 + K) with ``mode="path"``; ``wide``: the scenarios of :func:`scenario_states`."""
     if mode not in PLAN_NAMES:
         raise ValueError(f"mode must be one of {sorted(PLAN_NAMES)}, got {mode!r}")
     if mode == "path" and system != "ShipArm":
         raise ValueError("path plans are for ShipArm (--env ShipArm)")
-    keys, states0 = trajopt.scenarios(env, episodes, seed)
+    keys, states0 = scenario_states(env, episodes, seed, wide)
     results = {}
     for name, act in baselines.task_baselines(env).items():
         log(f"running {name} ...")
@@ -242,6 +305,8 @@ def main(argv=None):
                         help="plan family (default: path for ShipArm, residual otherwise)")
     parser.add_argument("--shape-terms", type=int, default=4, help="path mode: shape coefficients per joint")
     parser.add_argument("--tol", type=float, default=0.05, help="ShipArm goal tolerance (m and rad)")
+    parser.add_argument("--wide", action="store_true", help="scenarios beyond the training ranges (WIDE: "
+                        "currents, payloads, inertias, torque limits)")
     parser.add_argument("--quick", action="store_true", help="CPU smoke run: 4 episodes, 5 trajopt iterations")
     parser.add_argument("--out", default="runs/evaluate")
     args = parser.parse_args(argv)
@@ -278,9 +343,10 @@ def main(argv=None):
         config = trajopt.TrajoptConfig(method=args.trajopt_method, iters=args.trajopt_iters,
                                        knots=0, lr=args.trajopt_lr, shape_terms=args.shape_terms,
                                        exclude=trajopt.DEFAULT_EXCLUDE.get(args.env, ()))
-    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol, mode=mode)
+    results = evaluate(args.env, env, args.episodes, args.seed, policy, plan, config, args.tol, mode=mode,
+                       wide=args.wide)
     header, rows = table(args.env, results)
-    print(f"\n{args.env}: {args.episodes} seeded scenarios (seed {args.seed})")
+    print(f"\n{args.env}: {args.episodes} seeded scenarios (seed {args.seed}{', wide' if args.wide else ''})")
     print(format_table(header, rows))
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "evaluate.csv"), "w", newline="") as fh:
@@ -290,7 +356,8 @@ def main(argv=None):
     for r in summary.values():
         r["effort_saving"] = 1 - r["effort"] / ref
     with open(os.path.join(args.out, "evaluate.json"), "w") as fh:
-        json.dump(dict(env=args.env, episodes=args.episodes, seed=args.seed, results=summary), fh, indent=2)
+        json.dump(dict(env=args.env, episodes=args.episodes, seed=args.seed, wide=args.wide, results=summary), fh,
+                  indent=2)
     print(f"wrote evaluate.csv, evaluate.json in {args.out}")
     return results
 

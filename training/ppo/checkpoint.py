@@ -49,19 +49,23 @@ def to_host(tree):
     return jax.device_get(tree)
 
 
-def save_checkpoint(directory, runner: RunnerState, config: PPOConfig, env, wall_s: float = 0.0):
+def save_checkpoint(directory, runner: RunnerState, config: PPOConfig, env, wall_s: float = 0.0,
+                    policy_only: bool = False):
     """Save the full runner state (for resume), the policy (for ``load_policy``) and the config with
-    the env's sizes and the run's wall-clock ``wall_s`` so far, as step ``runner.iteration``."""
+    the env's sizes and the run's wall-clock ``wall_s`` so far, as step ``runner.iteration``.
+    ``policy_only``: without the runner state (a small checkpoint to act from, not to resume; its
+    size does not grow with ``num_envs``)."""
     import orbax.checkpoint as ocp
 
     runner = to_host(runner)
     policy = {"params": runner.params, "obs_stats": runner.obs_stats._asdict()}
     meta = dict(config.to_json(), observation_size=int(env.observation_size), action_size=int(env.action_size),
                 wall_s=float(wall_s))
+    items = dict(policy=ocp.args.StandardSave(policy), config=ocp.args.JsonSave(meta))
+    if not policy_only:
+        items["state"] = ocp.args.StandardSave(runner)
     with manager(directory) as mgr:
-        mgr.save(int(runner.iteration), args=ocp.args.Composite(
-            state=ocp.args.StandardSave(runner), policy=ocp.args.StandardSave(policy),
-            config=ocp.args.JsonSave(meta)), force=True)
+        mgr.save(int(runner.iteration), args=ocp.args.Composite(**items), force=True)
         mgr.wait_until_finished()
 
 
