@@ -158,8 +158,9 @@ def main(argv=None):
     ap.add_argument("--total-steps", type=int, default=200_000_000,
                     help="sets the learning-rate schedule; the runs stop on --budget-s")
     ap.add_argument("--budget-s", type=float, default=90.0, help="training seconds per run after its first call")
-    ap.add_argument("--deadline-s", type=float, default=450.0,
-                    help="start no run after this many seconds of the whole call")
+    ap.add_argument("--deadline-s", type=float, default=470.0,
+                    help="start no run that would end past this many seconds of the whole call (its budget plus "
+                         "the previous run's first call and evaluations)")
     ap.add_argument("--eval-every-s", type=float, default=20.0)
     ap.add_argument("--eval-episodes", type=int, default=128)
     ap.add_argument("--eval-seed", type=int, default=10_000, help="held-out scenarios (training draws other keys)")
@@ -170,7 +171,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.quick:
         args.num_envs, args.num_steps, args.num_minibatches, args.update_epochs = [8], 4, 2, 1
-        args.eval_episodes, args.budget_s, args.eval_every_s = 4, 1.0, 0.5
+        args.eval_episodes, args.budget_s, args.eval_every_s, args.deadline_s = 4, 1.0, 0.5, float("inf")
     t_start = time.perf_counter()
     os.makedirs(args.out, exist_ok=True)
     enable_cache(args.cache or os.path.join(args.out, "jax_cache"))
@@ -195,8 +196,12 @@ def main(argv=None):
             preset["env_kwargs"] = quick_kwargs[task.replace("Residual", "")]
         for n in args.num_envs:
             for seed in args.seeds:
-                if time.perf_counter() - t_start > args.deadline_s:
-                    print(f"deadline: {task} with {n} envs, seed {seed} not started", flush=True)
+                prev = result["runs"][-1] if result["runs"] else {}
+                expected = args.budget_s + prev.get("first_call_s", 0.0) + prev.get("eval_s", 0.0)
+                if time.perf_counter() - t_start + expected > args.deadline_s:
+                    print(f"deadline: {task} with {n} envs, seed {seed} not started (would end after "
+                          f"{time.perf_counter() - t_start + expected:.0f} s)", flush=True)
+                    result["skipped"] = result.get("skipped", []) + [dict(task=task, num_envs=n, seed=seed)]
                     continue
                 config = ppo.PPOConfig(env=task, num_envs=n, num_steps=args.num_steps,
                                        num_minibatches=args.num_minibatches, update_epochs=args.update_epochs,
