@@ -20,12 +20,15 @@ training's). It records:
 and saves the final policy as a small checkpoint (policy and config only, ``training.ppo.save_checkpoint``
 with ``policy_only``) under ``<out>/policies/<task>_n<num_envs>_s<seed>`` that
 ``python -m training.evaluate --env <task> --policy <dir>`` re-evaluates. ``<out>/ppo_tasks.json``
-is rewritten after every evaluation. The persistent compilation cache (``--cache``, default
-``<out>/jax_cache``) makes a second call with the same sizes skip compilation. Task set-ups
+is rewritten after every evaluation; ``--pack`` also packs the policies into ``<out>/policies.tgz``
+after each run. The persistent compilation cache (``--cache``, default ``<out>/jax_cache``; give a
+folder that outlives ``--out`` where that is emptied between calls) makes a second call with the
+same sizes skip compilation. Task set-ups
 (residual policy or not, reward scale, initial exploration) are :data:`PRESETS`, passed to the
 task-free trainer as a PPOConfig (env id, env kwargs, hyper-parameters). ::
 
-    python -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 4096 16384 65536 --budget-s 90 --out $OUT
+    python -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 4096 16384 65536 --budget-s 90 \
+        --cache /tmp/jax_cache --pack --out $OUT
     python -m benchmarks.ppo_tasks --quick --out /tmp/ppo_tasks      # CPU smoke run: tiny sizes
 """
 
@@ -34,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import tarfile
 import time
 
 # PPOConfig fields per task (env ids of envs.TASKS); the residual tasks correct the task's baseline
@@ -140,7 +144,10 @@ def train_run(config, args, record: dict, write) -> None:
     record["final"] = {"train": summarize(m), "wide": summarize(evaluate("wide"))}
     path = os.path.join(args.out, "policies", f"{config.env}_n{config.num_envs}_s{config.seed}")
     ppo.save_checkpoint(path, runner, config, env, record["wall_s"], policy_only=True)
-    record["policy"] = path
+    record["policy"] = os.path.relpath(path, args.out)
+    if args.pack:
+        with tarfile.open(os.path.join(args.out, "policies.tgz"), "w:gz") as tar:
+            tar.add(os.path.join(args.out, "policies"), arcname="policies")
     write()
 
 
@@ -166,6 +173,8 @@ def main(argv=None):
     ap.add_argument("--eval-seed", type=int, default=10_000, help="held-out scenarios (training draws other keys)")
     ap.add_argument("--target", type=float, default=0.95, help="success rate whose wall-clock is reported")
     ap.add_argument("--cache", default=None, help="persistent compilation cache (default <out>/jax_cache)")
+    ap.add_argument("--pack", action="store_true", help="after each run, pack <out>/policies into <out>/policies.tgz "
+                    "(for a transfer that keeps no deep folders)")
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: 8 envs, 4 steps, 4 episodes, 1 s budget")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)

@@ -402,7 +402,7 @@ def test_torque_residual_on_space_and_auv_and_the_held_out_evaluation(tmp_path):
     from envs import residual
     from training import evaluate
 
-    kw = dict(max_episode_steps=4)
+    kw = dict(max_episode_steps=4, substeps=1, integrator="euler")  # cheap to compile
     for name, task in (("SpaceArmResidual", "SpaceArm"), ("AUVArmResidual", "AUVArm")):
         env = envs.make_functional(name, residual_scale=0.25, **kw)
         assert env.env is envs.make_functional(task, **kw) and env.kind == "torque"
