@@ -158,7 +158,7 @@ def main(argv=None):
     ap.add_argument("--num-envs", type=int, nargs="+", default=[4096, 16384, 65536])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--num-steps", type=int, default=16)
-    ap.add_argument("--num-minibatches", type=int, default=4)
+    ap.add_argument("--num-minibatches", type=int, default=8)
     ap.add_argument("--update-epochs", type=int, default=4)
     ap.add_argument("--iterations-per-call", type=int, default=1)
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
