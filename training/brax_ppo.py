@@ -47,11 +47,12 @@ from training.ppo.config import PPOConfig
 
 
 def device_put_replicated(x, devices):
-    """``x`` (a pytree) stacked once per device along a new leading axis, sharded over ``devices``."""
+    """``x`` (a pytree) copied once per device along a new leading axis, placed by ``jax.pmap`` itself
+    (an identity), so its arrays are sharded as the outputs of Brax's pmapped functions are and the
+    first call of each compiles once, not again on the second."""
     devices = list(devices)
-    mesh = jax.sharding.Mesh(np.array(devices), ("devices",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices"))
-    return jax.tree.map(lambda a: jax.device_put(np.stack([np.asarray(a)] * len(devices)), sharding), x)
+    stacked = jax.tree.map(lambda a: np.stack([np.asarray(a)] * len(devices)), x)
+    return jax.pmap(lambda t: t, devices=devices)(stacked)
 
 
 def jax_compat() -> None:
@@ -79,7 +80,8 @@ def network_factory(config: PPOConfig):
 
 def brax_kwargs(config: PPOConfig, episode_length: int, num_logs: int = 20) -> dict:
     """Keyword arguments of ``brax.training.agents.ppo.train.train`` for ``config`` (module docstring);
-    ``num_logs`` progress calls over the run (Brax's ``num_evals``; evaluations are off)."""
+    about ``num_logs`` points of the training curve over the run (evaluations are off: the curve is
+    Brax's mean return of recent training episodes)."""
     if config.anneal_lr:
         raise ValueError("PPOConfig.anneal_lr must be False for Brax's PPO (it has no annealed learning rate)")
     if config.num_envs % config.num_minibatches:
@@ -87,6 +89,9 @@ def brax_kwargs(config: PPOConfig, episode_length: int, num_logs: int = 20) -> d
                          f"{config.num_minibatches} and {config.num_envs}")
     if int(num_logs) < 2:
         raise ValueError(f"num_logs must be >= 2, got {num_logs}")
+    # Brax runs num_evals - 1 epochs of equal whole updates: as many as divide the iterations (at most
+    # num_logs - 1), so that it takes exactly the config's env steps
+    epochs = max(d for d in range(1, int(num_logs)) if config.num_iterations % d == 0)
     return dict(
         num_timesteps=config.num_iterations * config.batch_size, num_envs=config.num_envs,
         episode_length=int(episode_length), unroll_length=config.num_steps,
@@ -96,7 +101,7 @@ def brax_kwargs(config: PPOConfig, episode_length: int, num_logs: int = 20) -> d
         clipping_epsilon=config.clip_eps, vf_loss_coefficient=config.vf_coef, max_grad_norm=config.max_grad_norm,
         reward_scaling=config.reward_scale, normalize_observations=config.normalize_obs,
         normalize_advantage=config.normalize_advantages, seed=config.seed, network_factory=network_factory(config),
-        num_evals=int(num_logs), run_evals=False, log_training_metrics=True,
+        num_evals=epochs + 1, run_evals=False, log_training_metrics=True,
         training_metrics_steps=max(config.batch_size, config.num_iterations * config.batch_size // int(num_logs)))
 
 

@@ -3,9 +3,9 @@
 ``python -m training.compare --trainers ours brax --env ShipArm --num-envs 256 ... --out DIR`` trains
 each trainer in turn with the same env-step budget, the same network (``--hidden``) and the settings
 of the same config (``training.brax_ppo`` and ``training.sb3.ppo_kwargs`` say how each maps them),
-then evaluates each final deterministic policy on the same seeded scenarios
-(``training.evaluate.evaluate``: success, effort, the task's errors, and the baselines beside them)
-and by its mean return (``training.ppo.evaluate``, the same function for every trainer).
+then evaluates each final deterministic policy on the same seeded scenarios (``training.evaluate``'s
+scenarios and metrics: success, effort, the task's errors, and the return), and last the task's
+baselines on those scenarios.
 
 ``DIR/comparison.json`` is rewritten after every logged point and every finished trainer (the device,
 the config, per trainer its learning curve, wall-clock, env-steps/s and evaluation);
@@ -45,20 +45,34 @@ def task_system(env) -> str:
 
 
 def scenario_evaluation(config: PPOConfig, policy, episodes: int = 128, seed: int = 0) -> dict:
-    """``policy(obs) -> action`` (jax-traceable) of a policy trained on ``config``'s task, on
-    ``episodes`` seeded scenarios with the task's baselines: ``{method: {metric: mean}}`` (``success``
-    and ``failed`` as fractions; ``"policy"`` the policy's row) plus ``"policy_return"``, the mean
-    undiscounted return over ``episodes`` episodes drawn with ``seed`` (``training.ppo.evaluate``)."""
-    from training.ppo.rollout import evaluate as mean_return
+    """``policy(obs) -> action`` (jax-traceable) of a policy trained on ``config``'s task, on the
+    ``episodes`` seeded scenarios of ``training.evaluate`` (``training.trajopt.scenarios``; a policy
+    of a wrapped task, e.g. ``ShipArmResidual``, acts through its wrapper): the task's metrics
+    (``training.evaluate.episode_metrics``, means; ``success`` and ``failed`` as fractions) and
+    ``return``, the mean undiscounted return up to the end of each episode."""
+    from training import trajopt
 
     env = config_env(config)
     system = task_system(env)
     base = getattr(env, "env", env)
-    results = evaluation.evaluate(system, base, episodes, seed, policy=(policy, config), log=lambda *_: None)
-    out = {("policy" if name == "PPO" else name): {k: float(np.mean(v)) for k, v in r.items()}
-           for name, r in results.items()}
-    ret = jax.jit(lambda key: mean_return(env, policy, key, episodes))(jax.random.PRNGKey(seed))
-    return dict(system=system, episodes=episodes, seed=seed, results=out, policy_return=float(ret))
+    _, states0 = trajopt.scenarios(base, episodes, seed)
+    policy_env, policy_states0, act = evaluation.policy_runner(base, states0, (policy, config))
+    info, actions, term = evaluation.run_episodes(policy_env, policy_states0, lambda s, k: act(s.obs))
+    metrics = evaluation.episode_metrics(system, base, states0, info, actions, term)
+    reward = sum(np.asarray(v) for k, v in info.items() if k.startswith("reward_"))
+    alive = np.concatenate([np.ones_like(term[:, :1]), ~np.cumsum(term, 1)[:, :-1].astype(bool)], 1)
+    out = {k: float(np.mean(v)) for k, v in metrics.items()}
+    out["return"] = float(np.mean((reward * alive).sum(1)))
+    return dict(system=system, episodes=episodes, seed=seed, metrics=out)
+
+
+def baseline_evaluation(config: PPOConfig, episodes: int = 128, seed: int = 0) -> dict:
+    """The task's baselines on the same scenarios as :func:`scenario_evaluation` (``training.evaluate``):
+    ``{method: {metric: mean}}``."""
+    env = config_env(config)
+    system = task_system(env)
+    results = evaluation.evaluate(system, getattr(env, "env", env), episodes, seed, log=lambda *_: None)
+    return {name: {k: float(np.mean(v)) for k, v in r.items()} for name, r in results.items()}
 
 
 def train_ours(config: PPOConfig, out: str, log=print):
@@ -149,8 +163,10 @@ def check(config: PPOConfig, trainers, num_logs: int) -> None:
 
 
 def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compare", episodes: int = 128,
-            eval_seed: int = 1000, overwrite: bool = False, num_logs: int = 20, log=print) -> dict:
-    """Train and evaluate every trainer in ``trainers`` on ``config``; returns (and writes) the result."""
+            eval_seed: int = 0, overwrite: bool = False, num_logs: int = 20, baselines: bool = True,
+            log=print) -> dict:
+    """Train and evaluate every trainer in ``trainers`` on ``config``, then (``baselines``) the task's
+    baselines on the same scenarios; returns (and writes) the result."""
     check(config, trainers, num_logs)
     prepare_out(out, overwrite)
     result = dict(device=str(jax.devices()[0].device_kind), platform=jax.devices()[0].platform,
@@ -185,10 +201,13 @@ def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compa
         entry["status"] = "finished"
         write()
         plot(result, os.path.join(out, "comparison.png"))
-        row = entry["evaluation"]["results"]["policy"]
+        row = entry["evaluation"]["metrics"]
         log(f"{name}: {summary['env_steps']} env steps in {summary['wall_s']:.1f} s; success "
-            f"{100 * row.get('success', float('nan')):.1f} %, effort {row['effort']:.4g}, "
-            f"return {entry['evaluation']['policy_return']:.4g}")
+            f"{100 * row['success']:.1f} %, effort {row['effort']:.4g}, return {row['return']:.4g}")
+    if baselines:
+        log(f"--- the task's baselines on the same {episodes} scenarios ---")
+        result["baselines"] = baseline_evaluation(config, episodes, eval_seed)
+        write()
     return result
 
 
@@ -199,8 +218,9 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     add_config_args(parser)
     parser.add_argument("--trainers", nargs="+", default=["ours", "brax"], choices=TRAINERS)
-    parser.add_argument("--eval-seed", type=int, default=1000, help="seed of the evaluation scenarios")
+    parser.add_argument("--eval-seed", type=int, default=0, help="evaluation scenarios' seed")
     parser.add_argument("--num-logs", type=bounded(int, 2), default=20, help="Brax: logged points over the run")
+    parser.add_argument("--no-baselines", action="store_true", help="skip the baselines' rows")
     parser.set_defaults(out="runs/compare", eval_episodes=128)
     args = parser.parse_args(argv)
     for flag, default in (("resume", False), ("video", False), ("max_wall_s", None), ("checkpoint_every", 0)):
@@ -213,7 +233,7 @@ def main(argv=None):
     except ValueError as e:
         parser.error(str(e))
     return compare(config, args.trainers, args.out, args.eval_episodes, args.eval_seed, overwrite=True,
-                   num_logs=args.num_logs)
+                   num_logs=args.num_logs, baselines=not args.no_baselines)
 
 
 if __name__ == "__main__":

@@ -221,23 +221,25 @@ def jax_policy(path, task=None):
     host = load_policy(path, task)
 
     def policy(obs):
-        probe = np.asarray(host(np.zeros((1,) + tuple(obs.shape[-1:]), np.float32)))
-        shape = jax.ShapeDtypeStruct(tuple(obs.shape[:-1]) + probe.shape[-1:], np.float32)
-        return jax.pure_callback(lambda o: np.asarray(host(o), np.float32).reshape(shape.shape), shape, obs,
-                                 vmap_method="expand_dims")
+        size = np.asarray(host(np.zeros((1,) + tuple(obs.shape[-1:]), np.float32))).shape[-1]
+        shape = jax.ShapeDtypeStruct(tuple(obs.shape[:-1]) + (size,), np.float32)
+        # under vmap the callback gets the batch (expand_dims) and returns one action per observation
+        return jax.pure_callback(lambda o: np.asarray(host(o), np.float32).reshape(o.shape[:-1] + (size,)), shape,
+                                 obs, vmap_method="expand_dims")
 
     return policy
 
 
-def evaluate_run(path, episodes: int = 128, seed: int = 1000, sb3_episodes: int = 64) -> dict:
+def evaluate_run(path, episodes: int = 128, seed: int = 0, sb3_episodes: int = 64, baselines: bool = True) -> dict:
     """Evaluate a saved run: SB3's own ``evaluate_policy`` (deterministic, raw rewards, ``sb3_episodes``
     episodes on a ``JaxvmVecEnv`` seeded with ``seed``) and the task's metrics on ``episodes`` seeded
-    scenarios beside its baselines (``training.compare.scenario_evaluation``); writes ``evaluation.json``."""
+    scenarios (``training.compare.scenario_evaluation``), with ``baselines`` the task's baselines on
+    the same scenarios beside them; writes ``evaluation.json``."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from training.compare import scenario_evaluation
+    from training.compare import baseline_evaluation, scenario_evaluation
     from training.ppo.config import PPOConfig
 
     with open(os.path.join(path, "summary.json")) as f:
@@ -254,6 +256,8 @@ def evaluate_run(path, episodes: int = 128, seed: int = 1000, sb3_episodes: int 
     result = dict(evaluate_policy=dict(mean_return=float(mean), std_return=float(std), episodes=sb3_episodes,
                                        seed=seed),
                   scenarios=scenario_evaluation(config, jax_policy(path), episodes, seed))
+    if baselines:
+        result["baselines"] = baseline_evaluation(config, episodes, seed)
     with open(os.path.join(path, "evaluation.json"), "w") as f:
         json.dump(result, f, indent=1)
     return result
@@ -282,7 +286,8 @@ def main(argv=None):
     parser.add_argument("--algo-kwargs", default="{}", help="JSON object of further SB3 constructor arguments")
     parser.add_argument("--eval-episodes", type=bounded(int, 1), default=128,
                         help="seeded scenarios of the final evaluation (evaluation.json)")
-    parser.add_argument("--eval-seed", type=int, default=1000)
+    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation scenarios")
+    parser.add_argument("--no-baselines", action="store_true", help="evaluate without the baselines' rows")
     parser.add_argument("--out", default="runs/sb3", help="run directory (a new one, or --overwrite)")
     parser.add_argument("--overwrite", action="store_true", help="delete the run in --out and start a new one")
     parser.add_argument("--no-progress", action="store_true")
@@ -313,8 +318,8 @@ def main(argv=None):
     _, summary = train(args.env, args.algo, args.total_steps, args.num_envs, args.seed, args.out,
                        progress=not args.no_progress, normalize=not args.no_normalize,
                        env_kwargs=parsed["env_kwargs"], overwrite=True, **kwargs)
-    evaluation = evaluate_run(args.out, args.eval_episodes, args.eval_seed)
-    row = evaluation["scenarios"]["results"]["policy"]
+    evaluation = evaluate_run(args.out, args.eval_episodes, args.eval_seed, baselines=not args.no_baselines)
+    row = evaluation["scenarios"]["metrics"]
     print(f"evaluate_policy: return {evaluation['evaluate_policy']['mean_return']:.4g} +- "
           f"{evaluation['evaluate_policy']['std_return']:.2g}; {args.eval_episodes} seeded scenarios: success "
           f"{100 * row['success']:.1f} %, effort {row['effort']:.4g}")
