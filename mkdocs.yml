@@ -60,6 +60,7 @@ nav:
       - Ship motion and planning: ship.md
       - Environments: envs.md
       - Training: training.md
+      - Brax and SB3 trainers: faces.md
   - Results:
       - Benchmarks: measurements/benchmarks.md
       - Tasks and training: measurements/tasks.md

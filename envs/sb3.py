@@ -99,4 +99,8 @@ class JaxvmVecEnv(VecEnv):
         return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
+        """True for SB3's ``Monitor`` (each ended episode's info has its ``episode`` statistics, raw
+        rewards, as ``Monitor`` writes them: SB3's ``evaluate_policy`` reads them), False otherwise."""
+        from stable_baselines3.common.monitor import Monitor
+
+        return [wrapper_class is Monitor for _ in self._indices(indices)]

@@ -94,3 +94,36 @@ def test_brax_ppo_trains_on_the_face_unchanged():
     task = envs.make_functional("SpaceArm", **KW)
     actions = np.asarray(jax.jit(policy)(jax.vmap(task.reset)(jax.random.split(jax.random.PRNGKey(2), 5)).obs))
     assert actions.shape == (5, task.action_size) and np.all(np.abs(actions) <= 1.0)
+
+
+def test_comparison_and_sb3_setups_are_checked(tmp_path):
+    """training.compare and training.sb3 refuse what they cannot run, before anything is built or
+    trained; SB3's PPO gets the config's rollout, minibatch size, epochs and network."""
+    from training import compare, sb3
+
+    config = PPOConfig(env="ShipArm", num_envs=8, num_steps=4, num_minibatches=2, hidden=(16, 8), anneal_lr=False)
+    with pytest.raises(ValueError, match="trainers must be one or more of"):
+        compare.check(config, ["ours", "rllib"], 20)
+    with pytest.raises(ValueError, match="anneal_lr must be False"):
+        compare.check(PPOConfig(env="ShipArm"), ["ours", "brax"], 20)
+    compare.check(PPOConfig(env="ShipArm"), ["ours", "sb3"], 20)  # annealing is fine without Brax
+    for prepare, files in ((compare.prepare_out, compare.RESULT_FILES), (sb3.prepare_run_dir, sb3.RUN_FILES)):
+        out = tmp_path / prepare.__module__
+        out.mkdir()
+        (out / files[0]).write_text("{}")
+        with pytest.raises(ValueError, match="--overwrite"):
+            prepare(str(out), False)
+        prepare(str(out), True)
+        assert list(out.iterdir()) == []
+        (out / "notes.txt").write_text("mine")
+        with pytest.raises(ValueError, match="notes.txt"):
+            prepare(str(out), True)
+        assert (out / "notes.txt").exists()
+    kw = sb3.ppo_kwargs(config)
+    assert (kw["n_steps"], kw["batch_size"], kw["n_epochs"], kw["learning_rate"]) == (4, 16, 4, 3e-4)
+    assert kw["policy_kwargs"]["net_arch"] == dict(pi=[16, 8], vf=[16, 8])
+    assert kw["policy_kwargs"]["log_std_init"] == config.init_log_std
+    annealed = sb3.ppo_kwargs(PPOConfig(env="ShipArm"))["learning_rate"]
+    assert annealed(1.0) == 3e-4 and annealed(0.5) == 1.5e-4  # SB3's progress runs from 1 to 0
+    with pytest.raises(ValueError, match="reward_scale must be 1"):
+        sb3.ppo_kwargs(PPOConfig(env="ShipArm", reward_scale=0.1))

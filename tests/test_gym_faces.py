@@ -374,6 +374,8 @@ def test_vector_determinism_and_randomisation_options():
 def test_sb3_check_env_adapter_and_ppo():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
 
     from envs.sb3 import JaxvmVecEnv
 
@@ -408,6 +410,14 @@ def test_sb3_check_env_adapter_and_ppo():
     assert model.num_timesteps == 3 * 8 * N and len(model.ep_info_buffer) > 0
     assert any(not np.allclose(b.numpy(), p.detach().numpy()) for b, p in zip(before, model.policy.parameters(),
                                                                                 strict=True))
+    # SB3's own evaluation reads the Monitor-style episode statistics of the adapter (no warning)
+    assert vec.env_is_wrapped(Monitor) == [True] * N and vec.env_is_wrapped(gym.Wrapper) == [False] * N
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        returns, lengths = evaluate_policy(model, vec, n_eval_episodes=N, deterministic=True,
+                                           return_episode_rewards=True)
+    assert len(returns) == N and np.all(np.isfinite(returns))
+    assert all(1 <= n <= REF_KW["max_episode_steps"] for n in lengths)
     vec.close()
 
 
