@@ -87,7 +87,7 @@ def train_ours(config: PPOConfig, out: str, log=print):
     wall = time.perf_counter() - t0
     runner = to_host(runner)
     curve = [dict(env_steps=h["env_steps"], wall_s=h["wall_s"], episode_return=h["episode_return"],
-                  episode_length=h["episode_length"]) for h in history]
+                  episode_length=h["episode_length"]) for h in history if h["episodes"] > 0]  # an episode ended
     steps = config.num_iterations * config.batch_size
     summary = dict(trainer="ours", env_steps=steps, wall_s=wall, env_steps_per_s=steps / wall,
                    steady_env_steps_per_s=loop.steady_rate(history, config.iterations_per_call))
