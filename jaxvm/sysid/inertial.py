@@ -1,0 +1,264 @@
+"""Inertial parameters: the linear-in-parameters regressor and the physical parametrisations.
+
+Each body's 6x6 spatial inertia about its frame origin, ``[[m 1, -h^], [h^, I_o]]`` (thesis eq.
+2.11 with ``h = m c``; :func:`jaxvm.spatial_inertia`), is linear in the 10 parameters::
+
+    pi = (m, h_x, h_y, h_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz)
+
+(``I_o`` the inertia tensor about the body frame's origin, in the body frame; Pinocchio's order
+of ``Inertia.toDynamicParameters``). The equations of motion (eq. 2.14), computed by the
+recursive Newton-Euler algorithm as ``tau = sum_i P_i^T (I_i a_i - ad_{V_i}^T I_i V_i)`` with
+gravity as a base acceleration, are therefore linear in the stacked parameters of all bodies::
+
+    Y(Q, v, vdot) pi = tau,        Y: (m + n) x 10 (n + 1)
+
+:func:`regressor` obtains Y as the exact Jacobian of :func:`jaxvm.inverse_dynamics` with respect
+to pi (forward-mode differentiation of a linear map: no finite differences, no second code path
+for the dynamics).
+
+Physical consistency. A parameter vector is realisable by a mass density iff its pseudo-inertia
+``J = [[Sigma, h], [h^T, m]]``, ``Sigma = 1/2 tr(I_o) 1 - I_o``, is positive definite (Wensing,
+Kim and Slotine 2017). :func:`pseudo_inertia_parameters` maps 10 unconstrained numbers to such a
+vector through the log-Cholesky factor ``J = U U^T`` (U upper triangular with a positive, exp
+diagonal; Rucker and Wensing 2022): positive mass, positive-definite inertia, the triangle
+inequality, by construction. :func:`spd` does the same for a k x k positive-definite matrix (an
+added mass), ``A = L L^T``. Each has its inverse, for initial values and round trips.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvm import dynamics, lie
+from jaxvm.model import Model, State
+
+PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
+"""The 10 inertial parameters of one body, in the order of :func:`parameters_from_inertia`."""
+
+_SYM = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))  # (I_xx, I_xy, I_yy, I_xz, I_yz, I_zz)
+
+
+def inertia_from_parameters(pi):
+    """Spatial inertias (..., 6, 6) about the frame origin from parameters (..., 10) (linear)."""
+    pi = jnp.asarray(pi)
+    m, h = pi[..., 0], pi[..., 1:4]
+    I = jnp.zeros(pi.shape[:-1] + (3, 3), pi.dtype)
+    for j, (a, b) in enumerate(_SYM):
+        I = I.at[..., a, b].set(pi[..., 4 + j])
+        I = I.at[..., b, a].set(pi[..., 4 + j])
+    H = lie.hat(h)
+    top = jnp.concatenate([m[..., None, None] * jnp.eye(3, dtype=pi.dtype), -H], -1)
+    return jnp.concatenate([top, jnp.concatenate([H, I], -1)], -2)
+
+
+def parameters_from_inertia(I6):
+    """Parameters (..., 10) of spatial inertias (..., 6, 6): the inverse of :func:`inertia_from_parameters`."""
+    I6 = jnp.asarray(I6)
+    m = I6[..., 0, 0]
+    Hm = I6[..., 3:, :3]
+    h = jnp.stack([Hm[..., 2, 1], Hm[..., 0, 2], Hm[..., 1, 0]], -1)
+    I = I6[..., 3:, 3:]
+    return jnp.concatenate([m[..., None], h, jnp.stack([I[..., a, b] for a, b in _SYM], -1)], -1)
+
+
+def model_parameters(model: Model):
+    """The stacked parameters (10 (n + 1),) of every body of ``model`` (base first)."""
+    return parameters_from_inertia(model.inertia).reshape(-1)
+
+
+def with_parameters(model: Model, pi) -> Model:
+    """``model`` with the inertias of the stacked parameters ``pi`` (10 (n + 1),)."""
+    pi = jnp.asarray(pi, model.inertia.dtype)
+    expected = (10 * (model.n + 1),)
+    if pi.shape != expected:
+        raise ValueError(f"with_parameters: pi must have shape {expected} (10 per body), got {pi.shape}")
+    return dataclasses.replace(model, inertia=inertia_from_parameters(pi.reshape(model.n + 1, 10)))
+
+
+def transform_parameters(pi, R, p):
+    """Parameters (..., 10) of the same body in frame B, from its parameters in frame A, with
+    ``(R, p)`` the pose of B in A: ``I_B = Ad_g^T I_A Ad_g`` (kinetic energy is frame-invariant;
+    linear in pi)."""
+    Ad = lie.adjoint(jnp.asarray(R), jnp.asarray(p))
+    return parameters_from_inertia(jnp.swapaxes(Ad, -1, -2) @ inertia_from_parameters(pi) @ Ad)
+
+
+def regressor(model: Model, state: State, vdot, *, impl: str = "auto"):
+    """Y (m + n, 10 (n + 1)) with ``Y pi = jaxvm.inverse_dynamics(model, state, vdot)`` (eq. 2.14,
+    gravity included) for every parameter vector pi; the Jacobian of the inverse dynamics in pi.
+
+    The columns of the base (body 0) are zero for a ``"fixed"`` base. jit/vmap over states.
+    """
+    def tau(pi):
+        return dynamics.inverse_dynamics(with_parameters(model, pi), state, vdot, impl=impl)
+
+    pi0 = model_parameters(model)
+    return jax.jacfwd(tau)(pi0)
+
+
+# -- physical parametrisations ------------------------------------------------------------------
+def _flip(A):
+    return A[..., ::-1, ::-1]
+
+
+def _tril_from_vector(x, k):
+    """Lower-triangular k x k with an exp diagonal from k (k + 1) / 2 numbers (row by row)."""
+    rows, cols = np.tril_indices(k)
+    L = jnp.zeros(x.shape[:-1] + (k, k), x.dtype).at[..., rows, cols].set(x)
+    d = jnp.arange(k)
+    return L.at[..., d, d].set(jnp.exp(L[..., d, d]))
+
+
+def _vector_from_tril(L):
+    k = L.shape[-1]
+    d = np.arange(k)
+    L = L.at[..., d, d].set(jnp.log(L[..., d, d]))
+    rows, cols = np.tril_indices(k)
+    return L[..., rows, cols]
+
+
+def spd(x, k: int):
+    """A k x k symmetric positive-definite matrix ``L L^T`` from k (k + 1) / 2 unconstrained numbers
+    (log-Cholesky: L lower triangular, diagonal ``exp``)."""
+    L = _tril_from_vector(jnp.asarray(x), k)
+    return L @ jnp.swapaxes(L, -1, -2)
+
+
+def spd_inverse(A):
+    """The numbers of :func:`spd` for a symmetric positive-definite matrix A (..., k, k)."""
+    A = jnp.asarray(A)
+    _check_pd(A, "spd_inverse: A")
+    return _vector_from_tril(jnp.linalg.cholesky(A))
+
+
+def pseudo_inertia(pi):
+    """J (..., 4, 4) = [[Sigma, h], [h^T, m]], ``Sigma = 1/2 tr(I_o) 1 - I_o``, of parameters (..., 10)."""
+    I6 = inertia_from_parameters(pi)
+    I = I6[..., 3:, 3:]
+    Sigma = 0.5 * jnp.trace(I, axis1=-2, axis2=-1)[..., None, None] * jnp.eye(3, dtype=I.dtype) - I
+    h = jnp.asarray(pi)[..., 1:4]
+    m = jnp.asarray(pi)[..., :1]
+    top = jnp.concatenate([Sigma, h[..., :, None]], -1)
+    return jnp.concatenate([top, jnp.concatenate([h, m], -1)[..., None, :]], -2)
+
+
+def pseudo_inertia_parameters(theta):
+    """Physically consistent parameters (..., 10) from 10 unconstrained numbers each:
+    ``J = U U^T`` with U upper triangular, ``exp`` diagonal (log-Cholesky; module docstring);
+    ``m = J_44``, ``h = J_{1:3,4}``, ``I_o = tr(Sigma) 1 - Sigma``."""
+    U = _flip(_tril_from_vector(jnp.asarray(theta), 4))
+    J = U @ jnp.swapaxes(U, -1, -2)
+    Sigma, h, m = J[..., :3, :3], J[..., :3, 3], J[..., 3, 3]
+    I = jnp.trace(Sigma, axis1=-2, axis2=-1)[..., None, None] * jnp.eye(3, dtype=J.dtype) - Sigma
+    return jnp.concatenate([m[..., None], h, jnp.stack([I[..., a, b] for a, b in _SYM], -1)], -1)
+
+
+def pseudo_inertia_inverse(pi):
+    """The numbers of :func:`pseudo_inertia_parameters` for consistent parameters (..., 10);
+    ``ValueError`` where the pseudo-inertia is not positive definite (no mass density has them)."""
+    J = pseudo_inertia(pi)
+    _check_pd(J, "pseudo_inertia_inverse: the pseudo-inertia of pi")
+    return _vector_from_tril(jnp.linalg.cholesky(_flip(J)))
+
+
+def _check_pd(A, what):
+    if isinstance(A, jax.core.Tracer):
+        return
+    eig = np.linalg.eigvalsh(np.asarray(A, float))
+    if eig.min() <= 0:
+        raise ValueError(f"{what} must be positive definite, got smallest eigenvalue {eig.min():.3g}")
+
+
+# -- least squares on the regressor -------------------------------------------------------------
+def stacked_regressor(model: Model, states: State, vdots, *, impl: str = "auto"):
+    """The regressors of a batch of samples, (N, m + n, 10 (n + 1)), by ``jit(vmap(regressor))``."""
+    return jax.jit(jax.vmap(lambda s, a: regressor(model, s, a, impl=impl)))(states, vdots)
+
+
+def base_parameters(Y, rtol: float = 1e-8):
+    """The identifiable combinations (base parameters) of a stacked regressor Y (rows, P).
+
+    QR with column pivoting (Gautier 1990): the ``r`` columns ``B`` of largest independent norm
+    span the column space, the others are ``Y_D = Y_B K``, so ``Y pi = Y_B (pi_B + K pi_D)`` and
+    the base parameters are ``beta pi`` with ``beta = [1, K]`` in the pivoted order. Columns whose
+    share of the diagonal of R is below ``rtol`` times the largest count as dependent (for a
+    floating base: mass, first moment and line inertia along each revolute axis can be moved to
+    the parent; a prismatic joint's rotational inertia can be moved to the parent).
+
+    Returns ``(independent, beta)``: the indices of the columns in B (r,) and beta (r, P).
+    """
+    from scipy import linalg
+
+    Y = np.asarray(Y, float).reshape(-1, np.shape(Y)[-1])
+    _, R, perm = linalg.qr(Y, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    r = int(np.sum(d > rtol * d[0]))
+    K = linalg.solve_triangular(R[:r, :r], R[:r, r:])
+    beta = np.zeros((r, Y.shape[1]))
+    beta[:, perm[:r]] = np.eye(r)
+    beta[:, perm[r:]] = K
+    return perm[:r], beta
+
+
+def least_squares(Y, tau, prior=None, row_scale=None):
+    """Least-squares parameters of ``Y pi = tau`` (Y (N, nv, P), tau (N, nv)).
+
+    Each generalised coordinate j is scaled by ``1 / row_scale[j]`` (default: the RMS of tau_j, so
+    forces and torques of different units weigh alike). Unidentifiable directions (the null space
+    of Y) are not moved from ``prior`` (default zero): the solution is ``prior + delta`` with the
+    minimum-norm ``delta``. Returns pi (P,).
+    """
+    Y, tau = np.asarray(Y, float), np.asarray(tau, float)
+    if Y.ndim != 3 or tau.shape != Y.shape[:2]:
+        raise ValueError(f"least_squares: Y must be (N, nv, P) and tau (N, nv), got {Y.shape} and {tau.shape}")
+    scale = np.sqrt(np.mean(tau ** 2, 0)) if row_scale is None else np.asarray(row_scale, float)
+    scale = np.where(scale > 0, scale, 1.0)
+    prior = np.zeros(Y.shape[-1]) if prior is None else np.asarray(prior, float)
+    A = (Y / scale[None, :, None]).reshape(-1, Y.shape[-1])
+    b = ((tau - Y @ prior) / scale).reshape(-1)
+    delta, *_ = np.linalg.lstsq(A, b, rcond=1e-10)
+    return prior + delta
+
+
+@dataclasses.dataclass(frozen=True)
+class RegressionResult:
+    """Least-squares inertial parameters of a record: the fitted model, its stacked parameters
+    pi (10 (n + 1),) and the base-parameter map (``independent``, ``beta``, :func:`base_parameters`)."""
+
+    model: Model
+    pi: np.ndarray
+    independent: np.ndarray
+    beta: np.ndarray
+
+    def base(self, pi=None) -> np.ndarray:
+        """The base parameters ``beta pi`` of this fit (or of another parameter vector ``pi``)."""
+        return self.beta @ (self.pi if pi is None else np.asarray(pi, float))
+
+
+def identify(model: Model, record, window: int = 101, polyorder: int = 3, stride: int = 5,
+             impl: str = "auto") -> RegressionResult:
+    """The classical identification of the rigid-body parameters from a record (method (b)).
+
+    The velocities are smoothed and differentiated by a Savitzky-Golay filter of ``window``
+    samples (:func:`jaxvm.sysid.record.smoothed`; q and tau get the same filter), the first and
+    last ``window`` samples are dropped, every ``stride``-th sample enters :func:`least_squares`
+    with the regressor of :func:`regressor`. Unidentifiable directions keep ``model``'s values
+    (the prior); :attr:`RegressionResult.base` gives the identifiable combinations.
+    """
+    from jaxvm.sysid.record import smoothed
+
+    if not (isinstance(stride, int) and stride >= 1):
+        raise ValueError(f"identify: stride must be a positive int, got {stride!r}")
+    rec, vdot = smoothed(record, window, polyorder)
+    keep = slice(window, len(rec) - window, stride)
+    if len(range(len(rec))[keep]) < 1:
+        raise ValueError(f"identify: the record ({len(rec)} samples) is too short for window = {window}")
+    states = jax.tree.map(lambda x: x[keep], rec.states())
+    Y = np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl))
+    independent, beta = base_parameters(Y)
+    pi = least_squares(Y, rec.tau[keep], prior=np.asarray(model_parameters(model), float))
+    return RegressionResult(with_parameters(model, pi), pi, independent, beta)
