@@ -82,7 +82,7 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("fit-rigid", help="fit the inertial parameters by least squares on the regressor")
     r.add_argument("--preset", choices=PRESET_NAMES, required=True)
     r.add_argument("--record", required=True)
-    r.add_argument("--window", type=_positive(int), default=101, help="Savitzky-Golay window (odd, samples)")
+    r.add_argument("--window", type=_positive(int), default=201, help="Savitzky-Golay window (odd, samples)")
     r.add_argument("--stride", type=_positive(int), default=5)
     r.add_argument("--out", required=True)
     return p

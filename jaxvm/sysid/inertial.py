@@ -239,7 +239,7 @@ class RegressionResult:
         return self.beta @ (self.pi if pi is None else np.asarray(pi, float))
 
 
-def identify(model: Model, record, window: int = 101, polyorder: int = 3, stride: int = 5,
+def identify(model: Model, record, window: int = 201, polyorder: int = 3, stride: int = 5,
              impl: str = "auto") -> RegressionResult:
     """The classical identification of the rigid-body parameters from a record (method (b)).
 

@@ -1,8 +1,9 @@
 """Identification by gradient descent through batched rollouts on multiple shooting windows.
 
 The record (:class:`jaxvm.sysid.record.Record`) is cut into W windows of K samples. Window w
-starts from its own initial state ``x_w = x~_w (+) delta_w`` (the measured state moved by a free
-correction ``delta_w``: ``R exp(dtheta^)``, ``p + dp``, ``q + dq``, ``v + dv``) and is integrated
+starts from its own initial state ``x_w = x~_w (+) S delta_w`` (the measured state moved by a
+free correction ``delta_w`` in units of the channel scales S: ``R exp(S_R dtheta^)``,
+``p + S_p dp``, ``q + S_q dq``, ``v + S_v dv``) and is integrated
 with :func:`jaxvm.rollout` under the recorded forces (held over each sample period). The loss
 is the mean square of the weighted differences between the simulated and the measured samples
 of every window, the initial one included (which anchors ``delta_w``)::
@@ -187,10 +188,13 @@ def channel_scales(record: Record, floor: float = 1e-6):
                 v=jnp.asarray(std(record.v)))
 
 
-def _perturbed(w: Windows, delta):
-    """The initial states of the windows moved by the corrections delta (module docstring)."""
-    R = w.R[:, 0] @ jax.vmap(lie.so3_exp)(delta["rot"])
-    return State(R=R, p=w.p[:, 0] + delta["p"], q=w.q[:, 0] + delta["q"], v=w.v[:, 0] + delta["v"])
+def _perturbed(w: Windows, delta, scales):
+    """The initial states of the windows moved by the corrections delta, which are in units of
+    the channel scales (so that they are of the size of the parameters theta, and the problem
+    well conditioned for the optimiser)."""
+    R = w.R[:, 0] @ jax.vmap(lie.so3_exp)(delta["rot"] * scales["rot"])
+    return State(R=R, p=w.p[:, 0] + delta["p"] * scales["p"], q=w.q[:, 0] + delta["q"] * scales["q"],
+                 v=w.v[:, 0] + delta["v"] * scales["v"])
 
 
 def zero_corrections(w: Windows):
@@ -201,9 +205,10 @@ def zero_corrections(w: Windows):
 
 
 def shooting_loss(system: System, w: Windows, delta, scales, integrator_substeps: int = 1):
-    """The multiple-shooting loss of ``system`` on windows ``w`` with corrections ``delta``
-    (module docstring); jit, vmap over windows inside, and grad in ``system``'s arrays and delta."""
-    x0 = _perturbed(w, delta)
+    """The multiple-shooting loss of ``system`` on windows ``w`` with corrections ``delta`` (in
+    units of ``scales``, :func:`channel_scales`; module docstring); jit, vmap over windows
+    inside, and grad in ``system``'s arrays and delta."""
+    x0 = _perturbed(w, delta, scales)
     sub = integrator_substeps
 
     def one(s0, taus):
@@ -237,7 +242,7 @@ class FitResult:
     losses: np.ndarray
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _optimizer(name: str, learning_rate: float):
     return optax.lbfgs() if name == "lbfgs" else optax.adam(learning_rate)
 

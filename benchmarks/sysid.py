@@ -1,0 +1,206 @@
+"""Recovery study of :mod:`jaxvm.sysid`: recovered parameters against the truth, the noise level
+and the record length (issue 20, point 5). float64.
+
+* ``rigid``: the BlueROV2 + 4-DoF arm preset (``presets.marine.bluerov2_alpha5``, rigid part)
+  simulated by MuJoCo C (``jaxvm.to_mjcf`` + ``mujoco.mj_step``, RK4, 1 kHz, multisine forces;
+  :func:`jaxvm.sysid.record.simulate_mujoco`), noise on every channel
+  (:func:`jaxvm.sysid.record.add_noise`), least squares on the regressor
+  (:func:`jaxvm.sysid.inertial.identify`). The 50 parameters have 38 identifiable combinations
+  (base parameters, QR with pivoting); each is compared with the same combination of the true
+  parameters. Error of a base parameter: ``|estimate - truth| / max(|truth|, scale)`` with scale
+  the body's m, m rho or m rho^2 for masses, first moments and inertias (rho^2 = tr(I_o) / 2m, the
+  body's radius of gyration about its origin): the relative error where the truth is not small,
+  an error in units of the body's own size where the truth is zero (products of inertia of the
+  symmetric links). The same data go through Pinocchio's ``computeJointTorqueRegressor`` (the
+  Pinocchio twin of tests/pinocchio_model.py): its least-squares base parameters are compared
+  with jaxvm's.
+* ``hydro``: the BlueROV2 Heavy (``presets.marine.bluerov2_heavy``) simulated by jaxvm with
+  thruster excitation (:func:`jaxvm.sysid.record.thruster_excitation`, 50 Hz, 4 RKMK4 substeps
+  per sample); diagonal added mass, linear and quadratic damping (18 numbers) fitted by multiple
+  shooting (:func:`jaxvm.sysid.shooting.fit`, 0.5 s windows, one RKMK4 step per sample, L-BFGS)
+  from a guess 0.7-1.3 x the truth (2 N s/m, 2 N m s where the truth is zero). Relative errors
+  where the truth is nonzero; the three zero linear dampings are reported as absolute values.
+
+    python -m benchmarks.sysid --out benchmarks/results            # the committed study
+    python -m benchmarks.sysid --quick --out /tmp/sysid             # a smoke run (tiny sizes)
+
+Writes ``sysid_<tag>.json`` into ``--out`` after every fit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxvm  # noqa: E402
+from jaxvm.presets import marine  # noqa: E402
+from jaxvm.sysid import inertial, record, shooting  # noqa: E402
+
+
+def body_scales(pi):
+    """Per parameter: the body's m, m rho, m rho^2 (module docstring)."""
+    out = []
+    for b in range(len(pi) // 10):
+        m = pi[10 * b]
+        I = np.asarray(inertial.inertia_from_parameters(pi[10 * b:10 * b + 10]))[3:, 3:]
+        rho = np.sqrt(np.trace(I) / (2 * m))
+        out += [m] + [m * rho] * 3 + [m * rho * rho] * 6
+    return np.asarray(out)
+
+
+def pinocchio_base_parameters(model, rec, window, stride, beta):
+    """Least-squares base parameters from Pinocchio's regressor on the same filtered samples, in
+    jaxvm's parameters (each body's joint-frame parameters moved to the jaxvm body frame)."""
+    import pinocchio as pin
+
+    from tests.pinocchio_model import to_pinocchio
+
+    ps = to_pinocchio(model)
+    data = ps.model.createData()
+    srec, vdot = record.smoothed(rec, window)
+    keep = range(window, len(srec) - window, stride)
+    rows, taus = [], []
+    for k in keep:
+        s = jaxvm.State(R=srec.R[k], p=srec.p[k], q=srec.q[k], v=srec.v[k])
+        rows.append(np.array(pin.computeJointTorqueRegressor(ps.model, data, ps.configuration(s), srec.v[k],
+                                                             vdot[k])))
+        taus.append(srec.tau[k])
+    Y = np.asarray(rows)  # columns: 10 per Pinocchio joint 1.., jaxvm body i <-> joint ps.joint_ids[i]
+    cols = np.concatenate([np.arange(10) + 10 * (jid - 1) for jid in ps.joint_ids])
+    Y = Y[:, :, cols]
+    pi_joint = inertial.least_squares(Y, np.asarray(taus))
+    pi_body = []
+    for i in range(model.n + 1):
+        g = ps.body_from_joint(i)  # pose of jaxvm body frame i in the Pinocchio joint frame
+        pi_body.append(np.asarray(inertial.transform_parameters(pi_joint[10 * i:10 * i + 10], g.rotation,
+                                                                 g.translation)))
+    return beta @ np.concatenate(pi_body)
+
+
+def rigid_study(seconds, noises, lengths, window, stride, seeds, out, quick):
+    model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
+    t0 = time.perf_counter()
+    full = record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0)
+    sim_s = time.perf_counter() - t0
+    pi_true = np.asarray(inertial.model_parameters(model))
+    scale = body_scales(pi_true)
+    rows = []
+    for length in lengths:
+        base_rec = full.slice(0, int(round(length / full.dt)) + 1)
+        for noise in noises:
+            for seed in range(seeds):
+                rec = record.add_noise(base_rec, noise, np.random.default_rng(100 + seed))
+                t0 = time.perf_counter()
+                res = inertial.identify(model, rec, window=window, stride=stride)
+                fit_s = time.perf_counter() - t0
+                bt, be = res.base(pi_true), res.base()
+                idx = res.independent
+                err = np.abs(be - bt) / np.maximum(np.abs(bt), scale[idx])
+                nonzero = np.abs(bt) > 1e-9 * scale[idx]
+                row = dict(length_s=length, noise=noise, seed=seed, fit_s=fit_s, n_base=int(len(idx)),
+                           max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max()),
+                           n_nonzero=int(nonzero.sum()), n_within_2pct=int((err <= 0.02).sum()),
+                           base=[dict(name=f"{inertial.PARAMETER_NAMES[i % 10]}[{model.body_names[i // 10]}]",
+                                      truth=float(a), estimate=float(b), error=float(e))
+                                 for i, a, b, e in zip(idx, bt, be, err, strict=True)])
+                if length == max(lengths) and seed == 0 and noise == sorted(noises)[len(noises) // 2]:
+                    bp = pinocchio_base_parameters(model, rec, window, stride, res.beta)
+                    row["pinocchio_max_rel_diff"] = float(np.max(np.abs(bp - be) / np.maximum(np.abs(be), scale[idx])))
+                rows.append(row)
+                print(f"rigid {length:5.1f} s noise {noise:.3f} seed {seed}: max error {row['max_err_nonzero']:.4f}"
+                      f" (nonzero truth), {row['max_err_zero']:.4f} (zero truth, body units); "
+                      f"{row['n_within_2pct']}/{row['n_base']} within 2 %"
+                      + (f"; vs Pinocchio {row['pinocchio_max_rel_diff']:.2e}" if "pinocchio_max_rel_diff" in row
+                         else ""), flush=True)
+                out["rigid"] = dict(preset="bluerov2_alpha5", simulator="MuJoCo C mj_step RK4, 1 kHz",
+                                    sim_s=sim_s, window=window, stride=stride, rows=rows)
+                yield
+
+
+def hydro_guess(hyd, rng):
+    f = lambda x: x * rng.uniform(0.7, 1.3, x.shape)
+    arrays = {}
+    for q in ("added_mass", "drag_linear", "drag_quadratic"):
+        A = np.asarray(getattr(hyd, q)).copy()
+        d = np.diagonal(A[0])
+        A[0] = np.diag(np.where(d > 0, f(d), 2.0))
+        arrays[q] = jnp.asarray(A)
+    return dataclasses.replace(hyd, **arrays)
+
+
+def hydro_study(noises, lengths, window_steps, iterations, out, quick):
+    model, hyd = marine.bluerov2_heavy(dtype=jnp.float64)
+    dt = 0.02
+    t, inputs, command = record.thruster_excitation(model, hyd, max(lengths), dt, seed=0)
+    full = record.simulate(jaxvm.System.make(model, hydro=hyd), jaxvm.State.make(model), t, inputs, command,
+                           substeps=4)
+    body = model.body_names[0]
+    spec = shooting.Parametrisation(added_mass=(body,), drag_linear=(body,), drag_quadratic=(body,))
+    guess = hydro_guess(hyd, np.random.default_rng(5))
+    rows = []
+    for length in lengths:
+        base_rec = full.slice(0, int(round(length / dt)) + 1)
+        for noise in noises:
+            rec = record.add_noise(base_rec, noise, np.random.default_rng(7))
+            t0 = time.perf_counter()
+            res = shooting.fit(model, guess, rec, spec, window_steps=window_steps, iterations=iterations)
+            fit_s = time.perf_counter() - t0
+            row = dict(length_s=length, noise=noise, fit_s=fit_s, iterations=len(res.losses) - 1,
+                       loss_first=float(res.losses[0]), loss_last=float(res.losses[-1]))
+            worst = 0.0
+            for q in ("added_mass", "drag_linear", "drag_quadratic"):
+                tr = np.diagonal(np.asarray(getattr(hyd, q))[0])
+                es = np.diagonal(np.asarray(getattr(res.hydro, q))[0])
+                g = np.diagonal(np.asarray(getattr(guess, q))[0])
+                rel = np.where(tr > 0, np.abs(es - tr) / np.where(tr > 0, tr, 1.0), np.nan)
+                worst = max(worst, float(np.nanmax(rel)))
+                row[q] = dict(truth=tr.tolist(), estimate=es.tolist(), guess=g.tolist(), rel_error=rel.tolist())
+            row["max_rel_error"] = worst
+            rows.append(row)
+            zero = [row["drag_linear"]["estimate"][j] for j in (1, 3, 5)]
+            print(f"hydro {length:5.1f} s noise {noise:.3f}: max rel error {worst:.4f}; zero linear dampings "
+                  f"estimated {np.round(zero, 3).tolist()}; {row['iterations']} iterations, {fit_s:.0f} s", flush=True)
+            out["hydro"] = dict(preset="bluerov2_heavy", simulator="jaxvm rollout RKMK4 4 x 5 ms per 20 ms sample",
+                                window_steps=window_steps, dt=dt, rows=rows)
+            yield
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--tag", default="cpu")
+    p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke run of the pipeline")
+    p.add_argument("--only", choices=("rigid", "hydro"), default=None)
+    a = p.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
+    out = dict(machine=platform.processor() or platform.machine(), device=str(jax.devices()[0]),
+               dtype="float64", command="python -m benchmarks.sysid " + " ".join(argv or []))
+    path = os.path.join(a.out, f"sysid_{a.tag}.json")
+    if a.quick:
+        studies = [rigid_study(2.0, [0.01], [2.0], 51, 20, 1, out, True),
+                   hydro_study([0.01], [4.0], 10, 5, out, True)]
+    else:
+        studies = [rigid_study(30.0, [0.0, 0.01, 0.03], [10.0, 30.0], 201, 5, 2, out, False),
+                   hydro_study([0.0, 0.01, 0.03], [30.0, 60.0], 25, 200, out, False)]
+    if a.only:
+        studies = [studies[0 if a.only == "rigid" else 1]]
+    for study in studies:
+        for _ in study:
+            with open(path, "w") as f:
+                json.dump(out, f, indent=1)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,200 @@
+"""jaxvm.sysid: the regressor against the RNEA and Pinocchio, the parametrisations, the shooting
+loss' gradient, recovery on small noiseless problems, the fitted-parameter files and the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvm
+from jaxvm.presets import marine
+from jaxvm.sysid import __main__ as cli
+from jaxvm.sysid import fitted, inertial, record, shooting
+from tests import helpers
+
+
+def _small_model(rng):
+    return helpers.random_model(rng, parents=(None, 0, 1), prismatic=(1,))
+
+
+def test_regressor_is_the_rnea_and_pinocchios_regressor():
+    """Y pi == inverse_dynamics (1e-10); Y == Pinocchio's computeJointTorqueRegressor with its
+    joint-frame parameters mapped to the jaxvm body frames (1e-10)."""
+    import pinocchio as pin
+
+    from tests.pinocchio_model import to_pinocchio
+
+    rng = np.random.default_rng(0)
+    model = _small_model(rng)
+    state = helpers.random_state(rng, model)
+    vdot = rng.normal(size=model.nv)
+    Y = np.asarray(inertial.regressor(model, state, vdot))
+    pi = np.asarray(inertial.model_parameters(model))
+    tau = np.asarray(jaxvm.inverse_dynamics(model, state, vdot))
+    np.testing.assert_allclose(Y @ pi, tau, rtol=0, atol=1e-10 * max(1.0, np.abs(tau).max()))
+
+    ps = to_pinocchio(model)
+    Yp = np.array(pin.computeJointTorqueRegressor(ps.model, ps.model.createData(), ps.configuration(state),
+                                                  np.asarray(state.v), vdot))
+    blocks = []
+    for i, jid in enumerate(ps.joint_ids):
+        g = ps.body_from_joint(i).inverse()  # pose of the Pinocchio joint frame in jaxvm body frame i
+        T = jax.jacfwd(lambda x, g=g: inertial.transform_parameters(x, g.rotation, g.translation))(jnp.zeros(10))
+        blocks.append(Yp[:, 10 * (jid - 1):10 * jid] @ np.asarray(T))
+    np.testing.assert_allclose(np.concatenate(blocks, 1), Y, rtol=0, atol=1e-10 * np.abs(Y).max())
+
+
+def test_base_parameters_and_least_squares_recover_a_noiseless_model():
+    """From exact torques at random samples, least squares recovers every identifiable
+    combination to 1e-8 and leaves the null space at the prior; the null space of Y is exactly
+    what beta removes."""
+    rng = np.random.default_rng(1)
+    model = _small_model(rng)
+    N = 40
+    states = jax.vmap(lambda R, p, q, v: jaxvm.State(R=R, p=p, q=q, v=v))(
+        jnp.asarray(np.stack([helpers.random_rotation(rng) for _ in range(N)])), jnp.asarray(rng.normal(size=(N, 3))),
+        jnp.asarray(rng.normal(size=(N, model.n))), jnp.asarray(rng.normal(size=(N, model.nv))))
+    vdots = jnp.asarray(rng.normal(size=(N, model.nv)))
+    Y = np.asarray(inertial.stacked_regressor(model, states, vdots))
+    pi = np.asarray(inertial.model_parameters(model))
+    tau = Y @ pi
+    independent, beta = inertial.base_parameters(Y)
+    r = len(independent)
+    assert 0 < r < pi.size  # revolute axes and the prismatic joint make some directions unidentifiable
+    prior = pi * rng.uniform(0.5, 1.5, pi.size)
+    est = inertial.least_squares(Y, tau, prior=prior)
+    np.testing.assert_allclose(beta @ est, beta @ pi, rtol=1e-8, atol=1e-10)
+    _, s, Vt = np.linalg.svd(Y.reshape(-1, pi.size))
+    null = Vt[r:].T
+    assert s[r] < 1e-9 * s[0]
+    np.testing.assert_allclose(beta @ null, 0, atol=1e-8)
+    # the estimate moved only within the identifiable directions from the prior
+    np.testing.assert_allclose(null.T @ (est - prior), 0, atol=1e-8)
+
+
+def test_parametrisations_round_trip_and_stay_physical():
+    rng = np.random.default_rng(2)
+    model = _small_model(rng)
+    pi = inertial.parameters_from_inertia(model.inertia)
+    np.testing.assert_allclose(inertial.inertia_from_parameters(pi), model.inertia, atol=1e-15)
+    theta = inertial.pseudo_inertia_inverse(pi)
+    np.testing.assert_allclose(inertial.pseudo_inertia_parameters(theta), pi, rtol=0, atol=1e-12)
+    # any numbers give a physical body: positive mass, positive-definite inertia about the CoM, triangle inequality
+    for x in rng.normal(size=(20, 10)) * 2:
+        I6 = inertial.inertia_from_parameters(inertial.pseudo_inertia_parameters(x))
+        m, com, J = jaxvm.model.inertia_parameters(I6)
+        e = np.linalg.eigvalsh(J)
+        assert m > 0 and e.min() > 0 and e[0] + e[1] >= e[2] * (1 - 1e-12)
+    bad = np.asarray(pi[1]).copy()
+    bad[4] = bad[6] + bad[9] + 1.0  # I_xx above I_yy + I_zz: no mass density has it
+    with pytest.raises(ValueError, match="positive definite"):
+        inertial.pseudo_inertia_inverse(bad)
+    A = rng.normal(size=(6, 6))
+    A = A @ A.T + 0.1 * np.eye(6)
+    np.testing.assert_allclose(inertial.spd(inertial.spd_inverse(A), 6), A, atol=1e-12)
+    with pytest.raises(ValueError, match="positive definite"):
+        inertial.spd_inverse(-A)
+    # the hydrodynamic parametrisation reproduces its guess; the fitted file loads back
+    m2, hyd = marine.bluerov2_heavy(dtype=jnp.float64)
+    b = m2.body_names[0]
+    spec = shooting.Parametrisation(added_mass=(b,), drag_quadratic=(b,), inertia=(b,))
+    th, sc = shooting.initial_parameters(m2, hyd, spec)
+    m3, h3 = shooting.apply(m2, hyd, spec, th, sc)
+    np.testing.assert_allclose(h3.added_mass, hyd.added_mass, atol=1e-12)
+    np.testing.assert_allclose(h3.drag_quadratic, hyd.drag_quadratic, atol=1e-12)
+    np.testing.assert_allclose(m3.inertia, m2.inertia, atol=1e-12)
+    spec_full = dataclasses.replace(spec, added_mass_form="full")
+    th, sc = shooting.initial_parameters(m2, hyd, spec_full)
+    np.testing.assert_allclose(shooting.apply(m2, hyd, spec_full, th, sc)[1].added_mass, hyd.added_mass, atol=1e-6)
+    doubled = dataclasses.replace(hyd, added_mass=2 * hyd.added_mass)
+    blob = fitted.collect(m2, doubled, {"added_mass": (b,), "inertia": (b,)}, "bluerov2_heavy")
+    m4, h4 = fitted.apply(m2, hyd, blob)
+    np.testing.assert_allclose(h4.added_mass, doubled.added_mass)
+    np.testing.assert_allclose(m4.inertia, m2.inertia)
+    with pytest.raises(ValueError, match="no body named 'hull'"):
+        fitted.apply(m2, hyd, {"bodies": {"hull": {}}})
+
+
+def _heavy_record(seconds=0.6, dt=0.05, substeps=1):
+    model, hyd = marine.bluerov2_heavy(dtype=jnp.float64)
+    t, inputs, command = record.thruster_excitation(model, hyd, seconds, dt, amplitude=0.5, seed=3, f_max=2.0)
+    system = jaxvm.System.make(model, hydro=hyd, integrator="euler")
+    state = jaxvm.State.make(model, v=np.array([0.3, -0.2, 0.1, 0.2, -0.3, 0.4]))
+    return model, hyd, record.simulate(system, state, t, inputs, command, substeps=substeps)
+
+
+def test_shooting_loss_gradient_matches_finite_differences():
+    model, hyd, rec = _heavy_record()
+    b = model.body_names[0]
+    spec = shooting.Parametrisation(added_mass=(b,), drag_linear=(b,), drag_quadratic=(b,))
+    w = shooting.windows(rec, 4)
+    S = shooting.channel_scales(rec)
+    guess = dataclasses.replace(hyd, added_mass=1.3 * hyd.added_mass)
+    theta, scales = shooting.initial_parameters(model, guess, spec)
+    rng = np.random.default_rng(4)
+    delta = jax.tree.map(lambda x: 1e-2 * jnp.asarray(rng.normal(size=x.shape)), shooting.zero_corrections(w))
+
+    @jax.jit
+    def loss(params):
+        m, h = shooting.apply(model, guess, spec, params["theta"], scales)
+        return shooting.shooting_loss(jaxvm.System.make(m, hydro=h, integrator="euler"), w, params["delta"], S)
+
+    params = dict(theta=theta, delta=delta)
+    grad = jax.grad(loss)(params)
+    flat, unravel = jax.flatten_util.ravel_pytree(params)
+    g = jax.flatten_util.ravel_pytree(grad)[0]
+    pick = rng.choice(flat.size, 12, replace=False)
+    h = 1e-6
+    for i in pick:
+        e = jnp.zeros_like(flat).at[i].set(h)
+        fd = (loss(unravel(flat + e)) - loss(unravel(flat - e))) / (2 * h)
+        np.testing.assert_allclose(g[i], fd, rtol=1e-5, atol=1e-9)
+
+
+def test_multiple_shooting_recovers_a_noiseless_model():
+    """Diagonal added mass and quadratic damping of the BlueROV2 from a 1.3x / 0.7x guess, from
+    a noiseless record of the same discretisation: recovered to 1e-4 (L-BFGS, the default)."""
+    model, hyd, rec = _heavy_record(seconds=1.0)
+    b = model.body_names[0]
+    spec = shooting.Parametrisation(added_mass=(b,), drag_quadratic=(b,))
+    guess = dataclasses.replace(hyd, added_mass=1.3 * hyd.added_mass, drag_quadratic=0.7 * hyd.drag_quadratic)
+    res = shooting.fit(model, guess, rec, spec, window_steps=5, iterations=60, integrator="euler")
+    assert res.losses[-1] < 1e-8 * res.losses[0]
+    for q in ("added_mass", "drag_quadratic"):
+        np.testing.assert_allclose(np.diagonal(getattr(res.hydro, q)[0]), np.diagonal(getattr(hyd, q)[0]),
+                                   rtol=1e-4)
+
+
+def test_cli_rejects_bad_input(tmp_path, capsys):
+    def fails(argv, match):
+        with pytest.raises(SystemExit) as e:
+            cli.main(argv)
+        assert e.value.code == 2
+        assert match in capsys.readouterr().err
+
+    out = str(tmp_path / "fit.json")
+    fails(["simulate", "--preset", "nautilus", "--out", out], "invalid choice: 'nautilus'")
+    fails(["simulate", "--preset", "bluerov2_heavy", "--seconds", "-1", "--out", out], "expected a positive float")
+    fails(["simulate", "--preset", "bluerov2_heavy", "--noise", "-0.1", "--out", out], "non-negative")
+    fails(["simulate", "--preset", "bluerov2_heavy", "--out", str(tmp_path / "no" / "r.npz")], "--out: directory")
+    fails(["fit-rigid", "--preset", "bluerov2_heavy", "--record", str(tmp_path / "none.npz"), "--out", out],
+          "--record: no such file")
+    bad = tmp_path / "bad.npz"
+    N = 5
+    np.savez(bad, t=np.arange(N) * 0.1, R=np.tile(np.eye(3), (N, 1, 1)), p=np.zeros((N, 3)), q=np.zeros((N, 0)),
+             v=np.zeros((N, 5)), tau=np.zeros((N, 6)))
+    fails(["fit-hydro", "--preset", "bluerov2_heavy", "--record", str(bad), "--out", out],
+          "v must have shape (5, 6)")
+    np.savez(bad, t=np.arange(N) * 0.1, R=np.tile(np.eye(3), (N, 1, 1)), p=np.zeros((N, 3)), q=np.zeros((N, 0)),
+             v=np.zeros((N, 6)))
+    fails(["fit-hydro", "--preset", "bluerov2_heavy", "--record", str(bad), "--out", out], "missing arrays")
+    np.savez(bad, t=np.arange(N) * 0.1, R=np.tile(np.eye(3), (N, 1, 1)), p=np.zeros((N, 3)), q=np.zeros((N, 0)),
+             v=np.zeros((N, 6)), tau=np.zeros((N, 6)))
+    fails(["fit-hydro", "--preset", "bluerov2_heavy", "--record", str(bad), "--bodies", "hull", "--out", out],
+          "no body named 'hull'")
+    fails(["fit-hydro", "--preset", "bluerov2_heavy", "--record", str(bad), "--quantities", "lift", "--out", out],
+          "--quantities: ['lift']")
