@@ -60,6 +60,7 @@ nav:
       - Ship motion and planning: ship.md
       - Environments: envs.md
       - Training: training.md
+      - System identification: sysid.md
   - Results:
       - Benchmarks: measurements/benchmarks.md
       - Tasks and training: measurements/tasks.md

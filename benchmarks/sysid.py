@@ -176,17 +176,58 @@ def hydro_study(noises, lengths, window_steps, iterations, out, quick):
             yield
 
 
+def markdown(out) -> str:
+    """The study's tables (docs/sysid.md includes them)."""
+    lines = []
+    if "rigid" in out:
+        r = out["rigid"]
+        lines += [f"Rigid body, {r['preset']} ({r['simulator']}), least squares on the regressor, "
+                  f"Savitzky-Golay window {r['window']} samples, every {r['stride']}th sample; "
+                  f"{r['rows'][0]['n_base']} base parameters, {r['rows'][0]['n_nonzero']} of them nonzero:", "",
+                  "| record | noise | seed | max error, nonzero base parameters | max error, zero ones (body units) "
+                  "| within 2 % | fit (s) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for row in r["rows"]:
+            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {row['seed']} | "
+                         f"{100 * row['max_err_nonzero']:.2f} % | {100 * row['max_err_zero']:.1f} % | "
+                         f"{row['n_within_2pct']}/{row['n_base']} | {row['fit_s']:.0f} |")
+        pin = [row for row in r["rows"] if "pinocchio_max_rel_diff" in row]
+        if pin:
+            lines += ["", f"Pinocchio's `computeJointTorqueRegressor` on the same samples "
+                      f"({pin[0]['length_s']:g} s, {100 * pin[0]['noise']:g} % noise): its base parameters differ "
+                      f"from jaxvm's by at most {pin[0]['pinocchio_max_rel_diff']:.1e} (relative)."]
+    if "hydro" in out:
+        h = out["hydro"]
+        lines += ["", f"Hydrodynamics, {h['preset']} ({h['simulator']}), multiple shooting, "
+                  f"{h['window_steps']}-sample windows of {h['dt']:g} s, L-BFGS; relative errors of the 15 nonzero "
+                  "coefficients and the estimates of the 3 zero linear dampings (v, p, r):", "",
+                  "| record | noise | max rel. error | added mass (max) | linear damping (max) | quadratic damping "
+                  "(max) | zero linear dampings | iterations | fit (s) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for row in h["rows"]:
+            mx = {q: 100 * np.nanmax(np.asarray(row[q]["rel_error"], float))
+                  for q in ("added_mass", "drag_linear", "drag_quadratic")}
+            zero = ", ".join(f"{row['drag_linear']['estimate'][j]:.3f}" for j in (1, 3, 5))
+            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {100 * row['max_rel_error']:.2f} % | "
+                         f"{mx['added_mass']:.2f} % | {mx['drag_linear']:.2f} % | {mx['drag_quadratic']:.2f} % | "
+                         f"{zero} | {row['iterations']} | {row['fit_s']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True)
     p.add_argument("--tag", default="cpu")
     p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke run of the pipeline")
     p.add_argument("--only", choices=("rigid", "hydro"), default=None)
+    p.add_argument("--merge", nargs="*", default=(), help="JSON files of earlier runs whose studies are kept")
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     out = dict(machine=platform.processor() or platform.machine(), device=str(jax.devices()[0]),
                dtype="float64", command="python -m benchmarks.sysid " + " ".join(argv or []))
     path = os.path.join(a.out, f"sysid_{a.tag}.json")
+    for other in a.merge:
+        with open(other) as f:
+            out.update({k: v for k, v in json.load(f).items() if k in ("rigid", "hydro")})
     if a.quick:
         studies = [rigid_study(2.0, [0.01], [2.0], 51, 20, 1, out, True),
                    hydro_study([0.01], [4.0], 10, 5, out, True)]
@@ -199,6 +240,8 @@ def main(argv=None):
         for _ in study:
             with open(path, "w") as f:
                 json.dump(out, f, indent=1)
+            with open(path[:-5] + ".md", "w") as f:
+                f.write(markdown(out))
     print(f"wrote {path}")
 
 

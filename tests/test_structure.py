@@ -13,8 +13,17 @@ def test_import_jaxvm_imports_neither_optax_nor_a_task():
     """No optimiser library, no task, no training code, not the planning package, and no global
     JAX option turned on."""
     _run("import sys, jaxvm; assert not {'optax', 'envs', 'training'} & set(sys.modules), sorted(sys.modules)")
-    out = _run("import sys, jax, jaxvm; print(jax.config.read('jax_enable_x64'), 'jaxvm.planning' in sys.modules)")
-    assert out.split() == ["False", "False"], out
+    out = _run("import sys, jax, jaxvm; print(jax.config.read('jax_enable_x64'), 'jaxvm.planning' in sys.modules, "
+               "'jaxvm.sysid' in sys.modules)")
+    assert out.split() == ["False", "False", "False"], out
+
+
+def test_sysid_imports_optax_but_no_task_and_keeps_jax_config():
+    """``jaxvm.sysid`` (optax) is imported on demand; its CLI turns on float64 only inside ``main``."""
+    out = _run("import sys, jax; from jaxvm.sysid import inertial, record, shooting, fitted, __main__; "
+               "print(jax.config.read('jax_enable_x64'), 'optax' in sys.modules, "
+               "bool({'envs', 'training'} & set(sys.modules)))")
+    assert out.split() == ["False", "True", "False"], out
 
 
 def test_planning_modules_import_without_changing_jax_config():
