@@ -23,6 +23,7 @@ and the record length (issue 20, point 5). float64.
 
     python -m benchmarks.sysid --out benchmarks/results            # the committed study
     python -m benchmarks.sysid --quick --out /tmp/sysid             # a smoke run (tiny sizes)
+    python -m benchmarks.sysid --only hydro --hydro-lengths 60 --hydro-noises 0.01 --tag h100 --out $OUT
 
 Writes ``sysid_<tag>.json`` into ``--out`` after every fit.
 """
@@ -220,6 +221,8 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke run of the pipeline")
     p.add_argument("--only", choices=("rigid", "hydro"), default=None)
     p.add_argument("--merge", nargs="*", default=(), help="JSON files of earlier runs whose studies are kept")
+    p.add_argument("--hydro-lengths", type=float, nargs="+", default=[30.0, 60.0], help="record lengths (s)")
+    p.add_argument("--hydro-noises", type=float, nargs="+", default=[0.0, 0.01, 0.03], help="noise levels")
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     out = dict(machine=platform.processor() or platform.machine(), device=str(jax.devices()[0]),
@@ -233,7 +236,7 @@ def main(argv=None):
                    hydro_study([0.01], [4.0], 10, 5, out, True)]
     else:
         studies = [rigid_study(30.0, [0.0, 0.01, 0.03], [10.0, 30.0], 201, 5, 2, out, False),
-                   hydro_study([0.0, 0.01, 0.03], [30.0, 60.0], 25, 200, out, False)]
+                   hydro_study(a.hydro_noises, a.hydro_lengths, 25, 200, out, False)]
     if a.only:
         studies = [studies[0 if a.only == "rigid" else 1]]
     for study in studies:
