@@ -32,7 +32,7 @@ def test_regressor_is_the_rnea_and_pinocchios_regressor():
     model = _small_model(rng)
     state = helpers.random_state(rng, model)
     vdot = rng.normal(size=model.nv)
-    Y = np.asarray(inertial.regressor(model, state, vdot))
+    Y = np.asarray(jax.jit(lambda s, a: inertial.regressor(model, s, a))(state, vdot))
     pi = np.asarray(inertial.model_parameters(model))
     tau = np.asarray(jaxvm.inverse_dynamics(model, state, vdot))
     np.testing.assert_allclose(Y @ pi, tau, rtol=0, atol=1e-10 * max(1.0, np.abs(tau).max()))
@@ -84,8 +84,8 @@ def test_parametrisations_round_trip_and_stay_physical():
     theta = inertial.pseudo_inertia_inverse(pi)
     np.testing.assert_allclose(inertial.pseudo_inertia_parameters(theta), pi, rtol=0, atol=1e-12)
     # any numbers give a physical body: positive mass, positive-definite inertia about the CoM, triangle inequality
-    for x in rng.normal(size=(20, 10)) * 2:
-        I6 = inertial.inertia_from_parameters(inertial.pseudo_inertia_parameters(x))
+    for I6 in np.asarray(inertial.inertia_from_parameters(inertial.pseudo_inertia_parameters(
+            2 * rng.normal(size=(20, 10))))):
         m, com, J = jaxvm.model.inertia_parameters(I6)
         e = np.linalg.eigvalsh(J)
         assert m > 0 and e.min() > 0 and e[0] + e[1] >= e[2] * (1 - 1e-12)
