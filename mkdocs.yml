@@ -61,6 +61,7 @@ nav:
       - Environments: envs.md
       - Training: training.md
       - Brax and SB3 trainers: faces.md
+      - System identification: sysid.md
   - Results:
       - Benchmarks: measurements/benchmarks.md
       - Tasks and training: measurements/tasks.md
