@@ -29,6 +29,7 @@ import numpy as np
 
 import envs
 from training import evaluate as evaluation
+from training import rundir
 from training.ppo.config import PPOConfig, config_env
 
 TRAINERS = ("ours", "brax", "sb3")
@@ -108,19 +109,8 @@ def train_sb3(config: PPOConfig, out: str, log=print):
 
 def prepare_out(out: str, overwrite: bool) -> None:
     """``out`` for a new comparison: empty, or (with ``overwrite``) holding only a comparison's files."""
-    entries = sorted(os.listdir(out)) if os.path.isdir(out) else []
-    if entries and not overwrite:
-        raise ValueError(f"--out {out} already holds a comparison ({', '.join(entries)}); pass --overwrite to "
-                         f"replace it or choose another --out")
-    foreign = [e for e in entries if e not in RESULT_FILES]
-    if foreign:
-        raise ValueError(f"--overwrite: {out} holds files that are not a comparison's ({', '.join(foreign)})")
-    import shutil
-
-    for e in entries:
-        path = os.path.join(out, e)
-        shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-    os.makedirs(out, exist_ok=True)
+    rundir.claim(out, RESULT_FILES, overwrite, what="a comparison",
+                 hint="pass --overwrite to replace it or choose another --out")
 
 
 def plot(result: dict, path: str) -> None:

@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from training import rundir
+
 ALGOS = ("PPO", "SAC")
 
 
@@ -92,16 +94,7 @@ def ppo_kwargs(config) -> dict:
 
 def prepare_run_dir(out, overwrite: bool) -> None:
     """``out`` for a new run: empty or new; with ``overwrite`` a directory of :data:`RUN_FILES` is cleared."""
-    entries = sorted(os.listdir(out)) if os.path.isdir(out) else []
-    if entries and not overwrite:
-        raise ValueError(f"--out {out} already holds a run ({', '.join(entries)}); pass --overwrite to delete it "
-                         f"and start again, or choose another --out")
-    foreign = [e for e in entries if e not in RUN_FILES]
-    if foreign:
-        raise ValueError(f"--overwrite: {out} holds files that are not an SB3 run's ({', '.join(foreign)})")
-    for e in entries:
-        os.remove(os.path.join(out, e))
-    os.makedirs(out, exist_ok=True)
+    rundir.claim(out, RUN_FILES, overwrite, what="an SB3 run")
 
 
 def train(task="SpaceArm", algo: str = "PPO", total_steps: int = 100_000, num_envs: int = 16, seed: int = 0,

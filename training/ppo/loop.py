@@ -23,7 +23,6 @@ import csv
 import functools
 import math
 import os
-import shutil
 import signal
 import threading
 import time
@@ -31,6 +30,7 @@ import time
 import jax
 
 from training import progress as progress_lib
+from training import rundir
 from training.ppo.checkpoint import latest_step, read_meta, restore_runner, save_checkpoint
 from training.ppo.config import PPOConfig, config_env, differences
 from training.ppo.rollout import RunnerState, init_runner, make_chunk
@@ -81,20 +81,8 @@ def prepare_run_dir(out, resume: bool, overwrite: bool) -> str:
         if latest_step(ckpt_dir) is None:
             raise RunError(f"--resume: no checkpoint in {ckpt_dir}; start the run without --resume")
         return ckpt_dir
-    entries = sorted(os.listdir(out)) if os.path.isdir(out) else []
-    if entries and not overwrite:
-        raise RunError(f"--out {out} already holds a run ({', '.join(entries)}); pass --resume to continue it "
-                       f"or --overwrite to delete it and start again")
-    if entries:
-        foreign = [e for e in entries if e not in RUN_FILES]
-        if foreign:
-            raise RunError(f"--overwrite: {out} holds files that are not a run's ({', '.join(foreign)}); "
-                           f"remove them yourself or choose another --out")
-        if jax.process_index() == 0:
-            for e in entries:
-                path = os.path.join(out, e)
-                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
-    os.makedirs(out, exist_ok=True)
+    rundir.claim(out, RUN_FILES, overwrite, hint="pass --resume to continue it or --overwrite to delete it and start "
+                 "again", error=RunError)
     return ckpt_dir
 
 
