@@ -38,3 +38,15 @@ def random_model(rng, base="SE3", parents=(None, 0, 1, 2, 3, 4), prismatic=(2,),
 def random_state(rng, model, speed=1.0):
     return jaxvm.State.make(model, R=random_rotation(rng), p=rng.normal(size=3), q=rng.normal(size=model.n),
                             v=speed * rng.normal(size=model.nv), dtype=jnp.float64)
+
+
+def mj_forward(mj, qpos, qvel):
+    """MuJoCo C's ``mj_forward`` at (qpos, qvel): its data and the dense mass matrix (``mj_fullM``)."""
+    import mujoco
+
+    d = mujoco.MjData(mj)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(mj, d)
+    M = np.zeros((mj.nv, mj.nv))
+    mujoco.mj_fullM(mj, d, M)
+    return d, M

@@ -27,6 +27,7 @@ from scipy.integrate import solve_ivp
 
 import jaxvm
 from jaxvm import mjcf, properties
+from tests.helpers import mj_forward
 
 GROUPS = {"C1": 0.0, "helical": 0.35, "pseudo_planar": -0.2}
 JIT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
@@ -90,18 +91,9 @@ def velocity_map(model, yaw, v):
     return G, Gdv
 
 
-def mj_dynamics(mj, qpos, qvel):
-    d = mujoco.MjData(mj)
-    d.qpos[:], d.qvel[:] = qpos, qvel
-    mujoco.mj_forward(mj, d)
-    M = np.zeros((mj.nv, mj.nv))
-    mujoco.mj_fullM(mj, d, M)
-    return d, M
-
-
 def reduced_mj_acceleration(model, mj, qpos, qvel, v):
     """jaxvm's vdot from MuJoCo's M and qfrc_bias on the constraint's tangent space (tau = 0)."""
-    d, M_mj = mj_dynamics(mj, qpos, qvel)
+    d, M_mj = mj_forward(mj, qpos, qvel)
     yaw = qpos[model.m] if model.base != "C1" else qpos[1]
     G, Gdv = velocity_map(model, yaw, v)
     return np.linalg.solve(G.T @ M_mj @ G, -G.T @ (d.qfrc_bias + M_mj @ Gdv))
@@ -127,7 +119,7 @@ def test_group_matches_mujoco(base):
     back = mjcf.from_mujoco_state(model, qpos, qvel, dtype=jnp.float64)
     for k in ("R", "p", "q", "v"):
         np.testing.assert_allclose(getattr(back, k), getattr(state, k), rtol=0, atol=1e-14)
-    d, M_mj = mj_dynamics(mj, qpos, qvel)
+    d, M_mj = mj_forward(mj, qpos, qvel)
     np.testing.assert_allclose(d.xpos[1], state.p, rtol=0, atol=1e-14)  # the screw puts the base where jaxvm has it
     np.testing.assert_allclose(d.xmat[1], np.asarray(state.R).ravel(), rtol=0, atol=1e-14)
     v = np.asarray(state.v)

@@ -31,7 +31,7 @@ import pytest
 
 import jaxvm
 from jaxvm import mjcf
-from tests.helpers import random_model
+from tests.helpers import mj_forward, random_model
 
 # Validation runs, not benchmarks: XLA's CPU optimisation passes roughly halve nothing we need
 # here but double the compile time, so the jitted rollouts are compiled without them.
@@ -181,15 +181,6 @@ def report(test, **errors):
 
 def maxabs(a, b):
     return float(np.abs(np.asarray(a) - np.asarray(b)).max())
-
-
-def mj_forward(mj, qpos, qvel):
-    d = mujoco.MjData(mj)
-    d.qpos[:], d.qvel[:] = qpos, qvel
-    mujoco.mj_forward(mj, d)
-    M = np.zeros((mj.nv, mj.nv))
-    mujoco.mj_fullM(mj, d, M)
-    return d, M
 
 
 def explicit_T_and_rate(model, state):
