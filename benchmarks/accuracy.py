@@ -150,7 +150,7 @@ def main(argv=None):
     inputs = os.path.join(tempfile.mkdtemp(), "inputs.npz")
     np.savez(inputs, R=np.asarray(s32.R), p=np.asarray(s32.p), q=np.asarray(s32.q), v=np.asarray(s32.v),
              tau=np.asarray(tau32))
-    candidates = args.impls.split(",") + ([] if mj is None else ["mjx"])
+    candidates = ([] if mj is None else ["mjx"]) + args.impls.split(",")  # MJX first: the other side of the GPU gap
 
     checkpoints = sorted(CHUNK * max(1, round(int(k) / CHUNK)) for k in args.steps.split(","))
     result["checkpoints"] = checkpoints
