@@ -35,6 +35,7 @@ acts like ``f_ext``.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from jaxvm import checks, kinematics, lie
 from jaxvm import linalg as la
@@ -79,7 +80,10 @@ def rnea(ops, model: Model, R, q, v, vdot=None, f_ext=None, with_gravity: bool =
     """Recursive Newton-Euler in body frames (Featherstone's RNEA written with Ad/ad, eq. 2.14):
     generalised forces ``M vdot + C v + n - sum_i P_i^T (f_ext_i + W_i)``, W from ``body_wrench``.
     Gravity enters as a base acceleration ``-(R_0b^T g, 0)``; ``vdot=None`` means zero
-    accelerations (the bias forces)."""
+    accelerations (the bias forces). A joint's twist is ``ops.motion(X_k, qdot_k)`` (``X_k qdot_k``
+    for a 1-DoF joint, ``S_k w_k`` for a ball joint, :class:`jaxvm.kinematics.BallDenseOps`), its
+    velocity-product acceleration ``ad_{V_k} (S_k w_k)`` and its force ``S_k^T F_k``; ``q`` is the
+    joint configuration of :func:`jaxvm.kinematics.joint_configuration`."""
     dtype = ops.dtype(v)
     frames, X, I = ops.joint_frames(model, q), ops.joint_twists(model), ops.inertias(model)
     Rm = ops.matrix(R)
@@ -94,9 +98,9 @@ def rnea(ops, model: Model, R, q, v, vdot=None, f_ext=None, with_gravity: bool =
     def down(parent, x):
         Vp, ap, vecs = parent
         fr, Xk, qdk, qddk = x
-        Xqd = ops.scale(qdk, Xk)
+        Xqd = ops.motion(Xk, qdk)
         Vk = ops.add(ops.ad_inv(fr, Vp), Xqd)
-        ak = ops.add(ops.add(ops.ad_inv(fr, ap), ops.scale(qddk, Xk)), ops.ad(Vk, Xqd))
+        ak = ops.add(ops.add(ops.ad_inv(fr, ap), ops.motion(Xk, qddk)), ops.ad(Vk, Xqd))
         return (Vk, ak, [ops.mtv(fr[0], y) for y in vecs]), None
 
     root = (ops.base_twist(model, v), a0, _body_vectors(ops, Rm, world_vectors))
@@ -104,7 +108,7 @@ def rnea(ops, model: Model, R, q, v, vdot=None, f_ext=None, with_gravity: bool =
     V, a, vecs = (ops.field(carry, j) for j in range(3))
     F = ops.bodies(ops.add, ops.bodies(ops.mv, I, a), _bias_wrenches(ops, model, I, V, vecs, f_ext, body_wrench))
     F, _ = ops.up(model, lambda F_c, fr: (None, ops.coad_inv(fr, F_c)), F, frames)
-    return ops.concat(ops.base_values(model, ops.item(F, 0)), ops.bodies(ops.dot, X, ops.rest(F)))
+    return ops.concat(model, ops.base_values(model, ops.item(F, 0)), ops.bodies(ops.project, X, ops.rest(F)))
 
 
 def aba(ops, model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vectors=()):
@@ -168,7 +172,7 @@ def aba(ops, model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vec
         return ops.add(ak, ops.scale(qdd, Xk)), qdd
 
     _, qdd = ops.down(model, down3, a0, ops.zip(frames, c, art, X))
-    return ops.concat(vdot_b, ops.joint_zeros(model, dtype) if qdd is None else qdd)
+    return ops.concat(model, vdot_b, ops.joint_zeros(model, dtype) if qdd is None else qdd)
 
 
 def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
@@ -181,7 +185,7 @@ def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
 def _out(ops, model: Model, x, *like):
     """An algorithm's generalised vector as an array (unrolled scalars packed with the dtype of
     the model and of ``like``)."""
-    if ops is kinematics.DENSE:
+    if isinstance(ops, kinematics.DenseOps):
         return x
     dtype = jnp.result_type(model.inertia.dtype, *[jnp.result_type(a) for a in like])
     return la.pack_vector(x, jnp.zeros((), dtype))
@@ -192,17 +196,41 @@ def _check_f_ext(model: Model, f_ext, where):
         checks.shape("f_ext", f_ext, (model.n + 1, 6), where)
 
 
-def mass_matrix(model: Model, q, *, impl: str = "auto"):
-    """Inertia matrix M(q), (m+n, m+n), symmetric positive definite (eq. 2.13), by :func:`crba`."""
-    ops = kinematics.ops(impl)
-    kinematics.check_q(model, q, "mass_matrix")
+def mass_matrix(model: Model, q, *, impl: str = "auto", ball_R=None):
+    """Inertia matrix M(q), (nv, nv), symmetric positive definite (eq. 2.13), by :func:`crba`;
+    for a model with ball joints (rotations ``ball_R``) as ``sum_i P_i^T I_i P_i`` (eq. 2.13) on
+    the body Jacobians, whose ball columns are the child-frame subspaces S_k."""
+    ops = kinematics.ops(impl, model, "mass_matrix")
+    kinematics.check_q(model, q, "mass_matrix", ball_R)
     if model.nv == 0:
         return jnp.zeros((0, 0), model.inertia.dtype)
     q = jnp.asarray(q)
+    if model.nb:
+        P = kinematics.link_jacobians(model, q, ball_R)
+        M = jnp.einsum("iam,iab,ibn->mn", P, model.inertia, P)
+        return 0.5 * (M + jnp.swapaxes(M, -1, -2))
     M = crba(ops, model, q)
     if ops is kinematics.DENSE:
         return M
     return la.pack_matrix(M, jnp.zeros((), jnp.result_type(q.dtype, model.inertia.dtype)))
+
+
+def _derivative_keep(model: Model, dtype):
+    """(nv - m, nv) mask D_k of Proposition 2.1 per arm velocity entry k: the base columns and the
+    entries of the joints on the path to k's joint, less the other entries of k's own ball joint
+    (its subspace is constant in the child frame, so they do not turn with k's local coordinate)."""
+    dj = np.asarray(model.dof_joint, int)
+    keep = model.support[1:][np.ix_(dj, dj)]
+    if model.nb:
+        keep = keep & ((dj[:, None] != dj[None, :]) | np.eye(len(dj), dtype=bool))
+    return jnp.concatenate([jnp.ones((len(dj), model.m), dtype), jnp.asarray(keep, dtype)], -1)
+
+
+def _jacobian_derivatives(model: Model, P):
+    """``dP_i/dq_k = -ad_{Y_ik} P_i D_k`` (Proposition 2.1) for every body i and arm entry k:
+    (n+1, nv - m, 6, nv)."""
+    Y = jnp.swapaxes(P[:, :, model.m:], 1, 2)  # (n+1, nv-m, 6), zero where k is not on the path to i
+    return -(lie.ad(Y) @ P[:, None]) * _derivative_keep(model, P.dtype)[None, :, None, :]
 
 
 def _mass_matrix_derivatives_from_jacobians(model: Model, P):
@@ -212,41 +240,51 @@ def _mass_matrix_derivatives_from_jacobians(model: Model, P):
 
         dP_i/dq_k = -ad_{Y_ik} P_i D_k,      D_k = keeps the base columns and joints on the path to k
         dM/dq_k   = sum_i dP_i^T I_i P_i + P_i^T I_i dP_i
+
+    For the entry k = (ball joint, axis e_i) q_k is the local coordinate of ``Q -> Q exp(q_k e_i^)``
+    at q_k = 0 (the child-frame rotation the ball's rate w_i generates), and D_k leaves out the
+    ball's other two columns (:func:`_derivative_keep`).
     """
-    m, n = model.m, model.n
-    Y = jnp.swapaxes(P[:, :, m:], 1, 2)  # (n+1, n, 6), zero where k is not on the path to i
-    keep = jnp.concatenate(
-        [jnp.ones((n, m), P.dtype), jnp.asarray(model.support[1:], P.dtype)], -1)  # (n, m+n)
-    dP = -(lie.ad(Y) @ P[:, None]) * keep[None, :, None, :]  # (n+1, n, 6, m+n)
-    IP = model.inertia @ P  # (n+1, 6, m+n)
+    dP = _jacobian_derivatives(model, P)  # (n+1, nv-m, 6, nv)
+    IP = model.inertia @ P  # (n+1, 6, nv)
     half = jnp.einsum("ikaj,ial->kjl", dP, IP)
     return half + jnp.swapaxes(half, -1, -2)
 
 
-def mass_matrix_derivatives(model: Model, q):
-    """``dM/dq_k`` for every joint, (n, m+n, m+n) (Proposition 2.1, eqs. 2.64-2.65)."""
-    kinematics.check_q(model, q, "mass_matrix_derivatives")
-    return _mass_matrix_derivatives_from_jacobians(model, kinematics.link_jacobians(model, q))
+def mass_matrix_derivatives(model: Model, q, ball_R=None):
+    """``dM/dq_k`` for every arm velocity entry, (nv - m, nv, nv) (Proposition 2.1, eqs. 2.64-2.65;
+    (n, m+n, m+n) without ball joints). For a ball joint's entries, the derivatives along its
+    child-frame local coordinates (:func:`_mass_matrix_derivatives_from_jacobians`), so that
+    ``Mdot = sum_k dM/dq_k v_{m+k}`` along any motion."""
+    kinematics.check_q(model, q, "mass_matrix_derivatives", ball_R)
+    return _mass_matrix_derivatives_from_jacobians(model, kinematics.link_jacobians(model, q, ball_R))
 
 
-def system_momentum(model: Model, q, v):
+def system_momentum(model: Model, q, v, ball_R=None):
     """Full 6-vector spatial momentum of the whole system in the base frame, about its origin."""
-    kinematics.check_q(model, q, "system_momentum")
+    kinematics.check_q(model, q, "system_momentum", ball_R)
     checks.shape("v", v, (model.nv,), "system_momentum")
-    R_b, p_b = kinematics.link_poses(model, q)
+    R_b, p_b = kinematics.link_poses(model, q, ball_R)
     P = kinematics.link_jacobians_from_poses(model, R_b, p_b)
     h = model.inertia @ (P @ v[..., None])  # (n+1, 6, 1) body momenta in body frames
     Ad_ib = lie.adjoint_inv(R_b, p_b)
     return jnp.sum(jnp.swapaxes(Ad_ib, -1, -2) @ h, 0)[..., 0]
 
 
-def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "auto"):
-    """Coriolis and centripetal matrix C(q, v), (m+n, m+n).
+def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "auto", ball_R=None):
+    """Coriolis and centripetal matrix C(q, v), (nv, nv).
 
     ``form="lagrange"`` (eq. 2.26, Table 2.2)::
 
         C = sum_k dM/dq_k qdot_k + [[H^T W(mu) H, 0], [-1/2 A, -1/2 B]],
         [A B]_{k,:} = (dM/dq_k v)^T
+
+    With ball joints (``ball_R``) the sums run over the arm velocity entries, dM/dq_k along the
+    ball's local coordinates (:func:`mass_matrix_derivatives`), and each ball joint adds, like
+    the base's ``H^T W(mu) H``, the structure term of its quasi-velocity w (Hamel's equations
+    on SO(3); for one free rigid body they are Euler's ``J wdot + w x J w``) on its own 3 x 3
+    diagonal block: ``-h^`` with ``h = (M v)_ball`` the angular momentum of its subtree about
+    the ball's centre, in the child frame.
 
     ``form="skew"`` (paper eq. 22 with the time derivative on the right, as its proof of eq. 38
     requires; W_i from each body's own twist, paper eq. 29)::
@@ -258,10 +296,11 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "
     signature of the dynamics functions).
     """
     la.resolve_impl(impl)
-    kinematics.check_q(model, q, "coriolis_matrix")
+    kinematics.ops(impl, model, "coriolis_matrix")
+    kinematics.check_q(model, q, "coriolis_matrix", ball_R)
     checks.shape("v", v, (model.nv,), "coriolis_matrix")
-    m, n = model.m, model.n
-    P = kinematics.link_jacobians(model, q)
+    m = model.m
+    P = kinematics.link_jacobians(model, q, ball_R)
     dM = _mass_matrix_derivatives_from_jacobians(model, P)
     qdot = v[m:]
     if form == "lagrange":
@@ -269,15 +308,17 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "
         Cq = -0.5 * (dM @ v)  # (n, m+n): row k is -1/2 (dM/dq_k v)^T
         C = C.at[m:, :].add(Cq)
         if m:
-            mu = system_momentum(model, q, v)
+            mu = system_momentum(model, q, v, ball_R)
             H = jnp.asarray(model.H, v.dtype)
             C = C.at[:m, :m].add(H.T @ lie.coad_skew(mu) @ H)
+        if model.nb:
+            h = jnp.einsum("iam,iab,ibn,n->m", P, model.inertia, P, v)  # M v
+            for start in _ball_starts(model):
+                sl = slice(start, start + 3)
+                C = C.at[sl, sl].add(-lie.hat(h[sl]))
         return C
     if form == "skew":
-        Y = jnp.swapaxes(P[:, :, m:], 1, 2)
-        keep = jnp.concatenate([jnp.ones((n, m), P.dtype), jnp.asarray(model.support[1:], P.dtype)], -1)
-        dP = -(lie.ad(Y) @ P[:, None]) * keep[None, :, None, :]
-        Pdot = jnp.einsum("ikaj,k->iaj", dP, qdot)
+        Pdot = jnp.einsum("ikaj,k->iaj", _jacobian_derivatives(model, P), qdot)
         V = P @ v  # (n+1, 6) body twists
         W = lie.coad_skew(jnp.einsum("iab,ib->ia", model.inertia, V))
         return jnp.einsum("iam,iab,ibn->mn", P, model.inertia, Pdot) + jnp.einsum(
@@ -285,48 +326,62 @@ def coriolis_matrix(model: Model, q, v, form: str = "lagrange", *, impl: str = "
     raise ValueError(f"form must be 'lagrange' or 'skew', got {form!r}")
 
 
+def _ball_starts(model: Model) -> list[int]:
+    """Index in v of the first of each ball joint's three entries."""
+    starts, j = [], model.m
+    for t, d in zip(model.joint_types, model.joint_dofs, strict=True):
+        if t == "ball":
+            starts.append(j)
+        j += d
+    return starts
+
+
 def inverse_dynamics(model: Model, state: State, vdot, f_ext=None, with_gravity: bool = True, *,
                      impl: str = "auto", body_wrench=None, world_vectors=()):
     """Generalised forces tau with ``M vdot + C v + n - sum_i P_i^T f_ext_i = tau`` (eq. 2.14), by
     :func:`rnea`; ``body_wrench``/``world_vectors`` as in the module docstring."""
-    ops = kinematics.ops(impl)
+    ops = kinematics.ops(impl, model, "inverse_dynamics")
     kinematics.check_state(model, state, "inverse_dynamics")
     checks.shape("vdot", vdot, (model.nv,), "inverse_dynamics")
     _check_f_ext(model, f_ext, "inverse_dynamics")
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
     vdot = jnp.asarray(vdot)
-    tau = rnea(ops, model, state.R, state.q, state.v, vdot, f_ext, with_gravity, body_wrench, world_vectors)
+    q = kinematics.joint_configuration(model, state.q, state.ball_R)
+    tau = rnea(ops, model, state.R, q, state.v, vdot, f_ext, with_gravity, body_wrench, world_vectors)
     return _out(ops, model, tau, state.v, state.q, vdot)
 
 
 def bias_forces(model: Model, state: State, f_ext=None, *, impl: str = "auto", body_wrench=None,
                 world_vectors=()):
     """``C(q, v) v + n(Q) - sum P_i^T f_ext_i`` (eq. 2.14; :func:`rnea` with zero acceleration)."""
-    ops = kinematics.ops(impl)
+    ops = kinematics.ops(impl, model, "bias_forces")
     kinematics.check_state(model, state, "bias_forces")
     _check_f_ext(model, f_ext, "bias_forces")
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
-    tau = rnea(ops, model, state.R, state.q, state.v, None, f_ext, True, body_wrench, world_vectors)
+    q = kinematics.joint_configuration(model, state.q, state.ball_R)
+    tau = rnea(ops, model, state.R, q, state.v, None, f_ext, True, body_wrench, world_vectors)
     return _out(ops, model, tau, state.v, state.q)
 
 
-def gravity(model: Model, g0b, q, *, impl: str = "auto"):
+def gravity(model: Model, g0b, q, *, impl: str = "auto", ball_R=None):
     """Gravity vector n(Q) of eqs. (2.16)-(2.18), centre-of-mass offsets included.
 
-    ``g0b`` is the base pose as a 4x4 matrix, a (R, p) pair or a :class:`State`.
+    ``g0b`` is the base pose as a 4x4 matrix, a (R, p) pair or a :class:`State`; ``ball_R`` the
+    ball joints' rotations (taken from the State when ``g0b`` is one).
     """
     if isinstance(g0b, State):
         R = g0b.R
+        ball_R = g0b.ball_R if ball_R is None else ball_R
     elif isinstance(g0b, (tuple, list)):
         R = g0b[0]
     else:
         checks.shape("g0b", g0b, (4, 4), "gravity")
         R = g0b[..., :3, :3]
-    kinematics.check_q(model, q, "gravity")
+    kinematics.check_q(model, q, "gravity", ball_R)
     q = jnp.asarray(q)
-    st = State(R=R, p=jnp.zeros(3, q.dtype), q=q, v=jnp.zeros(model.nv, q.dtype))
+    st = State(R=R, p=jnp.zeros(3, q.dtype), q=q, v=jnp.zeros(model.nv, q.dtype), ball_R=ball_R)
     return bias_forces(model, st, impl=impl)
 
 
@@ -337,15 +392,23 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None, *, impl: str =
     ``impl="unrolled"`` traces the algorithm into elementwise scalar code, which under
     ``jit(vmap(...))`` XLA fuses into a few loop kernels (no batched GEMM or cuSOLVER call);
     ``"dense"`` into array operations over the bodies of each tree level. Neither makes a LAPACK
-    call. ``body_wrench``/``world_vectors`` as in the module docstring.
+    call. ``body_wrench``/``world_vectors`` as in the module docstring. A model with ball joints
+    has the dense implementation only (``impl="auto"`` picks it, ``"unrolled"`` raises
+    ``ValueError``): ``M vdot = tau - bias`` with M as :func:`mass_matrix`, the bias by
+    :func:`rnea`, and one SPD solve.
     """
-    ops = kinematics.ops(impl)
+    ops = kinematics.ops(impl, model, "forward_dynamics")
     kinematics.check_state(model, state, "forward_dynamics")
     checks.shape("tau", tau, (model.nv,), "forward_dynamics")
     _check_f_ext(model, f_ext, "forward_dynamics")
     tau = jnp.asarray(tau)
     if model.nv == 0:
         return jnp.zeros((0,), state.v.dtype)
+    if model.nb:  # dense: M (eq. 2.13) and the bias forces by RNEA, one SPD solve
+        q = (state.q, state.ball_R)
+        bias = rnea(ops, model, state.R, q, state.v, None, f_ext, True, body_wrench, world_vectors)
+        M = mass_matrix(model, state.q, impl="dense", ball_R=state.ball_R)
+        return ops.solve(M, tau - bias)
     vdot = aba(ops, model, state.R, state.q, state.v, tau, f_ext, body_wrench, world_vectors)
     return _out(ops, model, vdot, state.v, state.q, tau)
 
@@ -353,7 +416,7 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None, *, impl: str =
 def kinetic_energy(model: Model, state: State, *, impl: str = "auto"):
     """T = 1/2 v^T M(q) v (eq. 2.13)."""
     kinematics.check_state(model, state, "kinetic_energy")
-    return 0.5 * state.v @ mass_matrix(model, state.q, impl=impl) @ state.v
+    return 0.5 * state.v @ mass_matrix(model, state.q, impl=impl, ball_R=state.ball_R) @ state.v
 
 
 def potential_energy(model: Model, state: State):
@@ -371,7 +434,7 @@ def spatial_momentum(model: Model, state: State):
     """Total spatial momentum (linear, angular about the inertial origin) in the inertial frame:
     ``h_0 = Ad_{g_0b}^{-T} mu_b``."""
     kinematics.check_state(model, state, "spatial_momentum")
-    mu = system_momentum(model, state.q, state.v)
+    mu = system_momentum(model, state.q, state.v, state.ball_R)
     return lie.adjoint_inv(state.R, state.p).T @ mu
 
 

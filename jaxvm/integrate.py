@@ -24,6 +24,17 @@ only the attitude kinematics differ):
   attitude error per crossing at h = 0.01 in the tests, against 1e-10 for RKMK4).
 * ``"rk4_quaternion"``: classical RK4 on (p, quaternion, q, nu) with renormalisation.
 
+Ball joints (:mod:`jaxvm.model`): their rotations ``State.ball_R`` live on SO(3) and advance
+like the base rotation, ``Q' = Q w^`` with w the joint's child-frame angular velocity in v. The
+configuration a scheme moves is the product group ``SE(3) x R^nq x SO(3)^nb``: ``"euler"`` and
+``"cf4"`` multiply each Q by the same exponentials as g (``Q exp(h w)``), ``"rkmk4"`` and the RK4
+baselines integrate exponential coordinates ``Q = Q_n exp(theta)`` with ``theta' =
+dexp^-1_{-theta}(w)`` (:func:`jaxvm.lie.so3_dexp_inv`, the SO(3) part of the base's RKMK4; the
+baselines change only the base's attitude kinematics). With ``orthonormalize`` the ball
+rotations are projected back onto SO(3) after each step, as R is. Inside the schemes the joint
+configuration is ``q`` for a model without ball joints (unchanged) and the pair ``(q, ball_R)``
+with rates ``(qdot, w)`` for one with them.
+
 ``g_0b`` always stays on SE(3): every Lie-group update is a product with an exponential, and
 the system's ``orthonormalize`` option (default on) projects R back onto SO(3) after each step
 (:func:`jaxvm.lie.reorthonormalize`), against the rounding drift of long float32 rollouts.
@@ -43,14 +54,15 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxvm import checks, kinematics, lie
 from jaxvm import linalg as la
-from jaxvm.model import Model, State, check_rotation
+from jaxvm.model import Model, State, check_ball_rotations, check_ball_shape, check_rotation
 from jaxvm.system import INTEGRATORS, STAGES, System
 
-__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "resolve_stages", "rk4", "rkmk4",
-           "rollout", "step"]
+__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "joint_rates", "resolve_stages",
+           "rk4", "rkmk4", "rollout", "step"]
 
 
 # -- one RK4 tableau, one RKMK4 ------------------------------------------------------------------
@@ -129,40 +141,101 @@ def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None, loop=False):
     return R1, p1, q, v, t
 
 
-# -- the integrators, on a vector field field(R, p, q, v, t) -> (V, qdot, vdot, tdot) ---------------
+# -- the integrators, on a vector field field(R, p, c, v, t) -> (V, cdot, vdot, tdot) ---------------
+# c is the joint configuration: q, or (q, ball_R) with the rates cdot = (qdot, w) for ball joints.
 def _at(t, h):
     return None if t is None else t + h
 
 
+def _config(model, s):
+    """The joint configuration of a state: q, or (q, ball_R) for a model with ball joints."""
+    return (s.q, s.ball_R) if model.nb else s.q
+
+
+def joint_rates(model: Model, v):
+    """The rates of the joint configuration from v: ``v[m:]``, or for a model with ball joints
+    ``(qdot, w)``: the 1-DoF joints' rates (nq,) and the ball joints' child-frame angular
+    velocities (nb, 3)."""
+    vq = v[model.m:]
+    if not model.nb:
+        return vq
+    is_ball = np.asarray([model.joint_types[k] == "ball" for k in model.dof_joint])
+    return vq[np.flatnonzero(~is_ball)], vq[np.flatnonzero(is_ball).reshape(model.nb, 3)]
+
+
+def _new_state(model, R, p, c, v):
+    q, ball_R = c if model.nb else (c, None)
+    return State(R=R, p=p, q=q, v=v, ball_R=ball_R)
+
+
+def _ball_chart(model, s, field):
+    """The vector field in exponential coordinates of the ball joints about the step's start,
+    ``Q = Q_n exp(theta)``, ``theta' = dexp^-1_{-theta}(w)`` (the SO(3) part of RKMK4, see
+    :func:`rkmk4`): ``(field', c_0, to_config)``; the identity for a model without ball joints."""
+    if not model.nb:
+        return field, s.q, lambda c: c
+
+    def to_config(c):
+        q, theta = c
+        return q, lie.so3_right_exp(s.ball_R, theta)
+
+    def chart_field(R, p, c, v, t):
+        V, (qd, w), vd, td = field(R, p, to_config(c), v, t)
+        return V, (qd, lie.so3_dexp_inv(-c[1], w)), vd, td
+
+    return chart_field, (s.q, jnp.zeros((model.nb, 3), s.v.dtype)), to_config
+
+
 def _step_euler(field, model, s, dt, loop):
-    _, _, vdot, _ = field(s.R, s.p, s.q, s.v, s.t)
+    _, _, vdot, _ = field(s.R, s.p, _config(model, s), s.v, s.t)
     v = s.v + dt * vdot
     R, p = lie.right_exp(s.R, s.p, dt * kinematics.base_twist(model, v))
+    if model.nb:
+        qd, w = joint_rates(model, v)
+        return State(R=R, p=p, q=s.q + dt * qd, v=v, ball_R=lie.so3_right_exp(s.ball_R, dt * w))
     return State(R=R, p=p, q=s.q + dt * v[model.m:], v=v)
 
 
 def _step_rkmk4(field, model, s, dt, loop):
     # the first stage at xi = 0 (exp(0) = I, dexp^-1_0 = I) is evaluated at the state itself
     # (inside the loop, at exp(0), which is the same)
-    k1 = None if loop else field(s.R, s.p, s.q, s.v, s.t)
-    y0 = (jnp.zeros(6, s.v.dtype), s.q, s.v, s.t)
-    R, p, q, v, _ = rkmk4(field, s.R, s.p, y0, dt, ARRAY_OPS, k1, loop)
-    return State(R=R, p=p, q=q, v=v)
+    field, c0, to_config = _ball_chart(model, s, field)
+    k1 = None if loop else field(s.R, s.p, c0, s.v, s.t)
+    y0 = (jnp.zeros(6, s.v.dtype), c0, s.v, s.t)
+    R, p, c, v, _ = rkmk4(field, s.R, s.p, y0, dt, ARRAY_OPS, k1, loop)
+    return _new_state(model, R, p, to_config(c), v)
 
 
 def _step_cf4(field, model, s, dt, loop):
-    V1, qd1, a1, _ = field(s.R, s.p, s.q, s.v, s.t)
+    # with ball joints the stages move (q, ball_R): q as below, each Q by the exponentials of g
+    def parts(r):
+        return r if model.nb else (r, None)
+
+    def at(q, B):
+        return (q, B) if model.nb else q
+
+    V1, r1, a1, _ = field(s.R, s.p, _config(model, s), s.v, s.t)
+    qd1, w1 = parts(r1)
     R2, p2 = lie.right_exp(s.R, s.p, 0.5 * dt * V1)
-    V2, qd2, a2, _ = field(R2, p2, s.q + 0.5 * dt * qd1, s.v + 0.5 * dt * a1, _at(s.t, 0.5 * dt))
+    B2 = lie.so3_right_exp(s.ball_R, 0.5 * dt * w1) if model.nb else None
+    V2, r2, a2, _ = field(R2, p2, at(s.q + 0.5 * dt * qd1, B2), s.v + 0.5 * dt * a1, _at(s.t, 0.5 * dt))
+    qd2, w2 = parts(r2)
     R3, p3 = lie.right_exp(s.R, s.p, 0.5 * dt * V2)
-    V3, qd3, a3, _ = field(R3, p3, s.q + 0.5 * dt * qd2, s.v + 0.5 * dt * a2, _at(s.t, 0.5 * dt))
+    B3 = lie.so3_right_exp(s.ball_R, 0.5 * dt * w2) if model.nb else None
+    V3, r3, a3, _ = field(R3, p3, at(s.q + 0.5 * dt * qd2, B3), s.v + 0.5 * dt * a2, _at(s.t, 0.5 * dt))
+    qd3, w3 = parts(r3)
     R4, p4 = lie.right_exp(R2, p2, dt * V3 - 0.5 * dt * V1)
-    V4, qd4, a4, _ = field(R4, p4, s.q + dt * qd3, s.v + dt * a3, _at(s.t, dt))
+    B4 = lie.so3_right_exp(B2, dt * w3 - 0.5 * dt * w1) if model.nb else None
+    V4, r4, a4, _ = field(R4, p4, at(s.q + dt * qd3, B4), s.v + dt * a3, _at(s.t, dt))
+    qd4, w4 = parts(r4)
     # Right-acting form of CF4: g+ = g exp(h/12 (3V1+2V2+2V3-V4)) exp(h/12 (-V1+2V2+2V3+3V4)).
     R, p = lie.right_exp(s.R, s.p, dt / 12 * (3 * V1 + 2 * V2 + 2 * V3 - V4))
     R, p = lie.right_exp(R, p, dt / 12 * (-V1 + 2 * V2 + 2 * V3 + 3 * V4))
     q = s.q + dt / 6 * (qd1 + 2 * qd2 + 2 * qd3 + qd4)
     v = s.v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    if model.nb:  # the same two exponentials for each ball rotation
+        B = lie.so3_right_exp(s.ball_R, dt / 12 * (3 * w1 + 2 * w2 + 2 * w3 - w4))
+        return State(R=R, p=p, q=q, v=v, ball_R=lie.so3_right_exp(B, dt / 12 * (-w1 + 2 * w2 + 2 * w3 + 3 * w4)))
     return State(R=R, p=p, q=q, v=v)
 
 
@@ -174,14 +247,16 @@ def euler_rate_matrix(theta):
 
 
 def _step_rk4_euler_zyx(field, model, s, dt, loop):
+    field, c0, to_config = _ball_chart(model, s, field)
+
     def fun(y):
         p, theta, q, v, t = y
         R = lie.euler_zyx_to_rot(theta)
         V, qd, vd, td = field(R, p, q, v, t)
         return R @ V[:3], euler_rate_matrix(theta) @ V[3:], qd, vd, td
 
-    p, theta, q, v, _ = rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), s.q, s.v, s.t), dt, loop=loop)
-    return State(R=lie.euler_zyx_to_rot(theta), p=p, q=q, v=v)
+    p, theta, c, v, _ = rk4(fun, (s.p, lie.rot_to_euler_zyx(s.R), c0, s.v, s.t), dt, loop=loop)
+    return _new_state(model, lie.euler_zyx_to_rot(theta), p, to_config(c), v)
 
 
 def _quat_mul(a, b):
@@ -192,6 +267,8 @@ def _quat_mul(a, b):
 
 
 def _step_rk4_quaternion(field, model, s, dt, loop):
+    field, c0, to_config = _ball_chart(model, s, field)
+
     def fun(y):
         p, quat, q, v, t = y
         R = lie.quat_to_rot(quat)
@@ -199,8 +276,8 @@ def _step_rk4_quaternion(field, model, s, dt, loop):
         dquat = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, v.dtype), V[3:]]))
         return R @ V[:3], dquat, qd, vd, td
 
-    p, quat, q, v, _ = rk4(fun, (s.p, lie.rot_to_quat(s.R), s.q, s.v, s.t), dt, loop=loop)
-    return State(R=lie.quat_to_rot(quat / jnp.linalg.norm(quat)), p=p, q=q, v=v)
+    p, quat, c, v, _ = rk4(fun, (s.p, lie.rot_to_quat(s.R), c0, s.v, s.t), dt, loop=loop)
+    return _new_state(model, lie.quat_to_rot(quat / jnp.linalg.norm(quat)), p, to_config(c), v)
 
 
 _STEPPERS = {
@@ -241,8 +318,12 @@ def _check_state(system, state, where):
     model = system.model
     checks.shape("state.R", state.R, (3, 3), where)
     checks.shape("state.p", state.p, (3,), where)
-    checks.shape("state.q", state.q, (model.n,), where)
+    checks.shape("state.q", state.q, (model.nq,), where)
     checks.shape("state.v", state.v, (model.nv,), where)
+    check_ball_shape(model, state.ball_R, f"{where}: state")
+    if model.nb:
+        checks.shape("state.ball_R", state.ball_R, (model.nb, 3, 3), where)
+        check_ball_rotations(model, state.ball_R, what=f"{where}: state.ball_R")
     if system.base_motion is None:  # a prescribed base's pose comes from base_motion, not from state.R
         check_rotation(state.R, what=f"{where}: state.R")
     if state.t is not None:
@@ -267,20 +348,23 @@ def _step(system: System, state: State, tau, dt) -> State:
     if not callable(tau):
         tau = jnp.asarray(tau, state.v.dtype)
     if state.t is not None:
-        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype))
+        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype),
+                      ball_R=state.ball_R)
     momentum = system.momentum(state)
 
-    def field(R, p, q, v, t):
-        sc = system.constrain(State(R=R, p=p, q=q, v=v, t=t), momentum)
+    def field(R, p, c, v, t):
+        q, ball_R = c if model.nb else (c, None)
+        sc = system.constrain(State(R=R, p=p, q=q, v=v, t=t, ball_R=ball_R), momentum)
         td = None if t is None else jnp.ones_like(t)
         u = _torque(system, tau, sc, "jaxvm.step")
-        return kinematics.base_twist(model, sc.v), sc.v[model.m:], system.acceleration(sc, u), td
+        return kinematics.base_twist(model, sc.v), joint_rates(model, sc.v), system.acceleration(sc, u), td
 
     new = _STEPPERS[system.integrator](field, model, state, dt, resolve_stages(system.stages) == "scan")
     t = _at(state.t, dt)
-    new = system.constrain(State(R=new.R, p=new.p, q=new.q, v=new.v, t=t), momentum)
+    new = system.constrain(State(R=new.R, p=new.p, q=new.q, v=new.v, t=t, ball_R=new.ball_R), momentum)
     if system.orthonormalize and system.base_motion is None:
-        new = State(R=lie.reorthonormalize(new.R), p=new.p, q=new.q, v=new.v, t=new.t)
+        ball_R = None if new.ball_R is None else lie.reorthonormalize(new.ball_R)
+        new = State(R=lie.reorthonormalize(new.R), p=new.p, q=new.q, v=new.v, t=new.t, ball_R=ball_R)
     return new
 
 
@@ -312,7 +396,8 @@ def rollout(system: System, state: State, taus, dt):
     _check_state(system, state, where)
     checks.trailing("taus", taus, (system.nu,), where)
     if state.t is not None:
-        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype))
+        state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype),
+                      ball_R=state.ball_R)
 
     def body(s, tau):
         s2 = _step(system, s, tau, dt)

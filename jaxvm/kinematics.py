@@ -8,6 +8,15 @@ of body i in its own frame, with (paper eq. 37)
 ``J_i`` is the geometric Jacobian of body i relative to the base frame (eq. 2.3). Index 0 is the
 base (g_bb = identity, P_0 = [H, 0]).
 
+Ball joints (:mod:`jaxvm.model`): the columns of J are per velocity entry ("dof"), not per joint.
+A ball joint k contributes the three columns ``Ad_{g_bk} S_k e_i`` with the constant child-frame
+subspace ``S_k = [(r_k x e_i, e_i)]`` (:func:`dof_twists`), so that ``V_k = Ad^-1 V_parent + S_k w_k``
+with w_k the child-frame angular velocity. The functions that take ``q`` take the ball rotations
+as ``ball_R`` (``State.ball_R``); it must be given exactly when the model has ball joints.
+The ``"dense"`` tree traversals serve ball models through :class:`BallDenseOps` (every joint a
+6 x 3 subspace, a 1-DoF joint's padded with zero columns); the ``"unrolled"`` implementation has
+no ball joints (:func:`ops` raises).
+
 The tree algorithms of :mod:`jaxvm.dynamics` are written once on the leaf operations of an
 implementation, :func:`ops` (``"dense"``: :class:`DenseOps`, ``"unrolled"``: :class:`UnrolledOps`):
 the representation of vectors, frames and inertias, the spatial algebra on them (Ad, ad and their
@@ -24,23 +33,56 @@ import numpy as np
 
 from jaxvm import checks, lie
 from jaxvm import linalg as la
-from jaxvm.model import BASE_GROUPS, Model, State
+from jaxvm.model import BASE_GROUPS, Model, State, check_ball_shape
 
 
-def check_q(model: Model, q, where: str) -> None:
-    """Raise ``ValueError`` naming ``q`` unless it has shape (n,)."""
-    checks.shape("q", q, (model.n,), where)
+def check_q(model: Model, q, where: str, ball_R=None) -> None:
+    """Raise ``ValueError`` naming ``q`` unless it has shape (nq,), or ``ball_R`` unless it is
+    (nb, 3, 3) for a model with ball joints and None for one without."""
+    checks.shape("q", q, (model.nq,), where)
+    check_ball_shape(model, ball_R, where)
+    if model.nb:
+        checks.shape("ball_R", ball_R, (model.nb, 3, 3), where)
 
 
 def check_state(model: Model, state: State, where: str) -> None:
     """Raise ``ValueError`` naming the field unless ``state`` has this model's shapes:
-    R (3, 3), p (3,), q (n,), v (m + n,)."""
+    R (3, 3), p (3,), q (nq,), v (nv,), ball_R (nb, 3, 3) or None without ball joints."""
     if not isinstance(state, State):
         raise TypeError(f"{where}: state must be a jaxvm.State, got {type(state).__name__}")
     checks.shape("state.R", state.R, (3, 3), where)
     checks.shape("state.p", state.p, (3,), where)
-    checks.shape("state.q", state.q, (model.n,), where)
+    checks.shape("state.q", state.q, (model.nq,), where)
     checks.shape("state.v", state.v, (model.nv,), where)
+    check_ball_shape(model, state.ball_R, f"{where}: state")
+    if model.nb:
+        checks.shape("state.ball_R", state.ball_R, (model.nb, 3, 3), where)
+
+
+def dof_twists(model: Model):
+    """The twist of each arm velocity entry in its joint's (child) body frame, (nv - m, 6):
+    ``X_k`` for a 1-DoF joint (``model.joint_twist`` itself for a model without ball joints),
+    ``(r_k x e_i, e_i)``, i = 1..3, for a ball joint with anchor r_k (eq. 2.64 for each axis)."""
+    if model.nb == 0:
+        return model.joint_twist
+    dof_joint = np.asarray(model.dof_joint, int)
+    eye = jnp.eye(3, dtype=model.joint_twist.dtype)
+    r = model.joint_anchor[dof_joint]  # (nd, 3)
+    slot = np.concatenate([np.arange(d) for d in model.joint_dofs])
+    e = eye[slot]
+    ball = np.asarray([model.joint_types[k] == "ball" for k in dof_joint])[:, None]
+    return jnp.where(ball, jnp.concatenate([jnp.cross(r, e), e], -1), model.joint_twist[dof_joint])
+
+
+def dof_support(model: Model) -> np.ndarray:
+    """(n+1, nv - m) bool: whether arm velocity entry j moves body i (:attr:`Model.support` per entry)."""
+    return model.support[:, list(model.dof_joint)]
+
+
+def joint_configuration(model: Model, q, ball_R):
+    """What the tree algorithms take as the joint configuration: ``q``, or ``(q, ball_R)`` for a
+    model with ball joints (:class:`BallDenseOps`)."""
+    return (q, ball_R) if model.nb else q
 
 
 def joint_frames(model: Model, q):
@@ -99,9 +141,12 @@ def joint_frame_constants(model: Model):
                             mv(GR, a)], -1)
 
 
-def joint_transforms(model: Model, q):
-    """Pose of each arm body in its parent's frame: ``G_k exp(X_k^ q_k)`` as (R, p), (n, ...)."""
-    check_q(model, q, "joint_transforms")
+def joint_transforms(model: Model, q, ball_R=None):
+    """Pose of each arm body in its parent's frame: ``G_k exp(X_k^ q_k)`` as (R, p), (n, ...);
+    ``G_k (Q_k, r_k - Q_k r_k)`` for a ball joint (the rotation Q_k = ``ball_R`` about its anchor)."""
+    check_q(model, q, "joint_transforms", ball_R)
+    if model.nb:
+        return _ball_joint_transforms(model, q, ball_R)
     a, r = model.joint_axis, model.joint_anchor
     s, c = jnp.sin(q)[:, None, None], jnp.cos(q)[:, None, None]
     A = lie.hat(a)
@@ -110,6 +155,27 @@ def joint_transforms(model: Model, q):
     rev = jnp.asarray(model.is_revolute)
     R_j = jnp.where(rev[:, None, None], R_rev, jnp.eye(3, dtype=q.dtype))
     p_j = jnp.where(rev[:, None], p_rev, a * q[:, None])
+    return lie.compose(model.offset_rot, model.offset_pos, R_j, p_j)
+
+
+def _ball_joint_transforms(model: Model, q, ball_R):
+    """:func:`joint_transforms` of a model with ball joints: the 1-DoF joints' ``q`` scattered to
+    their joints, the ball rotations in place of their (identity) revolute part."""
+    a, r = model.joint_axis, model.joint_anchor
+    dtype = jnp.result_type(q, ball_R)
+    ball = np.asarray([t == "ball" for t in model.joint_types])
+    qi = np.asarray(model.q_index, int)
+    qf = (jnp.where(ball, 0.0, jnp.asarray(q, dtype)[np.where(ball, 0, qi)]) if model.nq
+          else jnp.zeros(model.n, dtype))
+    s, c = jnp.sin(qf)[:, None, None], jnp.cos(qf)[:, None, None]
+    A = lie.hat(a)
+    R_rev = jnp.eye(3, dtype=dtype) + s * A + (1 - c) * lie.small_matmul(A, A)
+    Q = jnp.asarray(ball_R, dtype)[np.where(ball, qi, 0)]
+    R_rot = jnp.where(ball[:, None, None], Q, R_rev)
+    p_rot = r - lie.small_matvec(R_rot, r)  # rotation about the anchor (the axis point, the ball's centre)
+    rev = jnp.asarray(model.is_revolute | ball)
+    R_j = jnp.where(rev[:, None, None], R_rot, jnp.eye(3, dtype=dtype))
+    p_j = jnp.where(rev[:, None], p_rot, a * qf[:, None])
     return lie.compose(model.offset_rot, model.offset_pos, R_j, p_j)
 
 
@@ -195,24 +261,25 @@ def base_twist_scalars(model: Model, v):
     return la.matvec(model.H.tolist(), vs[:model.m])
 
 
-def link_poses(model: Model, q):
+def link_poses(model: Model, q, ball_R=None):
     """Poses g_bi of all bodies in the base frame (eq. 2.2): (R, p) of shapes (n+1, 3, 3), (n+1, 3),
     by ``g_bi = g_bp g_pi`` down the tree."""
-    check_q(model, q, "link_poses")
+    check_q(model, q, "link_poses", ball_R)
     q = jnp.asarray(q)
+    dtype = q.dtype if ball_R is None else jnp.result_type(q, ball_R)
 
     def down(parent, frame):
         return lie.compose(*parent, *frame), None
 
-    root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, dtype=q.dtype))
-    poses, _ = DENSE.down(model, down, root, joint_transforms(model, q))
+    root = (jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype=dtype))
+    poses, _ = DENSE.down(model, down, root, joint_transforms(model, q, ball_R))
     return poses
 
 
 def world_link_poses(model: Model, state: State):
     """Poses g_0i = g_0b g_bi (eq. 2.2) of all bodies in the inertial frame."""
     check_state(model, state, "world_link_poses")
-    R, p = link_poses(model, state.q)
+    R, p = link_poses(model, state.q, state.ball_R)
     return lie.compose(state.R, state.p, R, p)
 
 
@@ -229,43 +296,46 @@ def base_twist(model: Model, v):
 
 
 def joint_twists_in_base(model: Model, R_b, p_b):
-    """Columns ``Ad_{g_bk} X_k`` of the geometric Jacobians, (n, 6) in the base frame."""
+    """Columns ``Ad_{g_bk} X_k`` of the geometric Jacobians, (nv - m, 6) in the base frame (one
+    per arm velocity entry: ``n`` of them without ball joints)."""
     Ad = lie.adjoint(R_b[1:], p_b[1:])
-    return (Ad @ model.joint_twist[..., None])[..., 0]
+    if model.nb:
+        Ad = Ad[np.asarray(model.dof_joint, int)]
+    return (Ad @ dof_twists(model)[..., None])[..., 0]
 
 
 def link_jacobians_from_poses(model: Model, R_b, p_b):
-    """P_i for every body from precomputed poses: (n+1, 6, m+n) (paper eq. 37)."""
+    """P_i for every body from precomputed poses: (n+1, 6, nv) (paper eq. 37)."""
     dtype = R_b.dtype
-    S = joint_twists_in_base(model, R_b, p_b)  # (n, 6)
-    mask = jnp.asarray(model.support, dtype)  # (n+1, n)
-    J = jnp.swapaxes(S, 0, 1)[None] * mask[:, None, :]  # (n+1, 6, n)
+    S = joint_twists_in_base(model, R_b, p_b)  # (nv - m, 6)
+    mask = jnp.asarray(dof_support(model), dtype)  # (n+1, nv - m)
+    J = jnp.swapaxes(S, 0, 1)[None] * mask[:, None, :]  # (n+1, 6, nv - m)
     H = jnp.broadcast_to(jnp.asarray(model.H, dtype), (model.n + 1, 6, model.m))
     Ad_ib = lie.adjoint_inv(R_b, p_b)
     return Ad_ib @ jnp.concatenate([H, J], -1)
 
 
-def link_jacobians(model: Model, q):
-    """Body Jacobians P_i(q) of all bodies, (n+1, 6, m+n): ``V_i = P_i v`` (eq. 2.11, 2.12)."""
-    check_q(model, q, "link_jacobians")
-    R_b, p_b = link_poses(model, q)
+def link_jacobians(model: Model, q, ball_R=None):
+    """Body Jacobians P_i(q) of all bodies, (n+1, 6, nv): ``V_i = P_i v`` (eq. 2.11, 2.12)."""
+    check_q(model, q, "link_jacobians", ball_R)
+    R_b, p_b = link_poses(model, q, ball_R)
     return link_jacobians_from_poses(model, R_b, p_b)
 
 
-def geometric_jacobians(model: Model, q):
-    """J_i(q) of eq. (2.3), relative to the base frame: (n+1, 6, n)."""
-    check_q(model, q, "geometric_jacobians")
-    R_b, p_b = link_poses(model, q)
+def geometric_jacobians(model: Model, q, ball_R=None):
+    """J_i(q) of eq. (2.3), relative to the base frame: (n+1, 6, nv - m)."""
+    check_q(model, q, "geometric_jacobians", ball_R)
+    R_b, p_b = link_poses(model, q, ball_R)
     S = joint_twists_in_base(model, R_b, p_b)
-    mask = jnp.asarray(model.support, q.dtype)
+    mask = jnp.asarray(dof_support(model), R_b.dtype)
     return jnp.swapaxes(S, 0, 1)[None] * mask[:, None, :]
 
 
-def link_twists(model: Model, q, v):
+def link_twists(model: Model, q, v, ball_R=None):
     """Body twists V_i = P_i v of all bodies, (n+1, 6)."""
-    check_q(model, q, "link_twists")
+    check_q(model, q, "link_twists", ball_R)
     checks.shape("v", v, (model.nv,), "link_twists")
-    return (link_jacobians(model, q) @ v[..., None])[..., 0]
+    return (link_jacobians(model, q, ball_R) @ v[..., None])[..., 0]
 
 
 def _frame(model: Model, name: str):
@@ -285,18 +355,18 @@ def end_effector_pose(model: Model, state: State, name: str):
     return lie.compose(R[i], p[i], Rs, ps)
 
 
-def body_jacobian(model: Model, q, name: str):
-    """6 x (m+n) body Jacobian of a named body or site: its body twist is ``body_jacobian @ v``."""
-    check_q(model, q, "body_jacobian")
+def body_jacobian(model: Model, q, name: str, ball_R=None):
+    """6 x nv body Jacobian of a named body or site: its body twist is ``body_jacobian @ v``."""
+    check_q(model, q, "body_jacobian", ball_R)
     i, Rs, ps = _frame(model, name)
-    return lie.adjoint_inv(Rs, ps) @ link_jacobians(model, q)[i]
+    return lie.adjoint_inv(Rs, ps) @ link_jacobians(model, q, ball_R)[i]
 
 
 def end_effector_twist(model: Model, state: State, name: str, frame: str = "body"):
     """Twist (v, w) of a named body or site: in its own frame (``frame="body"``) or the
     inertial frame's axes at the frame's origin (``frame="world"``, MuJoCo's site velocity)."""
     check_state(model, state, "end_effector_twist")
-    V = body_jacobian(model, state.q, name) @ state.v
+    V = body_jacobian(model, state.q, name, state.ball_R) @ state.v
     if frame == "body":
         return V
     if frame != "world":
@@ -439,9 +509,19 @@ class UnrolledOps:
         return la.spd_solve_unrolled(M, b)
 
     @staticmethod
-    def concat(base, joints):
+    def concat(model: Model, base, joints):
         """Base part and per-joint values -> one generalised vector (a tuple of scalars)."""
         return tuple(base) + tuple(joints)
+
+    @staticmethod
+    def motion(X, qd):
+        """A joint's twist ``X qd`` from its subspace and its rate (1-DoF: ``qd X``)."""
+        return la.vscale(qd, X)
+
+    @staticmethod
+    def project(X, F):
+        """A joint's generalised force ``X^T F`` from a body wrench (1-DoF: ``X . F``)."""
+        return la.dot(X, F)
 
     # arithmetic on vectors
     add, sub, neg = staticmethod(la.vadd), staticmethod(la.vsub), staticmethod(la.vneg)
@@ -660,7 +740,7 @@ class DenseOps:
         return la.spd_solve_columns(M, b[..., None])[..., 0]
 
     @staticmethod
-    def concat(base, joints):
+    def concat(model: Model, base, joints):
         return jnp.concatenate([base, joints], -1)
 
     add = s_add = staticmethod(operator.add)
@@ -675,6 +755,16 @@ class DenseOps:
     @staticmethod
     def dot(x, y):
         return jnp.sum(x * y, -1)
+
+    @staticmethod
+    def motion(X, qd):
+        """As :meth:`UnrolledOps.motion`."""
+        return DenseOps.scale(qd, X)
+
+    @staticmethod
+    def project(X, F):
+        """As :meth:`UnrolledOps.project`."""
+        return DenseOps.dot(X, F)
 
     @staticmethod
     def cross(a, b):
@@ -874,9 +964,71 @@ def _level_tables(levels, parent, n):
     return {k: jnp.asarray(v) for k, v in t.items()}
 
 
-DENSE, UNROLLED = DenseOps(), UnrolledOps()
+class BallDenseOps(DenseOps):
+    """:class:`DenseOps` for a model with ball joints: every joint has a 6 x 3 motion subspace
+    (``(n, 6, 3)`` for the tree, :func:`dof_twists` per column; a 1-DoF joint's ``X_k`` in column
+    0 and zero columns beside it), its rates and forces are 3-vectors (zero padded), and the
+    joint configuration is ``(q, ball_R)`` (:func:`joint_configuration`). The velocity-product
+    term of a ball joint is ``ad_V (S w)``, the same expression as a 1-DoF joint's
+    ``ad_V (X qdot)``: it is not three revolute joints with massless bodies between them."""
+
+    name = "dense"
+
+    @staticmethod
+    def _slots(model: Model):
+        """(joint, column) of each arm velocity entry."""
+        return (np.asarray(model.dof_joint, int),
+                np.concatenate([np.arange(d) for d in model.joint_dofs]).astype(int))
+
+    @staticmethod
+    def joint_twists(model: Model):
+        k, c = BallDenseOps._slots(model)
+        X = dof_twists(model)
+        return jnp.zeros((model.n, 3, 6), X.dtype).at[k, c].set(X).swapaxes(-1, -2)
+
+    @staticmethod
+    def joint_frames(model: Model, q):
+        return joint_transforms(model, *q)
+
+    @staticmethod
+    def split(model: Model, v):
+        k, c = BallDenseOps._slots(model)
+        return v[..., :model.m], jnp.zeros((model.n, 3), v.dtype).at[k, c].set(v[model.m:])
+
+    @staticmethod
+    def joint_zeros(model: Model, dtype=None):
+        return jnp.zeros((model.n, 3), dtype)
+
+    @staticmethod
+    def concat(model: Model, base, joints):
+        """Base part and per-joint padded 3-vectors -> one generalised vector (nv,)."""
+        k, c = BallDenseOps._slots(model)
+        return jnp.concatenate([base, joints[k, c]], -1)
+
+    @staticmethod
+    def motion(X, qd):
+        return jnp.sum(X * qd[..., None, :], -1)
+
+    @staticmethod
+    def project(X, F):
+        return jnp.sum(X * F[..., :, None], -2)
 
 
-def ops(impl: str = "auto"):
-    """The leaf operations of an implementation (``impl`` resolved by :func:`jaxvm.linalg.resolve_impl`)."""
-    return DENSE if la.resolve_impl(impl) == "dense" else UNROLLED
+DENSE, UNROLLED, BALL_DENSE = DenseOps(), UnrolledOps(), BallDenseOps()
+
+
+def ops(impl: str = "auto", model: Model | None = None, where: str = ""):
+    """The leaf operations of an implementation (``impl`` resolved by :func:`jaxvm.linalg.resolve_impl`).
+
+    For a ``model`` with ball joints: :class:`BallDenseOps`; ``impl="auto"`` resolves to it on
+    every backend, ``impl="unrolled"`` raises ``ValueError`` (the unrolled implementation has no
+    ball joints)."""
+    resolved = la.resolve_impl(impl)
+    if model is not None and model.nb:
+        if impl == "unrolled":
+            at = f"{where}: " if where else ""
+            names = [model.body_names[k + 1] for k in model.ball_joints]
+            raise ValueError(f'{at}impl="unrolled" does not support ball joints (the ball joint(s) of bodies {names}); '
+                             'use impl="dense" or impl="auto" (which picks "dense" for such a model)')
+        return BALL_DENSE
+    return DENSE if resolved == "dense" else UNROLLED

@@ -255,6 +255,19 @@ def dexp_inv(xi, V):
     return V - 0.5 * aV + _bracket(xi, aV) / 12.0
 
 
+def so3_dexp_inv(theta, w):
+    """:func:`dexp_inv` on so(3): ``w - 1/2 theta x w + 1/12 theta x (theta x w)`` (the angular
+    part of :func:`dexp_inv` of (0, theta), (0, w)); for a ball joint's right-acting update
+    ``Q = Q_0 exp(theta^)`` with ``Q' = Q w^`` use ``so3_dexp_inv(-theta, w)``."""
+    a = _cross(theta, w)
+    return w - 0.5 * a + _cross(theta, a) / 12.0
+
+
+def so3_right_exp(R, w):
+    """``R exp(w^)`` (the right-acting update of a rotation, like :func:`right_exp` of a pose)."""
+    return small_matmul(R, so3_exp(w))
+
+
 def _bracket(X, V):
     """``ad_X V = (w x v + u x o, w x o)`` for X = (u, w), V = (v, o): the Lie bracket [X, V]."""
     u, w, v, o = X[..., :3], X[..., 3:], V[..., :3], V[..., 3:]

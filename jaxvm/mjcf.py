@@ -17,10 +17,13 @@ feature that MuJoCo understands is honoured), then maps it:
 * no joint between the world and the robot -> a fixed base (the world frame);
 * hinge -> revolute, slide -> prismatic; q follows MuJoCo's qpos one to one (a joint ``ref`` is
   folded into the body offset, since MuJoCo moves the body by ``qpos - ref``);
+* ball inside the arm -> a ball joint about its ``pos`` (the anchor; MuJoCo's ball has no axis):
+  its qpos quaternion (w, x, y, z) is ``State.ball_R``, its qvel (the child-frame angular
+  velocity) is its 3 entries of v, unchanged;
 * bodies without a joint are welded into their parent (their inertia is added to it, their
   sites are re-expressed in the parent's frame).
 
-Unsupported elements raise ``ValueError`` naming the element: ball or free joints inside the arm,
+Unsupported elements raise ``ValueError`` naming the element: free joints inside the arm,
 bodies with several joints, tendons and equality constraints (but the screw equality of a
 helical or pseudo-planar base). Joint armature, damping,
 stiffness and friction loss are ignored with a warning; joint limits, actuators and contacts are
@@ -202,7 +205,7 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         under ``jax_enable_x64``, float32 otherwise).
 
     Raises ``ValueError`` naming the element for what jaxvm cannot represent (tendons, equality
-    constraints, ball/free joints inside the arm, bodies with several joints, several moving
+    constraints, free joints inside the arm, bodies with several joints, several moving
     root bodies), for a document without bodies or without any joint (nothing would move), for
     what :func:`jaxvm.build_model` rejects, and ``FileNotFoundError`` for a missing file.
     """
@@ -290,10 +293,9 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
         j = joints[0]
         jtype = int(mj.jnt_type[j])
         jname = _name(mj, mujoco.mjtObj.mjOBJ_JOINT, j, "joint")
-        if jtype in (_BALL, _FREE):
-            kind = "ball" if jtype == _BALL else "free"
-            raise ValueError(f"unsupported element: {kind} joint {jname!r} in body {body_name[b]!r} "
-                             "inside the arm (only hinge and slide joints are supported there)")
+        if jtype == _FREE:
+            raise ValueError(f"unsupported element: free joint {jname!r} in body {body_name[b]!r} "
+                             "inside the arm (only hinge, slide and ball joints are supported there)")
         for attr, label in (("dof_armature", "armature"), ("dof_damping", "damping"),
                             ("jnt_stiffness", "stiffness"), ("dof_frictionloss", "frictionloss")):
             arr = getattr(mj, attr)
@@ -302,10 +304,11 @@ def from_mjcf(source, base: str | None = None, dtype=None) -> Model:
                 warnings.warn(f"joint {jname!r}: {label}={arr[idx]} is ignored by jaxvm", stacklevel=2)
         axis = mj.jnt_axis[j].copy()
         anchor = mj.jnt_pos[j].copy()
-        if jtype not in (_HINGE, _SLIDE):
+        if jtype not in (_HINGE, _SLIDE, _BALL):
             raise ValueError(f"unsupported joint type {jtype} of joint {jname!r}")
-        joint = "revolute" if jtype == _HINGE else "prismatic"
-        ref = mj.qpos0[mj.jnt_qposadr[j]]
+        joint = {_HINGE: "revolute", _SLIDE: "prismatic", _BALL: "ball"}[jtype]
+        # a ball's qpos0 is the identity quaternion (MuJoCo's ball has no ref)
+        ref = 0.0 if jtype == _BALL else mj.qpos0[mj.jnt_qposadr[j]]
         if ref != 0:  # MuJoCo moves the joint by qpos - ref: fold exp(-X ref) into the offset
             if joint == "revolute":
                 a = axis / np.linalg.norm(axis)
@@ -385,9 +388,10 @@ def to_mjcf(model: Model, geoms: bool = True, name: str = "jaxvm") -> str:
         pos = np.asarray(model.offset_pos[k], float)
         axis = np.asarray(model.joint_axis[k], float)
         anchor = np.asarray(model.joint_anchor[k], float)
-        jt = "hinge" if model.joint_types[k] == "revolute" else "slide"
+        jt = {"revolute": "hinge", "prismatic": "slide", "ball": "ball"}[model.joint_types[k]]
+        axis_attr = "" if jt == "ball" else f' axis="{_fmt(axis)}"'  # a ball has no axis
         out = [f'{pad}<body name="{model.body_names[i]}" pos="{_fmt(pos)}" quat="{_fmt(_rot_to_quat(R))}">',
-               f'{pad}  <joint name="{model.body_names[i]}_joint" type="{jt}" axis="{_fmt(axis)}" '
+               f'{pad}  <joint name="{model.body_names[i]}_joint" type="{jt}"{axis_attr} '
                f'pos="{_fmt(anchor)}"/>',
                f"{pad}  {inertial(i)}"]
         if geoms:
@@ -492,8 +496,45 @@ def _check_in_subgroup(model: Model, R, p, R_expected, p_expected, tol=1e-6):
                          f"from the identity (R={R.tolist()}, p={p.tolist()})")
 
 
+def arm_qpos(model: Model, q, ball_R=None) -> np.ndarray:
+    """The arm's part of MuJoCo's qpos: per joint in order, q_k (hinge, slide) or the unit
+    quaternion (w, x, y, z) of the ball rotation (``ball_R``); ``q`` itself without ball joints."""
+    q = np.asarray(q, float)
+    if not model.nb:
+        return q.copy()
+    ball_R = np.asarray(ball_R, float)
+    parts = [_rot_to_quat(ball_R[i]) if t == "ball" else q[i:i + 1]
+             for t, i in zip(model.joint_types, model.q_index, strict=True)]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def arm_from_qpos(model: Model, qpos_arm):
+    """Inverse of :func:`arm_qpos`: ``(q, ball_R)`` (``ball_R`` None without ball joints); a ball
+    quaternion that is not of unit length is normalised, as MuJoCo's kinematics do."""
+    qpos_arm = np.asarray(qpos_arm, float)
+    if not model.nb:
+        return qpos_arm.copy(), None
+    expected = model.nq + 4 * model.nb
+    if qpos_arm.shape != (expected,):
+        raise ValueError(f"from_mujoco_state: the arm's qpos must have nq + 4 nb = {expected} entries "
+                         f"(a quaternion per ball joint), got shape {qpos_arm.shape}")
+    q, balls, j = [], [], 0
+    for k, t in enumerate(model.joint_types):
+        if t == "ball":
+            balls.append(_qpos_rotation(qpos_arm[j:j + 4], f"ball joint {model.body_names[k + 1]!r}'s"))
+            j += 4
+        else:
+            q.append(qpos_arm[j])
+            j += 1
+    return np.asarray(q, float), np.stack(balls)
+
+
 def to_mujoco_state(model: Model, state: State):
     """(qpos, qvel) of the :func:`to_mjcf` MuJoCo model (and of from_mjcf's source for SE3/fixed).
+
+    Below, ``q`` stands for the arm's qpos (:func:`arm_qpos`: with ball joints their quaternions
+    in joint order among the 1-DoF coordinates); the arm's qvel is v's joint part itself (a ball's
+    is its child-frame angular velocity in both).
 
     SE3: ``qpos = [p, quat(R), q]``, ``qvel = [R v_b, w_b, qdot]``; SO3 (ball): ``[quat(R), q]``,
     ``[w_b, qdot]``; T3/T2/T1 (slides): position and world velocity; SE2/Schoenflies/SO2/C1
@@ -505,7 +546,7 @@ def to_mujoco_state(model: Model, state: State):
     """
     _check_base(model)
     R, p = np.asarray(state.R, float), np.asarray(state.p, float)
-    q, v = np.asarray(state.q, float), np.asarray(state.v, float)
+    q, v = arm_qpos(model, state.q, state.ball_R), np.asarray(state.v, float)
     base = model.base
     m = model.m
     if base == "fixed":
@@ -544,22 +585,26 @@ def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
     qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
     base = model.base
     m = model.m
+
+    def make(R, p, arm, v):
+        q, ball_R = arm_from_qpos(model, arm)
+        return State.make(model, R=R, p=p, q=q, v=v, dtype=dtype, ball_R=ball_R)
+
     if base == "fixed":
-        return State.make(model, q=qpos, v=qvel, dtype=dtype)
+        return make(None, None, qpos, qvel)
     if base == "SE3":
         R = _qpos_rotation(qpos[3:7], "free joint's")
         v = np.concatenate([R.T @ qvel[:3], qvel[3:6], qvel[6:]])
-        return State.make(model, R=R, p=qpos[:3], q=qpos[7:], v=v, dtype=dtype)
+        return make(R, qpos[:3], qpos[7:], v)
     if base == "SO3":
-        return State.make(model, R=_qpos_rotation(qpos[:4], "ball joint's"), p=np.zeros(3), q=qpos[4:], v=qvel,
-                          dtype=dtype)
+        return make(_qpos_rotation(qpos[:4], "ball joint's"), np.zeros(3), qpos[4:], qvel)
     if base in PITCHED_GROUPS:  # qpos = [(x, y,) z, yaw, q]: z follows from the yaw
         n_t = m - 1
         yaw = qpos[n_t + 1]
         R = _rz(yaw)
         p = np.array([*qpos[:n_t], *np.zeros(2 - n_t), model.base_pitch * yaw])
         v = np.concatenate([R[:n_t, :n_t].T @ qvel[:n_t], [qvel[n_t + 1]], qvel[m + 1:]])
-        return State.make(model, R=R, p=p, q=qpos[m + 1:], v=v, dtype=dtype)
+        return make(R, p, qpos[m + 1:], v)
     axes = _translation_axes(model)
     n_t = len(axes)
     R = _rz(qpos[n_t]) if n_t < m else np.eye(3)
@@ -567,7 +612,7 @@ def from_mujoco_state(model: Model, qpos, qvel, dtype=None) -> State:
     p[axes] = qpos[:n_t]
     v = qvel.copy()
     v[:n_t] = R[np.ix_(axes, axes)].T @ qvel[:n_t]
-    return State.make(model, R=R, p=p, q=qpos[m:], v=v, dtype=dtype)
+    return make(R, p, qpos[m:], v)
 
 
 def velocity_transform(model: Model, state: State) -> np.ndarray:
@@ -612,6 +657,6 @@ def to_mujoco_dynamics(model: Model, state: State):
     from jaxvm.dynamics import bias_forces, mass_matrix
 
     T = velocity_transform(model, state)
-    M = np.asarray(mass_matrix(model, state.q), float)
+    M = np.asarray(mass_matrix(model, state.q, ball_R=state.ball_R), float)
     b = np.asarray(bias_forces(model, state), float)
     return T.T @ M @ T, T.T @ (b + M @ velocity_transform_rate(model, state))

@@ -7,9 +7,31 @@ parent by a 1-DoF revolute or prismatic joint with a constant twist ``X_k`` (eq.
     g_{parent, i}(q_i) = G_i exp(X_i^ q_i)
 
 with ``G_i`` the fixed offset of body i's frame in its parent's frame at ``q_i = 0`` and ``X_i``
-expressed in body i's own frame. Index 0 of every per-body array is the base; arm body ``k``
-(joint ``k``) is index ``k + 1``. Static structure (group, parents, joint types, names) lives in
-the pytree's metadata, so it never retraces; parameters are arrays.
+expressed in body i's own frame, or by a spherical (ball) joint, a rotation ``Q_i`` in SO(3)
+about the joint's anchor r_i (a point of body i's frame)::
+
+    g_{parent, i}(Q_i) = G_i (Q_i, r_i - Q_i r_i)
+
+Index 0 of every per-body array is the base; arm body ``k`` (joint ``k``) is index ``k + 1``.
+Static structure (group, parents, joint types, names) lives in the pytree's metadata, so it
+never retraces; parameters are arrays.
+
+Ball joints. Their configuration lives on SO(3), like the base's: it is not part of ``q`` but of
+the optional state field ``State.ball_R``, the ``(nb, 3, 3)`` rotations ``Q_i`` in joint order
+(``None`` for a model without ball joints, so that every existing model and state is unchanged).
+A ball joint's velocity is its angular velocity in the CHILD frame, ``Q_i^T Qdot_i`` (MuJoCo's
+ball ``qvel``, Pinocchio's spherical joint velocity), 3 entries of ``v``; its motion subspace is
+the constant 6 x 3 ``S_i = [(r_i x e_1, e_1), (r_i x e_2, e_2), (r_i x e_3, e_3)]`` in body i's
+frame, the three revolute twists through the anchor (eq. 2.64 with ``q -> exp(w^)``). The counts:
+
+* ``n``: the arm joints (= arm bodies), per-body arrays have ``n + 1`` rows;
+* ``nq``: the 1-DoF joints, the length of ``q`` (``q`` lists them in joint order);
+* ``nb``: the ball joints, the length of ``ball_R``;
+* ``nv = m + nq + 3 nb``: the velocity ``v = [V~, joint rates]``, the joint rates in joint order
+  with 1 entry per 1-DoF joint and 3 per ball joint (MuJoCo's dof order for the same tree);
+  :attr:`Model.dof_joint` maps each of its arm entries to its joint.
+
+For a model without ball joints ``nq = n`` and ``nv = m + n``, as before.
 """
 
 from __future__ import annotations
@@ -47,7 +69,9 @@ PITCHED_GROUPS = ("helical", "pseudo_planar")
 """Base groups whose rotation about z is a screw with the pitch ``Model.base_pitch``: their H
 column of w_z is (0, 0, p, 0, 0, 1). With p = 0 they are SO2 and SE2."""
 
-JOINT_TYPES = ("revolute", "prismatic")
+JOINT_TYPES = ("revolute", "prismatic", "ball")
+"""Arm joint types: the 1-DoF revolute and prismatic joints (a coordinate in ``q``) and the
+spherical joint (a rotation in ``State.ball_R``, see the module docstring)."""
 
 
 def selection_matrix(base: str, pitch: float = 0.0) -> np.ndarray:
@@ -129,10 +153,12 @@ class Link:
     Attributes:
       name: unique body name.
       parent: name of the parent body, or ``None`` for the base.
-      joint: ``"revolute"`` or ``"prismatic"``.
-      axis: joint axis in this body's frame (normalised by the builder).
+      joint: ``"revolute"``, ``"prismatic"`` or ``"ball"``.
+      axis: joint axis in this body's frame (normalised by the builder); ignored for a ball joint
+        (stored as zero: a ball has no axis).
       pos, rot: offset G_i of this body's frame in the parent frame at q = 0.
-      anchor: a point on a revolute joint's axis, in this body's frame.
+      anchor: a point on a revolute joint's axis, or a ball joint's centre of rotation, in this
+        body's frame.
       mass, com, inertia: mass, centre of mass and full 3x3 inertia tensor about the centre of
         mass, in this body's frame.
     """
@@ -176,8 +202,11 @@ class Model:
 
     Arrays (index 0 = base, k + 1 = arm body k):
       inertia:    (n+1, 6, 6) spatial inertia of each body about its frame origin.
-      joint_twist:(n, 6) X_k in body k's frame (eq. 2.64): (p x a, a) revolute, (a, 0) prismatic.
-      joint_axis: (n, 3) unit axis a_k; joint_anchor: (n, 3) point on the axis.
+      joint_twist:(n, 6) X_k in body k's frame (eq. 2.64): (p x a, a) revolute, (a, 0) prismatic,
+        zero for a ball joint (whose three columns follow from its anchor,
+        :func:`jaxvm.kinematics.dof_twists`).
+      joint_axis: (n, 3) unit axis a_k (zero for a ball joint); joint_anchor: (n, 3) point on the
+        axis, or a ball joint's centre.
       offset_rot, offset_pos: (n, 3, 3), (n, 3) the fixed offsets G_k.
       site_rot, site_pos: (s, 3, 3), (s, 3) site frames in their bodies.
       gravity: (3,) gravitational acceleration in the inertial frame.
@@ -206,8 +235,18 @@ class Model:
     # -- static sizes and structure ------------------------------------------------------------
     @property
     def n(self) -> int:
-        """Number of arm joints."""
+        """Number of arm joints (= arm bodies), ball joints included."""
         return len(self.parent)
+
+    @property
+    def nb(self) -> int:
+        """Number of ball joints: the length of ``State.ball_R``."""
+        return sum(t == "ball" for t in self.joint_types)
+
+    @property
+    def nq(self) -> int:
+        """Number of 1-DoF (revolute, prismatic) joints: the length of ``q`` (``n`` without ball joints)."""
+        return self.n - self.nb
 
     @property
     def m(self) -> int:
@@ -216,7 +255,34 @@ class Model:
 
     @property
     def nv(self) -> int:
-        return self.m + self.n
+        """Dimension of v: ``m + nq + 3 nb`` (``m + n`` without ball joints)."""
+        return self.m + self.nq + 3 * self.nb
+
+    @property
+    def joint_dofs(self) -> tuple[int, ...]:
+        """Velocity entries of each arm joint: 1 (revolute, prismatic) or 3 (ball)."""
+        return tuple(3 if t == "ball" else 1 for t in self.joint_types)
+
+    @property
+    def dof_joint(self) -> tuple[int, ...]:
+        """The joint of each arm entry of v (``v[m + j]`` belongs to joint ``dof_joint[j]``)."""
+        return tuple(k for k, d in enumerate(self.joint_dofs) for _ in range(d))
+
+    @property
+    def q_index(self) -> tuple[int, ...]:
+        """Per joint, its index in ``q`` (1-DoF joints) or in ``State.ball_R`` (ball joints)."""
+        count = {"ball": 0, "dof1": 0}
+        out = []
+        for t in self.joint_types:
+            key = "ball" if t == "ball" else "dof1"
+            out.append(count[key])
+            count[key] += 1
+        return tuple(out)
+
+    @property
+    def ball_joints(self) -> tuple[int, ...]:
+        """The joint indices of the ball joints, in ``State.ball_R`` order."""
+        return tuple(k for k, t in enumerate(self.joint_types) if t == "ball")
 
     @property
     def H(self) -> np.ndarray:
@@ -273,6 +339,9 @@ class State:
         followed by the joint rates.
       t: time (a scalar) or None. ``jaxvm.step`` advances it by dt when it is set; a system with
         a prescribed base motion (``System.make(..., base_motion=...)``) needs it.
+      ball_R: (nb, 3, 3) the rotations Q_i of the model's ball joints (joint order), or None for a
+        model without ball joints. Their rates are the child-frame angular velocities in v (see
+        the module docstring); ``q`` and ``v`` hold the 1-DoF joints and all joint rates.
     """
 
     R: jax.Array
@@ -280,6 +349,7 @@ class State:
     q: jax.Array
     v: jax.Array
     t: jax.Array | None = None
+    ball_R: jax.Array | None = None
 
     @property
     def g0b(self) -> jax.Array:
@@ -290,19 +360,24 @@ class State:
         return jnp.concatenate([top, bottom], -2)
 
     @staticmethod
-    def make(model: Model, R=None, p=None, q=None, v=None, dtype=None) -> State:
-        """A state with defaults: identity pose, zero joints, zero velocity; checked by :func:`check_state`.
+    def make(model: Model, R=None, p=None, q=None, v=None, dtype=None, ball_R=None) -> State:
+        """A state with defaults: identity pose, zero joints, zero velocity, identity ball joints
+        (``ball_R`` stays None for a model without ball joints); checked by :func:`check_state`.
 
-        ``dtype`` defaults to the model's parameter dtype. A concrete ``R`` must be a rotation
-        (``R^T R = I``, ``det R = +1``): a scaled or reflected ``R`` would scale gravity and every
-        base quantity (eq. 2.1). Leading batch axes are allowed.
+        ``dtype`` defaults to the model's parameter dtype. A concrete ``R`` (and every ``ball_R``)
+        must be a rotation (``R^T R = I``, ``det R = +1``): a scaled or reflected ``R`` would scale
+        gravity and every base quantity (eq. 2.1). Leading batch axes are allowed.
         """
         dtype = model.inertia.dtype if dtype is None else float_dtype(dtype, "State.make: dtype")
         R = jnp.eye(3, dtype=dtype) if R is None else jnp.asarray(R, dtype)
         p = jnp.zeros(3, dtype) if p is None else jnp.asarray(p, dtype)
-        q = jnp.zeros(model.n, dtype) if q is None else jnp.asarray(q, dtype)
+        q = jnp.zeros(model.nq, dtype) if q is None else jnp.asarray(q, dtype)
         v = jnp.zeros(model.nv, dtype) if v is None else jnp.asarray(v, dtype)
-        return check_state(model, State(R=R, p=p, q=q, v=v))
+        if ball_R is None and model.nb:
+            ball_R = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (model.nb, 3, 3))
+        elif ball_R is not None:
+            ball_R = jnp.asarray(ball_R, dtype)
+        return check_state(model, State(R=R, p=p, q=q, v=v, ball_R=ball_R))
 
     def check(self, model: Model, atol: float | None = None) -> State:
         """``check_state(model, self, atol)``: this state, or ``ValueError`` naming what is wrong."""
@@ -318,16 +393,18 @@ rounding of products of rotations, far below a scaled or sheared R such as 2 I).
 def check_state(model: Model, state: State, atol: float | None = None) -> State:
     """Check a user-supplied :class:`State` against ``model``; return it unchanged.
 
-    Shapes (leading batch axes allowed): ``R`` (..., 3, 3), ``p`` (..., 3), ``q`` (..., n),
-    ``v`` (..., m + n), all floating point. For concrete arrays also: every entry finite, and
-    each ``R`` a rotation, ``max |R^T R - I| <= atol`` (default :data:`ROTATION_ATOL` of R's
-    dtype) and ``det R > 0`` (no reflection). Under ``jit``/``vmap`` tracing only the shapes and
+    Shapes (leading batch axes allowed): ``R`` (..., 3, 3), ``p`` (..., 3), ``q`` (..., nq),
+    ``v`` (..., nv), ``ball_R`` (..., nb, 3, 3) for a model with ball joints (None otherwise),
+    all floating point. For concrete arrays also: every entry finite, and each ``R`` and every
+    ball rotation (the error names ``State.ball_R`` and the joint) a rotation,
+    ``max |R^T R - I| <= atol`` (default :data:`ROTATION_ATOL` of R's dtype) and
+    ``det R > 0`` (no reflection). Under ``jit``/``vmap`` tracing only the shapes and
     dtypes are checked: the values do not exist at trace time, and checking them on the device
     (``checkify`` or a host callback) would cost a device-host round trip in every compiled step;
     check a state once where it enters (reset, user input), outside the compiled loop.
     Raises ``ValueError`` naming the field, the expected and the actual value.
     """
-    expected = {"R": (3, 3), "p": (3,), "q": (model.n,), "v": (model.nv,)}
+    expected = {"R": (3, 3), "p": (3,), "q": (model.nq,), "v": (model.nv,)}
     shapes = {name: tuple(jnp.shape(getattr(state, name))) for name in expected}
 
     def fits(name):
@@ -337,21 +414,53 @@ def check_state(model: Model, state: State, atol: float | None = None) -> State:
     if not (fits("R") and fits("p")):
         raise ValueError(f"State: R must be 3x3 and p a 3-vector, got {shapes['R']} and {shapes['p']}")
     if not fits("q"):
-        raise ValueError(f"State: q must have {model.n} entries, got shape {shapes['q']}")
+        raise ValueError(f"State: q must have {model.nq} entries (one per 1-DoF joint), got shape {shapes['q']}")
     if not fits("v"):
-        raise ValueError(f"State: v must have m + n = {model.nv} entries, got shape {shapes['v']}")
+        raise ValueError(f"State: v must have nv = m + nq + 3 nb = {model.nv} entries, got shape {shapes['v']}")
+    check_ball_shape(model, state.ball_R, "State")
+    if model.nb:
+        expected["ball_R"] = (model.nb, 3, 3)
     for name in expected:
         x = getattr(state, name)
         if not jnp.issubdtype(jnp.result_type(x), jnp.floating):
             raise ValueError(f"State.{name} must be floating point, got dtype {jnp.result_type(x)}")
-    if any(isinstance(x, jax.core.Tracer) for x in (state.R, state.p, state.q, state.v)):
+    if any(isinstance(getattr(state, name), jax.core.Tracer) for name in expected):
         return state  # values unknown at trace time (see the docstring)
     for name in expected:
         x = np.asarray(getattr(state, name))
         if not np.all(np.isfinite(x)):
             raise ValueError(f"State.{name} contains NaN or inf")
     check_rotation(state.R, atol)
+    check_ball_rotations(model, state.ball_R, atol)
     return state
+
+
+def check_ball_shape(model: Model, ball_R, where: str) -> None:
+    """Raise ``ValueError`` naming ``ball_R`` unless it fits the model: (..., nb, 3, 3) for a
+    model with ball joints, None (or an empty (0, 3, 3) array) for one without."""
+    if model.nb == 0:
+        if ball_R is not None and np.size(ball_R):
+            raise ValueError(f"{where}: ball_R must be None for a model without ball joints, got shape "
+                             f"{tuple(jnp.shape(ball_R))}")
+        return
+    names = [model.body_names[k + 1] for k in model.ball_joints]
+    if ball_R is None:
+        raise ValueError(f"{where}: ball_R is None, but the model has {model.nb} ball joint(s) (bodies {names}): "
+                         f"pass their rotations, shape ({model.nb}, 3, 3)")
+    shape = tuple(jnp.shape(ball_R))
+    if len(shape) < 3 or shape[-3:] != (model.nb, 3, 3):
+        raise ValueError(f"{where}: ball_R must have shape (..., {model.nb}, 3, 3) for the ball joints of bodies "
+                         f"{names}, got {shape}")
+
+
+def check_ball_rotations(model: Model, ball_R, atol: float | None = None, what: str = "State.ball_R") -> None:
+    """:func:`check_rotation` of each concrete ball rotation, the error naming ``what``, the index
+    and the joint's body."""
+    if model.nb == 0 or ball_R is None or isinstance(ball_R, jax.core.Tracer):
+        return
+    for b, k in enumerate(model.ball_joints):
+        check_rotation(np.asarray(ball_R)[..., b, :, :], atol,
+                       what=f"{what}[{b}] (ball joint of body {model.body_names[k + 1]!r})")
 
 
 def check_rotation(R, atol: float | None = None, what: str = "State.R") -> None:
@@ -478,7 +587,8 @@ def build_model(
     ``TRIANGLE_RTOL``) and besides for a non-float ``dtype``, an asymmetric inertia tensor, a
     zero-length joint axis, NaN/inf, mismatched shapes, a link or site rotation that is not a
     rotation matrix (scaled, sheared or a reflection), duplicate body or site names, an unknown
-    joint type or base group, and a parent that is not an earlier body (the tree must be listed
+    joint type (``JOINT_TYPES``: revolute, prismatic, ball; a ball joint's ``axis`` is ignored)
+    or base group, and a parent that is not an earlier body (the tree must be listed
     parents first; a parent that is the body itself or a later body would make a cycle).
     """
     dtype = float_dtype(dtype, "build_model: dtype")
@@ -509,11 +619,14 @@ def build_model(
                 f"(list parents before children; known: {names})")
         if link.joint not in JOINT_TYPES:
             raise ValueError(f"body {body!r}: joint type must be one of {JOINT_TYPES}, got {link.joint!r}")
-        axis = _as_array(link.axis, (3,), "joint axis", body)
-        norm = np.linalg.norm(axis)
-        if norm < 1e-12:
-            raise ValueError(f"body {body!r}: joint axis has zero length")
-        axis = axis / norm
+        if link.joint == "ball":  # a ball has no axis: its three columns follow from the anchor
+            axis = np.zeros(3)
+        else:
+            axis = _as_array(link.axis, (3,), "joint axis", body)
+            norm = np.linalg.norm(axis)
+            if norm < 1e-12:
+                raise ValueError(f"body {body!r}: joint axis has zero length")
+            axis = axis / norm
         anchor = _as_array(link.anchor, (3,), "joint anchor", body)
         pos = _as_array(link.pos, (3,), "offset position", body)
         rot = _check_rotation(link.rot, "offset rotation", body)
@@ -521,6 +634,8 @@ def build_model(
         com = _as_array(link.com, (3,), "centre of mass", body)
         if link.joint == "revolute":
             twist = np.concatenate([np.cross(anchor, axis), axis])
+        elif link.joint == "ball":
+            twist = np.zeros(6)
         else:
             twist = np.concatenate([axis, np.zeros(3)])
         names.append(body)

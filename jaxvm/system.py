@@ -11,6 +11,8 @@ kind of system the same way (:mod:`jaxvm.integrate`):
   is a :class:`jaxvm.State` whose ``t`` holds the time: the base pose and twist of every stage
   and of the result are the prescribed ones at the stage's time, only the joints are
   integrated, and the generalised forces are the joint torques (n,);
+* ball joints in the arm (:mod:`jaxvm.model`): the rigid system, with ``f_ext``; hydro, a
+  forced base and the reduced dynamics are for 1-DoF arms, and the dynamics are dense;
 * reduced: the free-floating momentum-reduced dynamics (eqs. 2.79, 2.85-2.88,
   :func:`jaxvm.space.reduced_forward_dynamics`): the base twist of every stage and of the
   result follows from the spatial momentum, which is conserved (it is taken from the state at
@@ -138,6 +140,16 @@ class System:
             raise ValueError(f"{where}: stages must be one of {STAGES}, got {stages!r}")
         if not isinstance(orthonormalize, bool):
             raise TypeError(f"{where}: orthonormalize must be a bool, got {orthonormalize!r}")
+        if model.nb:
+            names = [model.body_names[k + 1] for k in model.ball_joints]
+            unsupported = [k for k, x in (("hydro", hydro), ("base_motion", base_motion)) if x is not None]
+            unsupported += ["reduced=True"] if reduced else []
+            if unsupported:
+                raise ValueError(f"{where}: {', '.join(unsupported)} with ball joints (bodies {names}) is not "
+                                 f"supported; a model with ball joints steps as a rigid system (f_ext allowed)")
+            if impl == "unrolled":
+                raise ValueError(f'{where}: impl="unrolled" does not support ball joints (bodies {names}); use '
+                                 f'impl="dense" or impl="auto"')
         return System(model=model, hydro=hydro, current=current, current_rate=current_rate,
                       base_motion=base_motion, f_ext=f_ext, reduced=reduced, integrator=integrator, impl=impl,
                       orthonormalize=orthonormalize, stages=stages)
