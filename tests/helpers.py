@@ -40,6 +40,33 @@ def random_state(rng, model, speed=1.0):
                             v=speed * rng.normal(size=model.nv), dtype=jnp.float64)
 
 
+BALL_TREE = ((None, "revolute"), (0, "ball"), (1, "revolute"), (0, "ball"), (3, "prismatic"))
+"""hinge - ball - hinge, and a second ball on the first body with a slide after it."""
+
+
+def random_ball_model(rng, base="SE3", joints=BALL_TREE, dtype=jnp.float64):
+    """A tree of ball and 1-DoF joints (``joints``: (parent, type) pairs) with random axes,
+    offsets, ball centres away from the body origins, CoM offsets and full inertias."""
+    links = []
+    for k, (par, joint) in enumerate(joints):
+        mass = rng.uniform(0.5, 2.0)
+        links.append(jaxvm.Link(
+            name=f"link{k}", parent=None if par is None else f"link{par}", joint=joint, axis=rng.normal(size=3),
+            mass=mass, inertia=random_inertia(rng, mass), pos=rng.normal(size=3) * 0.3, rot=random_rotation(rng),
+            anchor=rng.normal(size=3) * 0.15, com=rng.normal(size=3) * 0.1))
+    base_body = jaxvm.BaseBody("vehicle", 6.0, random_inertia(rng, 6.0), com=rng.normal(size=3) * 0.1)
+    return jaxvm.build_model(base, links, base_body=base_body, dtype=dtype)
+
+
+def random_ball_state(rng, model, speed=1.0):
+    """A random state of a model with ball joints (identity base pose for a fixed base)."""
+    floating = model.base != "fixed"
+    return jaxvm.State.make(model, R=random_rotation(rng) if floating else None,
+                            p=rng.normal(size=3) if floating else None, q=rng.normal(size=model.nq),
+                            v=speed * rng.normal(size=model.nv), dtype=jnp.float64,
+                            ball_R=np.stack([random_rotation(rng) for _ in range(model.nb)]))
+
+
 def mj_forward(mj, qpos, qvel):
     """MuJoCo C's ``mj_forward`` at (qpos, qvel): its data and the dense mass matrix (``mj_fullM``)."""
     import mujoco

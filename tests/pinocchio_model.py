@@ -10,7 +10,11 @@ put at the anchor::
     placement(parent joint -> J_k) = T(-r_parent) G_k T(r_k)
     body inertia of k placed at T(-r_k) in J_k (its own jaxvm-frame inertia, unchanged)
 
-so the joint coordinates q_k and rates qdot_k are literally the same numbers, the joint axis is
+A ball joint is a ``JointModelSpherical`` put at its centre the same way: ``exp`` becomes
+``T(r) Rot(Q) T(-r)``, its configuration the quaternion of ``State.ball_R`` (Pinocchio's
+(x, y, z, w)) and its velocity the angular velocity in the joint frame, which has the body
+frame's orientation: jaxvm's child-frame w. So the joint coordinates q_k and rates qdot_k are
+literally the same numbers, the joint axis is
 the same vector (J_k and B_k share orientation), and body-frame quantities differ from Pinocchio's
 joint-local ones only by the constant translation ``g_{B_k J_k} = T(r_k)``. A Pinocchio operational
 frame named after each jaxvm body is added at ``T(-r_k)`` in J_k, which *is* the jaxvm body frame.
@@ -69,10 +73,16 @@ class PinSystem:
     frame_ids: list[int]  # Pinocchio operational frame at jaxvm body frame i (arm bodies, base)
     base: str
     base_pose: pin.SE3  # pose of the jaxvm base frame in Pinocchio's frame joint_ids[0]
+    joint_types: tuple[str, ...] = ()  # the jaxvm arm joints' types
 
     def configuration(self, state) -> np.ndarray:
         """Pinocchio configuration vector of a jaxvm state (base pose baked in unless SE3)."""
         q = np.asarray(state.q, float)
+        if state.ball_R is not None:  # per joint: q_k, or the ball's quaternion (x, y, z, w)
+            q1 = iter(q)
+            balls = iter(np.asarray(state.ball_R, float))
+            q = np.concatenate([pin.Quaternion(next(balls)).coeffs() if t == "ball" else [next(q1)]
+                                for t in self.joint_types])
         if self.base == "SE3":
             quat = pin.Quaternion(np.asarray(state.R, float)).coeffs()  # (x, y, z, w)
             return np.concatenate([np.asarray(state.p, float), quat, q])
@@ -111,7 +121,8 @@ def to_pinocchio(model, state=None) -> PinSystem:
     pm.name = "jaxvm"
     pm.gravity = pin.Motion(np.asarray(model.gravity, float), np.zeros(3))
     rev = model.is_revolute
-    anchors = np.where(rev[:, None], np.asarray(model.joint_anchor, float), 0.0)
+    ball = np.asarray([t == "ball" for t in model.joint_types], bool)
+    anchors = np.where((rev | ball)[:, None], np.asarray(model.joint_anchor, float), 0.0)
     axes = np.asarray(model.joint_axis, float)
     offR = np.asarray(model.offset_rot, float)
     offp = np.asarray(model.offset_pos, float)
@@ -140,7 +151,10 @@ def to_pinocchio(model, state=None) -> PinSystem:
             parent_jid = joint_ids[par + 1]
             pre = _se3(p=-anchors[par])
         placement = pre * G * _se3(p=anchors[k])
-        jm = pin.JointModelRevoluteUnaligned(axes[k]) if rev[k] else pin.JointModelPrismaticUnaligned(axes[k])
+        if ball[k]:
+            jm = pin.JointModelSpherical()
+        else:
+            jm = pin.JointModelRevoluteUnaligned(axes[k]) if rev[k] else pin.JointModelPrismaticUnaligned(axes[k])
         jid = pm.addJoint(parent_jid, jm, placement, f"joint_{model.body_names[k + 1]}")
         m, c, J = inertia_parameters(inertia[k + 1])
         pm.appendBodyToJoint(jid, pin.Inertia(m, c, J), _se3(p=-anchors[k]))
@@ -148,4 +162,4 @@ def to_pinocchio(model, state=None) -> PinSystem:
         frame_ids.append(pm.addFrame(
             pin.Frame(model.body_names[k + 1], jid, _se3(p=-anchors[k]), pin.FrameType.OP_FRAME)))
     return PinSystem(model=pm, anchors=anchors, joint_ids=joint_ids, frame_ids=frame_ids, base=model.base,
-                     base_pose=base_parent_from_joint)
+                     base_pose=base_parent_from_joint, joint_types=tuple(model.joint_types))
