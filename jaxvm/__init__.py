@@ -2,7 +2,8 @@
 
 Singularity-free vehicle-manipulator dynamics (P. J. From, *Off-Shore Robotics*, ch. 2 and 5):
 the base pose lives on SE(3) or a subgroup, its velocity is a body-frame twist, and the arm is a
-tree of 1-DoF joints. Everything is a pure function of pytrees: it jits, vmaps and differentiates.
+tree of 1-DoF and ball joints (on SO(3)). Everything is a pure function of pytrees: it jits, vmaps
+and differentiates.
 """
 
 from jaxvm import control, forced, fused, hydro, lie, prediction, properties, waves

@@ -413,10 +413,12 @@ def check_state(model: Model, state: State, atol: float | None = None) -> State:
 
     if not (fits("R") and fits("p")):
         raise ValueError(f"State: R must be 3x3 and p a 3-vector, got {shapes['R']} and {shapes['p']}")
+    balls = f" (one per 1-DoF joint; the {model.nb} ball joints are in ball_R)" if model.nb else ""
     if not fits("q"):
-        raise ValueError(f"State: q must have {model.nq} entries (one per 1-DoF joint), got shape {shapes['q']}")
+        raise ValueError(f"State: q must have {model.nq} entries, got shape {shapes['q']}{balls}")
     if not fits("v"):
-        raise ValueError(f"State: v must have nv = m + nq + 3 nb = {model.nv} entries, got shape {shapes['v']}")
+        size = "m + nq + 3 nb" if model.nb else "m + n"
+        raise ValueError(f"State: v must have {size} = {model.nv} entries, got shape {shapes['v']}")
     check_ball_shape(model, state.ball_R, "State")
     if model.nb:
         expected["ball_R"] = (model.nb, 3, 3)

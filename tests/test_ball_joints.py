@@ -190,10 +190,9 @@ def test_ball_joints_match_pinocchio():
         assert max(errors.values()) < 1e-10, errors
 
 
-def test_grad_through_rollout_and_integrators():
-    """jax.grad through a 20-step rollout w.r.t. an initial ball velocity and a ball torque vs
-    central differences; every integrator keeps the balls on SO(3); RKMK4 and CF4 converge at
-    4th order, Lie-Euler at 1st."""
+def test_grad_through_rollout():
+    """jax.grad through a 20-step RKMK4 rollout w.r.t. an initial ball velocity and a ball torque
+    vs central differences."""
     rng = np.random.default_rng(3)
     model = random_ball_model(rng, "fixed", CHAIN)
     state = random_ball_state(rng, model)
@@ -218,7 +217,13 @@ def test_grad_through_rollout_and_integrators():
     print(f"\ngrad vs central differences: {_max(g, fd):.1e} (|grad| = {np.abs(np.asarray(g)).max():.2f})")
     assert _max(g, fd) < 1e-6 * max(1.0, np.abs(fd).max())
 
-    # the integrators: T steps at h and 2 T at h / 2 against RKMK4 at h / 8
+
+def test_integrators_keep_balls_on_so3():
+    """Every integrator keeps the ball rotations on SO(3); RKMK4, CF4 and the RK4 baselines
+    converge at 4th order, Lie-Euler at 1st (T steps at h and 2 T at h / 2 against RKMK4 at h / 8)."""
+    rng = np.random.default_rng(3)
+    model = random_ball_model(rng, "fixed", CHAIN)
+    state = random_ball_state(rng, model)
     T, h = 10, 0.04
     runs = {}
     for name in ("rkmk4", "cf4", "euler", "rk4_quaternion", "rk4_euler_zyx"):

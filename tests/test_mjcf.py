@@ -403,9 +403,6 @@ def _arm(extra_body="", extra_joint="", after=""):
                 '</fixed></tendon>'), "tendon 'coupling'"),
     (_arm(after='<equality><joint name="mimic" joint1="j1" joint2="j2"/></equality>'),
      "equality constraint 'mimic'"),
-    (_arm(extra_body='<body name="wrist_ball_body" pos="0 0 0.3"><joint name="wrist_ball" type="ball"/>'
-                     '<inertial pos="0 0 0.05" mass="0.5" diaginertia="0.01 0.01 0.01"/></body>'),
-     "ball joint 'wrist_ball' in body 'wrist_ball_body'"),
     (_arm(extra_joint='<joint name="j2b" type="slide" axis="1 0 0"/>'), "body 'lower' has 2 joints"),
 ])
 def test_unsupported_elements_raise_naming_them(xml, pattern):
