@@ -94,6 +94,8 @@ def joint_frames(model: Model, q):
     ``p = G_p - G_R (s A + (1 - c) A^2) r``; the products ``G_R A``, ``G_R A^2`` and their
     images of r depend on the model only, so under ``vmap`` over states they are computed once.
     """
+    if model.nb:  # the unrolled implementation (and jaxvm.fused on it) has 1-DoF joints only
+        ops("unrolled", model, "joint_frames")
     qs = la.unpack_vector(q, model.n)
     with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)
         consts = joint_frame_constants(model)
@@ -390,7 +392,20 @@ implementation (one traced level, whatever the depth); shallower ones level by l
 which lets XLA fuse across levels."""
 
 
-class UnrolledOps:
+class OneDofJoints:
+    """The joint algebra of trees of 1-DoF joints, shared by both implementations: a joint's twist
+    ``X qdot`` and its generalised force ``X . F`` (:class:`BallDenseOps` has the 6 x 3 forms)."""
+
+    def motion(self, X, qd):
+        """A joint's twist from its subspace and its rate: ``qd X``."""
+        return self.scale(qd, X)
+
+    def project(self, X, F):
+        """A joint's generalised force from a body wrench: ``X . F``."""
+        return self.dot(X, F)
+
+
+class UnrolledOps(OneDofJoints):
     """Leaf operations of the ``"unrolled"`` implementation (see :mod:`jaxvm.linalg`).
 
     A vector is a tuple of scalars, a matrix a tuple of rows, a frame ``(R, p)``; a collection
@@ -512,16 +527,6 @@ class UnrolledOps:
     def concat(model: Model, base, joints):
         """Base part and per-joint values -> one generalised vector (a tuple of scalars)."""
         return tuple(base) + tuple(joints)
-
-    @staticmethod
-    def motion(X, qd):
-        """A joint's twist ``X qd`` from its subspace and its rate (1-DoF: ``qd X``)."""
-        return la.vscale(qd, X)
-
-    @staticmethod
-    def project(X, F):
-        """A joint's generalised force ``X^T F`` from a body wrench (1-DoF: ``X . F``)."""
-        return la.dot(X, F)
 
     # arithmetic on vectors
     add, sub, neg = staticmethod(la.vadd), staticmethod(la.vsub), staticmethod(la.vneg)
@@ -645,7 +650,7 @@ def _mtv(A, x):
     return lie.small_matvec(jnp.swapaxes(A, -1, -2), x)
 
 
-class DenseOps:
+class DenseOps(OneDofJoints):
     """Leaf operations of the ``"dense"`` implementation: vectors are arrays (..., k), a
     collection over bodies or joints is a pytree of arrays with the body (joint) axis first, and
     a tree is traversed one level at a time, every body of the level in one array operation
@@ -755,16 +760,6 @@ class DenseOps:
     @staticmethod
     def dot(x, y):
         return jnp.sum(x * y, -1)
-
-    @staticmethod
-    def motion(X, qd):
-        """As :meth:`UnrolledOps.motion`."""
-        return DenseOps.scale(qd, X)
-
-    @staticmethod
-    def project(X, F):
-        """As :meth:`UnrolledOps.project`."""
-        return DenseOps.dot(X, F)
 
     @staticmethod
     def cross(a, b):
