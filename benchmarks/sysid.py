@@ -89,44 +89,47 @@ def pinocchio_base_parameters(model, rec, window, stride, beta):
     return beta @ np.concatenate(pi_body)
 
 
-def rigid_study(seconds, noises, lengths, window, stride, seeds, out, quick):
+def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick):
     model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
     t0 = time.perf_counter()
     full = record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0)
     sim_s = time.perf_counter() - t0
     pi_true = np.asarray(inertial.model_parameters(model))
     scale = body_scales(pi_true)
+    middle = sorted(noises)[len(noises) // 2]
+    cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises for seed in range(seeds)]
+    # the Savitzky-Golay path on the longest record, for the comparison (and Pinocchio's regressor)
+    cases += [(max(lengths), noise, 0, "acceleration") for noise in sorted(noises) if noise <= middle]
     rows = []
-    for length in lengths:
+    for length, noise, seed, method in cases:
         base_rec = full.slice(0, int(round(length / full.dt)) + 1)
-        for noise in noises:
-            for seed in range(seeds):
-                rec = record.add_noise(base_rec, noise, np.random.default_rng(100 + seed))
-                t0 = time.perf_counter()
-                res = inertial.identify(model, rec, window=window, stride=stride)
-                fit_s = time.perf_counter() - t0
-                bt, be = res.base(pi_true), res.base()
-                idx = res.independent
-                err = np.abs(be - bt) / np.maximum(np.abs(bt), scale[idx])
-                nonzero = np.abs(bt) > 1e-9 * scale[idx]
-                row = dict(length_s=length, noise=noise, seed=seed, fit_s=fit_s, n_base=int(len(idx)),
-                           max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max()),
-                           n_nonzero=int(nonzero.sum()), n_within_2pct=int((err <= 0.02).sum()),
-                           base=[dict(name=f"{inertial.PARAMETER_NAMES[i % 10]}[{model.body_names[i // 10]}]",
-                                      truth=float(a), estimate=float(b), error=float(e))
-                                 for i, a, b, e in zip(idx, bt, be, err, strict=True)])
-                if length == max(lengths) and seed == 0 and noise == sorted(noises)[len(noises) // 2]:
-                    bp = pinocchio_base_parameters(model, rec, window, stride, res.beta)
-                    row["pinocchio_max_rel_diff"] = float(np.max(np.abs(bp - be) / np.maximum(np.abs(be), scale[idx])))
-                rows.append(row)
-                print(f"rigid {length:5.1f} s noise {noise:.3f} seed {seed}: max error {row['max_err_nonzero']:.4f}"
-                      f" (nonzero truth), {row['max_err_zero']:.4f} (zero truth, body units); "
-                      f"{row['n_within_2pct']}/{row['n_base']} within 2 %"
-                      + (f"; vs Pinocchio {row['pinocchio_max_rel_diff']:.2e}" if "pinocchio_max_rel_diff" in row
-                         else ""), flush=True)
-                out["rigid"] = dict(preset="bluerov2_alpha5", simulator="MuJoCo C mj_step RK4, 1 kHz",
-                                    sim_s=sim_s, window=window, stride=stride, rows=rows)
-                yield
+        rec = record.add_noise(base_rec, noise, np.random.default_rng(100 + seed))
+        t0 = time.perf_counter()
+        res = inertial.identify(model, rec, method, width=width, grid=grid, window=window, stride=stride)
+        fit_s = time.perf_counter() - t0
+        bt, be = res.base(pi_true), res.base()
+        idx = res.independent
+        err = np.abs(be - bt) / np.maximum(np.abs(bt), scale[idx])
+        z = np.abs(be - bt) / res.base_std
+        nonzero = np.abs(bt) > 1e-9 * scale[idx]
+        row = dict(length_s=length, noise=noise, seed=seed, method=method, fit_s=fit_s, n_base=int(len(idx)),
+                   max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max()),
+                   max_z=float(z.max()), n_nonzero=int(nonzero.sum()), n_within_2pct=int((err <= 0.02).sum()),
+                   base=[dict(name=f"{inertial.PARAMETER_NAMES[i % 10]}[{model.body_names[i // 10]}]",
+                              truth=float(a), estimate=float(b), std=float(s), error=float(e))
+                         for i, a, b, s, e in zip(idx, bt, be, res.base_std, err, strict=True)])
+        if method == "acceleration" and noise == middle:
+            bp = pinocchio_base_parameters(model, rec, window, stride, res.beta)
+            row["pinocchio_max_rel_diff"] = float(np.max(np.abs(bp - be) / np.maximum(np.abs(be), scale[idx])))
+        rows.append(row)
+        print(f"rigid {method} {length:5.1f} s noise {noise:.3f} seed {seed}: max error {row['max_err_nonzero']:.4f}"
+              f" (nonzero truth), {row['max_err_zero']:.4f} (zero truth, body units), {row['max_z']:.1f} std; "
+              f"{row['n_within_2pct']}/{row['n_base']} within 2 %"
+              + (f"; vs Pinocchio {row['pinocchio_max_rel_diff']:.2e}" if "pinocchio_max_rel_diff" in row
+                 else ""), flush=True)
+        out["rigid"] = dict(preset="bluerov2_alpha5", simulator="MuJoCo C mj_step RK4, 1 kHz", sim_s=sim_s,
+                            width=width, grid=grid, window=window, stride=stride, rows=rows)
+        yield
 
 
 def hydro_guess(hyd, rng):
@@ -140,7 +143,7 @@ def hydro_guess(hyd, rng):
     return dataclasses.replace(hyd, **arrays)
 
 
-def hydro_study(noises, lengths, window_steps, iterations, out, quick):
+def hydro_study(noises, lengths, window_steps, iterations, out, quick, substeps=1, seeds=1):
     model, hyd = marine.bluerov2_heavy(dtype=jnp.float64)
     dt = 0.02
     t, inputs, command = record.thruster_excitation(model, hyd, max(lengths), dt, seed=0)
@@ -149,15 +152,16 @@ def hydro_study(noises, lengths, window_steps, iterations, out, quick):
     body = model.body_names[0]
     spec = shooting.Parametrisation(added_mass=(body,), drag_linear=(body,), drag_quadratic=(body,))
     guess = hydro_guess(hyd, np.random.default_rng(5))
-    rows = []
+    rows = list(out.get("hydro", {}).get("rows", []))  # rows of --merge'd runs come first
     for length in lengths:
         base_rec = full.slice(0, int(round(length / dt)) + 1)
-        for noise in noises:
-            rec = record.add_noise(base_rec, noise, np.random.default_rng(7))
+        for noise, seed in [(n, s) for n in noises for s in range(seeds if n > 0 else 1)]:
+            rec = record.add_noise(base_rec, noise, np.random.default_rng(7 + seed))
             t0 = time.perf_counter()
-            res = shooting.fit(model, guess, rec, spec, window_steps=window_steps, iterations=iterations)
+            res = shooting.fit(model, guess, rec, spec, window_steps=window_steps, iterations=iterations,
+                               integrator_substeps=substeps)
             fit_s = time.perf_counter() - t0
-            row = dict(length_s=length, noise=noise, fit_s=fit_s, iterations=len(res.losses) - 1,
+            row = dict(length_s=length, noise=noise, seed=seed, fit_s=fit_s, iterations=len(res.losses) - 1,
                        loss_first=float(res.losses[0]), loss_last=float(res.losses[-1]))
             worst = 0.0
             for q in ("added_mass", "drag_linear", "drag_quadratic"):
@@ -170,8 +174,9 @@ def hydro_study(noises, lengths, window_steps, iterations, out, quick):
             row["max_rel_error"] = worst
             rows.append(row)
             zero = [row["drag_linear"]["estimate"][j] for j in (1, 3, 5)]
-            print(f"hydro {length:5.1f} s noise {noise:.3f}: max rel error {worst:.4f}; zero linear dampings "
-                  f"estimated {np.round(zero, 3).tolist()}; {row['iterations']} iterations, {fit_s:.0f} s", flush=True)
+            print(f"hydro {length:5.1f} s noise {noise:.3f} seed {seed}: max rel error {worst:.4f}; zero linear "
+                  f"dampings estimated {np.round(zero, 3).tolist()}; {row['iterations']} iterations, {fit_s:.0f} s",
+                  flush=True)
             out["hydro"] = dict(preset="bluerov2_heavy", simulator="jaxvm rollout RKMK4 4 x 5 ms per 20 ms sample",
                                 window_steps=window_steps, dt=dt, rows=rows)
             yield
@@ -182,15 +187,17 @@ def markdown(out) -> str:
     lines = []
     if "rigid" in out:
         r = out["rigid"]
-        lines += [f"Rigid body, {r['preset']} ({r['simulator']}), least squares on the regressor, "
-                  f"Savitzky-Golay window {r['window']} samples, every {r['stride']}th sample; "
+        lines += [f"Rigid body, {r['preset']} ({r['simulator']}), least squares on the regressor: "
+                  f"filtered (Hann windows of {r['width']} samples, no differentiation) or acceleration "
+                  f"(Savitzky-Golay window {r['window']} samples, every {r['stride']}th sample); "
                   f"{r['rows'][0]['n_base']} base parameters, {r['rows'][0]['n_nonzero']} of them nonzero:", "",
-                  "| record | noise | seed | max error, nonzero base parameters | max error, zero ones (body units) "
-                  "| within 2 % | fit (s) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+                  "| record | noise | seed | method | max error, nonzero base parameters | max error, zero ones "
+                  "(body units) | max error / standard error | within 2 % | fit (s) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for row in r["rows"]:
-            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {row['seed']} | "
+            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {row['seed']} | {row['method']} | "
                          f"{100 * row['max_err_nonzero']:.2f} % | {100 * row['max_err_zero']:.1f} % | "
-                         f"{row['n_within_2pct']}/{row['n_base']} | {row['fit_s']:.0f} |")
+                         f"{row['max_z']:.1f} | {row['n_within_2pct']}/{row['n_base']} | {row['fit_s']:.0f} |")
         pin = [row for row in r["rows"] if "pinocchio_max_rel_diff" in row]
         if pin:
             lines += ["", f"Pinocchio's `computeJointTorqueRegressor` on the same samples "
@@ -201,14 +208,15 @@ def markdown(out) -> str:
         lines += ["", f"Hydrodynamics, {h['preset']} ({h['simulator']}), multiple shooting, "
                   f"{h['window_steps']}-sample windows of {h['dt']:g} s, L-BFGS; relative errors of the 15 nonzero "
                   "coefficients and the estimates of the 3 zero linear dampings (v, p, r):", "",
-                  "| record | noise | max rel. error | added mass (max) | linear damping (max) | quadratic damping "
-                  "(max) | zero linear dampings | iterations | fit (s) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| record | noise | seed | max rel. error | added mass (max) | linear damping (max) | quadratic "
+                  "damping (max) | zero linear dampings | iterations | fit (s) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for row in h["rows"]:
             mx = {q: 100 * np.nanmax(np.asarray(row[q]["rel_error"], float))
                   for q in ("added_mass", "drag_linear", "drag_quadratic")}
             zero = ", ".join(f"{row['drag_linear']['estimate'][j]:.3f}" for j in (1, 3, 5))
-            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {100 * row['max_rel_error']:.2f} % | "
+            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {row.get('seed', 0)} | "
+                         f"{100 * row['max_rel_error']:.2f} % | "
                          f"{mx['added_mass']:.2f} % | {mx['drag_linear']:.2f} % | {mx['drag_quadratic']:.2f} % | "
                          f"{zero} | {row['iterations']} | {row['fit_s']:.0f} |")
     return "\n".join(lines) + "\n"
@@ -223,6 +231,9 @@ def main(argv=None):
     p.add_argument("--merge", nargs="*", default=(), help="JSON files of earlier runs whose studies are kept")
     p.add_argument("--hydro-lengths", type=float, nargs="+", default=[30.0, 60.0], help="record lengths (s)")
     p.add_argument("--hydro-noises", type=float, nargs="+", default=[0.0, 0.01, 0.03], help="noise levels")
+    p.add_argument("--hydro-substeps", type=int, default=1, help="RKMK4 steps per sample period in the fit")
+    p.add_argument("--hydro-iterations", type=int, default=1000, help="L-BFGS iterations at most")
+    p.add_argument("--hydro-seeds", type=int, default=2, help="noise seeds per noisy row")
     a = p.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     out = dict(machine=platform.processor() or platform.machine(), device=str(jax.devices()[0]),
@@ -232,11 +243,12 @@ def main(argv=None):
         with open(other) as f:
             out.update({k: v for k, v in json.load(f).items() if k in ("rigid", "hydro")})
     if a.quick:
-        studies = [rigid_study(2.0, [0.01], [2.0], 51, 20, 1, out, True),
+        studies = [rigid_study([0.01], [2.0], 100, 5, 51, 20, 1, out, True),
                    hydro_study([0.01], [4.0], 10, 5, out, True)]
     else:
-        studies = [rigid_study(30.0, [0.0, 0.01, 0.03], [10.0, 30.0], 201, 5, 2, out, False),
-                   hydro_study(a.hydro_noises, a.hydro_lengths, 25, 200, out, False)]
+        studies = [rigid_study([0.0, 0.01, 0.03], [10.0, 30.0], 200, 1, 201, 5, 2, out, False),
+                   hydro_study(a.hydro_noises, a.hydro_lengths, 25, a.hydro_iterations, out, False,
+                               a.hydro_substeps, a.hydro_seeds)]
     if a.only:
         studies = [studies[0 if a.only == "rigid" else 1]]
     for study in studies:

@@ -4,6 +4,7 @@ loss' gradient, recovery on small noiseless problems, the fitted-parameter files
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -76,6 +77,26 @@ def test_base_parameters_and_least_squares_recover_a_noiseless_model():
     np.testing.assert_allclose(null.T @ (est - prior), 0, atol=1e-8)
 
 
+def test_filtered_regression_is_exact_on_a_mujoco_record():
+    """On a noiseless MuJoCo C record (the base wrench held in the body frame, as recorded), the
+    Hann-filtered momentum form of eq. 2.14 holds to 1e-5 of the filtered forces, and its least
+    squares recovers every base parameter: the nonzero ones to 1e-4 relative, the zero ones to
+    1e-2 of the body's m rho^2 (rho its radius of gyration about its origin)."""
+    model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
+    rec = record.simulate_mujoco(model, 1.0, sample_dt=0.001, seed=1)
+    pi = np.asarray(inertial.model_parameters(model))
+    Y, F = inertial.filtered_regression(model, rec, 100, 2)
+    np.testing.assert_allclose(Y @ pi, F, rtol=0, atol=1e-5 * np.abs(F).max())
+    res = inertial.identify(model, rec, width=100, grid=2)
+    bt, be = res.base(pi), res.base()
+    body = res.independent // 10
+    scale = np.asarray([0.5 * (pi[10 * k + 4] + pi[10 * k + 6] + pi[10 * k + 9]) for k in body])
+    nonzero = np.abs(bt) > 1e-9 * scale
+    np.testing.assert_allclose(be[nonzero], bt[nonzero], rtol=1e-4)
+    np.testing.assert_array_less(np.abs(be[~nonzero]), 1e-2 * scale[~nonzero])
+    assert np.all(res.base_std > 0) and res.base_std.shape == be.shape
+
+
 def test_parametrisations_round_trip_and_stay_physical():
     rng = np.random.default_rng(2)
     model = _small_model(rng)
@@ -119,7 +140,9 @@ def test_parametrisations_round_trip_and_stay_physical():
         fitted.apply(m2, hyd, {"bodies": {"hull": {}}})
 
 
-def _heavy_record(seconds=0.6, dt=0.05, substeps=1):
+@functools.cache
+def _heavy_record(seconds=1.0, dt=0.05, substeps=1):
+    """A noiseless BlueROV2 Heavy record (Euler), made once per session for the tests that read it."""
     model, hyd = marine.bluerov2_heavy(dtype=jnp.float64)
     t, inputs, command = record.thruster_excitation(model, hyd, seconds, dt, amplitude=0.5, seed=3, f_max=2.0)
     system = jaxvm.System.make(model, hydro=hyd, integrator="euler")
@@ -158,7 +181,7 @@ def test_shooting_loss_gradient_matches_finite_differences():
 def test_multiple_shooting_recovers_a_noiseless_model():
     """Diagonal added mass and quadratic damping of the BlueROV2 from a 1.3x / 0.7x guess, from
     a noiseless record of the same discretisation: recovered to 1e-4 (L-BFGS, the default)."""
-    model, hyd, rec = _heavy_record(seconds=1.0)
+    model, hyd, rec = _heavy_record()
     b = model.body_names[0]
     spec = shooting.Parametrisation(added_mass=(b,), drag_quadratic=(b,))
     guess = dataclasses.replace(hyd, added_mass=1.3 * hyd.added_mass, drag_quadratic=0.7 * hyd.drag_quadratic)

@@ -82,8 +82,12 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("fit-rigid", help="fit the inertial parameters by least squares on the regressor")
     r.add_argument("--preset", choices=PRESET_NAMES, required=True)
     r.add_argument("--record", required=True)
-    r.add_argument("--window", type=_positive(int), default=201, help="Savitzky-Golay window (odd, samples)")
-    r.add_argument("--stride", type=_positive(int), default=5)
+    r.add_argument("--method", choices=("filtered", "acceleration"), default="filtered",
+                   help="filtered: Hann-windowed momentum form, no differentiation; acceleration: Savitzky-Golay")
+    r.add_argument("--width", type=_positive(int), default=200, help="filtered: Hann window (samples, even)")
+    r.add_argument("--grid", type=_positive(int), default=1, help="filtered: every grid-th sample in the sums")
+    r.add_argument("--window", type=_positive(int), default=201, help="acceleration: Savitzky-Golay window (odd)")
+    r.add_argument("--stride", type=_positive(int), default=5, help="acceleration: every stride-th sample")
     r.add_argument("--out", required=True)
     return p
 
@@ -124,7 +128,8 @@ def main(argv=None) -> int:
             return 0
         rec = record.load(args.record, model, hyd)
         if args.command == "fit-rigid":
-            res = inertial.identify(model, rec, window=args.window, stride=args.stride)
+            res = inertial.identify(model, rec, args.method, width=args.width, grid=args.grid, window=args.window,
+                                    stride=args.stride)
             fitted.save(args.out, fitted.collect(res.model, None, {"inertia": model.body_names}, args.preset))
             print(f"wrote {args.out}: {len(res.independent)} identifiable combinations of {res.pi.size} parameters")
             return 0

@@ -28,6 +28,7 @@ added mass), ``A = L L^T``. Each has its inverse, for initial values and round t
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -98,6 +99,81 @@ def regressor(model: Model, state: State, vdot, *, impl: str = "auto"):
 
     pi0 = model_parameters(model)
     return jax.jacfwd(tau)(pi0)
+
+
+def momentum_regressors(model: Model, state: State, *, impl: str = "auto"):
+    """(Y_P, Y_b), each (m + n, 10 (n + 1)), of the momentum form of eq. 2.14, which needs no
+    acceleration: with the generalised momentum ``P = M(q) v = Y_P pi`` (eq. 2.13) and
+    ``b = C(q, v) v + g - Mdot v = Y_b pi``, ``tau = dP/dt + b``.
+
+    ``Mdot v`` is the derivative of ``M(q) v`` along the joint rates ``qdot = v[m:]`` (M depends
+    on the joint angles only, eq. 2.13) and ``C v + g`` is :func:`jaxvm.inverse_dynamics` at
+    zero acceleration, so ``Y_P vdot + Y_P' qdot v + Y_b = regressor``: the same dynamics, by the
+    same code. jit/vmap over states.
+    """
+    def parts(pi):
+        mod = with_parameters(model, pi)
+        P, Mdot_v = jax.jvp(lambda q: dynamics.mass_matrix(mod, q, impl=impl) @ state.v, (state.q,),
+                            (state.v[model.m:],))
+        b = dynamics.inverse_dynamics(mod, state, jnp.zeros_like(state.v), impl=impl) - Mdot_v
+        return P, b
+
+    return jax.jacfwd(parts)(model_parameters(model))
+
+
+@functools.partial(jax.jit, static_argnames=("impl",))
+def stacked_momentum_regressors(model: Model, states: State, *, impl: str = "auto"):
+    """:func:`momentum_regressors` of a batch of samples, each (N, m + n, 10 (n + 1)), jitted once
+    per model structure and batch shape."""
+    return jax.vmap(lambda s: momentum_regressors(model, s, impl=impl))(states)
+
+
+def filtered_regression(model: Model, record, width: int, grid: int = 1, *, impl: str = "auto"):
+    """(Y, F): the momentum form of eq. 2.14 weighted by a smooth window and integrated, so that
+    no measurement is differentiated: ``Y_k pi = F_k`` for windows k.
+
+    With ``phi`` a Hann window of ``width`` sample periods on ``[t_a, t_a + W]`` (``phi = 0`` at
+    both ends) and ``tau = dP/dt + b`` (:func:`momentum_regressors`), integration by parts gives::
+
+        int phi tau dt = int (-phi' Y_P + phi Y_b) dt pi
+
+    exactly for any trajectory: the filter acts on both sides of the same linear equation, so it
+    biases nothing (filtering the signals before a nonlinear regressor would), and the velocities
+    enter weighted by ``phi'`` instead of differentiated (noise averaged over the window, not
+    amplified by 1 / dt). The forces are integrated as recorded, held over each sample period
+    (exact weights of the antiderivative of phi). On the nodes, every ``grid``-th sample, the
+    momentum term is summed by parts, ``sum_j phi(t_{j+1/2}) (P_{j+1} - P_j)`` (the trapezoidal
+    rule on ``phi' P`` would leave an end error ``h^2 phi'' Delta P / 12``, as phi'' is not zero at
+    the ends), and ``phi b`` by the trapezoidal rule. Windows overlap by half. Returns
+    Y (windows, m + n, 10 (n + 1)) and F (windows, m + n).
+    """
+    if not (isinstance(grid, int) and grid >= 1 and isinstance(width, int) and width >= 2 * grid
+            and width % (2 * grid) == 0):
+        raise ValueError(f"filtered_regression: width must be a positive multiple of 2 grid = {2 * grid!r} "
+                         f"(grid >= 1), got width = {width!r}, grid = {grid!r}")
+    N = len(record)
+    half = width // 2
+    K = (N - 1 - width) // half + 1
+    if N - 1 < width:
+        raise ValueError(f"filtered_regression: the record ({N} samples) is shorter than width = {width}")
+    dt = record.dt
+    W = width * dt
+    nodes = np.arange(0, (K - 1) * half + width + 1, grid)
+    states = jax.tree.map(lambda x: x[nodes], record.states())
+    YP, Yb = (np.asarray(x) for x in stacked_momentum_regressors(model, states, impl=impl))
+    s = np.arange(width // grid + 1) * grid * dt  # node times in a window
+    w_b = grid * dt * np.sin(np.pi * s / W) ** 2
+    w_dP = np.sin(np.pi * (s[1:] + s[:-1]) / (2 * W)) ** 2  # phi at the midpoints, times P_{j+1} - P_j
+    starts = np.arange(K) * (half // grid)
+    take = starts[:, None] + np.arange(width // grid + 1)[None]
+    dP = YP[take[:, 1:]] - YP[take[:, :-1]]
+    Y = np.einsum("j,kjap->kap", w_dP, dP) + np.einsum("j,kjap->kap", w_b, Yb[take])
+    Hs = lambda x: x / 2 - W / (4 * np.pi) * np.sin(2 * np.pi * x / W)  # antiderivative of phi
+    edges = np.arange(width + 1) * dt
+    w_tau = Hs(edges[1:]) - Hs(edges[:-1])
+    tk = np.arange(K)[:, None] * half + np.arange(width)[None]
+    F = np.einsum("j,kja->ka", w_tau, record.tau[tk])
+    return Y, F
 
 
 # -- physical parametrisations ------------------------------------------------------------------
@@ -227,38 +303,64 @@ def least_squares(Y, tau, prior=None, row_scale=None):
 @dataclasses.dataclass(frozen=True)
 class RegressionResult:
     """Least-squares inertial parameters of a record: the fitted model, its stacked parameters
-    pi (10 (n + 1),) and the base-parameter map (``independent``, ``beta``, :func:`base_parameters`)."""
+    pi (10 (n + 1),), the base-parameter map (``independent``, ``beta``, :func:`base_parameters`)
+    and the standard errors of the base parameters ``base_std`` (r,): ``sigma^2 (A_B^T A_B)^-1``
+    of the row-scaled least squares, sigma^2 from its residual (rows taken as independent)."""
 
     model: Model
     pi: np.ndarray
     independent: np.ndarray
     beta: np.ndarray
+    base_std: np.ndarray
 
     def base(self, pi=None) -> np.ndarray:
         """The base parameters ``beta pi`` of this fit (or of another parameter vector ``pi``)."""
         return self.beta @ (self.pi if pi is None else np.asarray(pi, float))
 
 
-def identify(model: Model, record, window: int = 201, polyorder: int = 3, stride: int = 5,
-             impl: str = "auto") -> RegressionResult:
-    """The classical identification of the rigid-body parameters from a record (method (b)).
+METHODS = ("filtered", "acceleration")
 
-    The velocities are smoothed and differentiated by a Savitzky-Golay filter of ``window``
-    samples (:func:`jaxvm.sysid.record.smoothed`; q and tau get the same filter), the first and
-    last ``window`` samples are dropped, every ``stride``-th sample enters :func:`least_squares`
-    with the regressor of :func:`regressor`. Unidentifiable directions keep ``model``'s values
-    (the prior); :attr:`RegressionResult.base` gives the identifiable combinations.
+
+def identify(model: Model, record, method: str = "filtered", *, width: int = 200, grid: int = 1,
+             window: int = 201, polyorder: int = 3, stride: int = 5, impl: str = "auto") -> RegressionResult:
+    """The classical identification of the rigid-body parameters from a record (method (b)):
+    least squares on a regressor of eq. 2.14, linear in the parameters.
+
+    * ``"filtered"`` (default): :func:`filtered_regression`, Hann windows of ``width`` samples,
+      the momentum term on every ``grid``-th sample. No measurement is differentiated and the
+      filter is applied to both sides of the equation: exact on noiseless data whatever the
+      window.
+    * ``"acceleration"``: the velocities smoothed and differentiated by a Savitzky-Golay filter
+      of ``window`` samples (:func:`jaxvm.sysid.record.smoothed`; q and tau get the same filter),
+      every ``stride``-th sample (the first and last ``window`` dropped) into :func:`regressor`.
+      Filtering the signals before the nonlinear regressor biases the estimate (by the
+      filter's error on ``C(q, v) v`` and ``M(q) vdot``), however long the record.
+
+    Unidentifiable directions keep ``model``'s values (the prior); :attr:`RegressionResult.base`
+    gives the identifiable combinations.
     """
     from jaxvm.sysid.record import smoothed
 
-    if not (isinstance(stride, int) and stride >= 1):
-        raise ValueError(f"identify: stride must be a positive int, got {stride!r}")
-    rec, vdot = smoothed(record, window, polyorder)
-    keep = slice(window, len(rec) - window, stride)
-    if len(range(len(rec))[keep]) < 1:
-        raise ValueError(f"identify: the record ({len(rec)} samples) is too short for window = {window}")
-    states = jax.tree.map(lambda x: x[keep], rec.states())
-    Y = np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl))
+    if method not in METHODS:
+        raise ValueError(f"identify: method must be one of {METHODS}, got {method!r}")
+    if method == "filtered":
+        Y, F = filtered_regression(model, record, width, grid, impl=impl)
+    else:
+        if not (isinstance(stride, int) and stride >= 1):
+            raise ValueError(f"identify: stride must be a positive int, got {stride!r}")
+        rec, vdot = smoothed(record, window, polyorder)
+        keep = slice(window, len(rec) - window, stride)
+        if len(range(len(rec))[keep]) < 1:
+            raise ValueError(f"identify: the record ({len(rec)} samples) is too short for window = {window}")
+        states = jax.tree.map(lambda x: x[keep], rec.states())
+        Y = np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl))
+        F = rec.tau[keep]
     independent, beta = base_parameters(Y)
-    pi = least_squares(Y, rec.tau[keep], prior=np.asarray(model_parameters(model), float))
-    return RegressionResult(with_parameters(model, pi), pi, independent, beta)
+    pi = least_squares(Y, F, prior=np.asarray(model_parameters(model), float))
+    scale = np.sqrt(np.mean(F ** 2, 0))
+    scale = np.where(scale > 0, scale, 1.0)
+    A = (Y[..., independent] / scale[None, :, None]).reshape(-1, len(independent))
+    r = ((Y @ pi - F) / scale).reshape(-1)
+    sigma2 = float(r @ r) / max(r.size - len(independent), 1)
+    base_std = np.sqrt(sigma2 * np.diag(np.linalg.pinv(A.T @ A)))
+    return RegressionResult(with_parameters(model, pi), pi, independent, beta, base_std)

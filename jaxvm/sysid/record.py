@@ -163,16 +163,39 @@ def _joint_gains(model: Model):
     return Mjj * w * w, 2 * Mjj * w
 
 
+def _with_base_wrench_actuators(xml: str) -> str:
+    """The MJCF of :func:`jaxvm.to_mjcf` with a site at the base body's origin and six actuators
+    that apply a wrench (force, moment) given in the base body frame (gear = unit wrench)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    base = root.find("worldbody/body")
+    ET.SubElement(base, "site", name="sysid_base", pos="0 0 0")
+    act = root.find("actuator")
+    if act is None:
+        act = ET.SubElement(root, "actuator")
+    for i in range(6):
+        ET.SubElement(act, "general", name=f"sysid_base_{i}", site="sysid_base",
+                      gear=" ".join("1" if j == i else "0" for j in range(6)))
+    return ET.tostring(root, encoding="unicode")
+
+
 def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, timestep: float = 0.001,
-                    amplitude: float = 3.0, seed: int = 0, f_max: float = 1.5) -> Record:
+                    amplitude: float = 3.0, seed: int = 0, f_max: float = 1.5,
+                    joint_amplitude: float | None = None) -> Record:
     """A record of the rigid system simulated by MuJoCo C (``mujoco.mj_step``, RK4, ``timestep``)
     on ``jaxvm.to_mjcf(model)`` (SE3 or fixed base), sampled every ``sample_dt``.
 
     The commanded forces are a multisine (:func:`multisine`) scaled per coordinate by diag M(0)
-    (accelerations of order ``amplitude``), plus the weight of the whole system held by the base
+    (accelerations of order ``amplitude``; ``joint_amplitude``, default ``amplitude``, on the
+    joints), plus the weight of the whole system held by the base
     (as buoyancy would) and a PD loop that keeps the joints near zero; they are held constant
-    over each sample period. ``tau`` is recorded in jaxvm's coordinates (``tau = T^-T qfrc``,
-    :func:`jaxvm.mjcf.velocity_transform`).
+    over each sample period. ``tau`` is recorded in jaxvm's coordinates: the base wrench in the
+    body frame (eq. 2.4), applied by six site actuators on the base body so that MuJoCo holds it
+    constant in the body frame over each step, as the record says (the ``qfrc_applied`` of a
+    free joint holds its force constant in the world frame, which differs from the recorded
+    body-frame force by about ``|omega| dt`` over a step); the joint torques through
+    ``qfrc_applied``.
     """
     import mujoco
 
@@ -181,7 +204,10 @@ def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, time
     sub = round(sample_dt / timestep)
     if sub < 1 or abs(sub * timestep - sample_dt) > 1e-9:
         raise ValueError(f"simulate_mujoco: sample_dt must be a multiple of timestep = {timestep}, got {sample_dt}")
-    mj = mujoco.MjModel.from_xml_string(mjcf.to_mjcf(model, geoms=False))
+    xml = mjcf.to_mjcf(model, geoms=False)
+    if model.base == "SE3":
+        xml = _with_base_wrench_actuators(xml)
+    mj = mujoco.MjModel.from_xml_string(xml)
     mj.opt.timestep = timestep
     mj.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     data = mujoco.MjData(mj)
@@ -189,7 +215,9 @@ def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, time
     N = int(round(seconds / sample_dt)) + 1
     t = np.arange(N) * sample_dt
     M0 = np.diag(np.asarray(dynamics.mass_matrix(model, jnp.zeros(model.n, model.inertia.dtype))))
-    ff = amplitude * M0 * multisine(rng, t, model.nv, f_max=f_max)
+    gain = np.full(model.nv, float(amplitude))
+    gain[model.m:] = amplitude if joint_amplitude is None else joint_amplitude
+    ff = gain * M0 * multisine(rng, t, model.nv, f_max=f_max)
     kp, kd = _joint_gains(model)
     weight = -float(np.sum(np.asarray(model.body_mass))) * np.asarray(model.gravity, float)
     out = {k: [] for k in FIELDS[1:]}
@@ -209,7 +237,8 @@ def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, time
             tau[:3] += R.T @ weight
             tau[:3] -= M0[:3] * 1.0 * v[:3]  # a little damping keeps the base speed bounded
             tau[3:6] -= M0[3:6] * 2.0 * v[3:6]
-            qfrc = np.concatenate([R @ tau[:3], tau[3:]])  # T^T tau, T = blockdiag(R^T, 1)
+            data.ctrl[-6:] = tau[:6]  # the body-frame base wrench, through the site actuators
+            qfrc[:6] = 0.0
         for name, x in zip(FIELDS[1:], (R.copy(), p, q, v, tau), strict=True):
             out[name].append(x)
         data.qfrc_applied[:] = qfrc

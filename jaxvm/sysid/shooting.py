@@ -270,6 +270,13 @@ def _update(params, state, model, hydro, w, S, scales, spec, optimizer, learning
     return _strong((optax.apply_updates(params, updates), state, value))
 
 
+@functools.partial(jax.jit, static_argnames=("spec", "optimizer", "learning_rate", "integrator", "substeps",
+                                             "fit_initial_states"))
+def _final_loss(params, model, hydro, w, S, scales, spec, optimizer, learning_rate, integrator, substeps,
+                fit_initial_states):
+    return _fit_loss(params, model, hydro, w, S, scales, spec, integrator, substeps, fit_initial_states)
+
+
 def fit(model: Model, hydro: Hydro, record: Record, spec: Parametrisation, *, window_steps: int = 25,
         iterations: int = 300, optimizer: str = "lbfgs", learning_rate: float = 1e-2, integrator: str = "rkmk4",
         integrator_substeps: int = 1, fit_initial_states: bool = True, tol: float = 1e-10,
@@ -303,7 +310,9 @@ def fit(model: Model, hydro: Hydro, record: Record, spec: Parametrisation, *, wi
             callback(i, losses[-1])
         if i > 0 and abs(losses[-2] - losses[-1]) <= tol * max(abs(losses[-2]), 1e-300):
             break
-    final = float(_fit_loss(params, model, hydro, w, S, scales, spec, integrator, int(integrator_substeps),
-                            bool(fit_initial_states)))
+    if optimizer == "lbfgs":  # the line search left the loss at the final parameters in the state
+        final = float(optax.tree_utils.tree_get(state, "value"))
+    else:
+        final = float(_final_loss(params, model, hydro, w, S, scales, **static))
     fitted_model, fitted_hydro = apply(model, hydro, spec, params["theta"], scales)
     return FitResult(fitted_model, fitted_hydro, params["theta"], params["delta"], np.asarray(losses + [final]))
