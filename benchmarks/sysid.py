@@ -100,7 +100,7 @@ def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick)
     cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises for seed in range(seeds)]
     # the Savitzky-Golay path on the longest record, for the comparison (and Pinocchio's regressor)
     cases += [(max(lengths), noise, 0, "acceleration") for noise in sorted(noises) if noise <= middle]
-    rows = []
+    rows = list(out.get("rigid", {}).get("rows", []))  # rows of --merge'd runs come first
     for length, noise, seed, method in cases:
         base_rec = full.slice(0, int(round(length / full.dt)) + 1)
         rec = record.add_noise(base_rec, noise, np.random.default_rng(100 + seed))
@@ -229,6 +229,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke run of the pipeline")
     p.add_argument("--only", choices=("rigid", "hydro"), default=None)
     p.add_argument("--merge", nargs="*", default=(), help="JSON files of earlier runs whose studies are kept")
+    p.add_argument("--rigid-lengths", type=float, nargs="+", default=[10.0, 30.0], help="record lengths (s)")
     p.add_argument("--hydro-lengths", type=float, nargs="+", default=[30.0, 60.0], help="record lengths (s)")
     p.add_argument("--hydro-noises", type=float, nargs="+", default=[0.0, 0.01, 0.03], help="noise levels")
     p.add_argument("--hydro-substeps", type=int, default=1, help="RKMK4 steps per sample period in the fit")
@@ -246,7 +247,7 @@ def main(argv=None):
         studies = [rigid_study([0.01], [2.0], 100, 5, 51, 20, 1, out, True),
                    hydro_study([0.01], [4.0], 10, 5, out, True)]
     else:
-        studies = [rigid_study([0.0, 0.01, 0.03], [10.0, 30.0], 200, 1, 201, 5, 2, out, False),
+        studies = [rigid_study([0.0, 0.01, 0.03], a.rigid_lengths, 200, 1, 201, 5, 2, out, False),
                    hydro_study(a.hydro_noises, a.hydro_lengths, 25, a.hydro_iterations, out, False,
                                a.hydro_substeps, a.hydro_seeds)]
     if a.only:

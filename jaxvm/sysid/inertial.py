@@ -121,6 +121,10 @@ def momentum_regressors(model: Model, state: State, *, impl: str = "auto"):
     return jax.jacfwd(parts)(model_parameters(model))
 
 
+CHUNK = 1024
+"""Samples per batch of :func:`filtered_regression`'s regressors (bounds its memory)."""
+
+
 @functools.partial(jax.jit, static_argnames=("impl",))
 def stacked_momentum_regressors(model: Model, states: State, *, impl: str = "auto"):
     """:func:`momentum_regressors` of a batch of samples, each (N, m + n, 10 (n + 1)), jitted once
@@ -159,8 +163,12 @@ def filtered_regression(model: Model, record, width: int, grid: int = 1, *, impl
     dt = record.dt
     W = width * dt
     nodes = np.arange(0, (K - 1) * half + width + 1, grid)
-    states = jax.tree.map(lambda x: x[nodes], record.states())
-    YP, Yb = (np.asarray(x) for x in stacked_momentum_regressors(model, states, impl=impl))
+    # in chunks of one shape (one compile; the memory of a chunk, not of the record)
+    chunk = min(CHUNK, len(nodes))
+    padded = np.concatenate([nodes, np.full(-len(nodes) % chunk, nodes[-1])])
+    parts = [stacked_momentum_regressors(model, jax.tree.map(lambda x, c=c: x[c], record.states()), impl=impl)
+             for c in padded.reshape(-1, chunk)]
+    YP, Yb = (np.concatenate([np.asarray(p[i]) for p in parts])[:len(nodes)] for i in (0, 1))
     s = np.arange(width // grid + 1) * grid * dt  # node times in a window
     w_b = grid * dt * np.sin(np.pi * s / W) ** 2
     w_dP = np.sin(np.pi * (s[1:] + s[:-1]) / (2 * W)) ** 2  # phi at the midpoints, times P_{j+1} - P_j
