@@ -10,11 +10,19 @@ truncated executable.
 
 import atexit
 import functools
+import gc
 import os
 import shutil
 import tempfile
 
-import jax
+# validation programs are small and compiled once: LLVM's expensive passes cost compile time
+# (about 15 % of the suite's CPU time) and buy nothing measurable here; subprocesses inherit the flags
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE).strip()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:  # the first process of the session makes and removes it
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxvm-tests-jit-")
@@ -23,3 +31,13 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(16 << 30))
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"]))
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def release_compiled_programs():
+    """Drop the compiled programs of a test module when it ends: a worker runs many modules, and
+    their executables (recompiled from the persistent cache where needed) would pile up to
+    several GB per worker."""
+    yield
+    jax.clear_caches()
+    gc.collect()

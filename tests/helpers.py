@@ -77,3 +77,8 @@ def mj_forward(mj, qpos, qvel):
     M = np.zeros((mj.nv, mj.nv))
     mujoco.mj_fullM(mj, d, M)
     return d, M
+
+
+DEFAULT_COMPILE = {"xla_backend_optimization_level": 3, "xla_llvm_disable_expensive_passes": False}
+"""``jax.jit(..., compiler_options=DEFAULT_COMPILE)``: XLA's default optimisation, for a test that
+measures float32 rounding over many steps (tests/conftest.py lowers the level for the suite)."""

@@ -18,7 +18,7 @@ import pytest
 
 import jaxvm
 from jaxvm import lie
-from tests.helpers import random_model, random_state
+from tests.helpers import DEFAULT_COMPILE, random_model, random_state
 
 ARM = dict(parents=(None, 0), prismatic=(1,))  # a revolute then a prismatic joint on an SE(3) base
 
@@ -173,7 +173,9 @@ def test_float32_rollout_stays_on_so3_for_a_million_steps():
     system = jaxvm.System.make(model)
     steps = 10**6
 
-    @jax.jit
+    # compiled as a user's program is (the suite's conftest lowers XLA's optimisation level): a
+    # million float32 steps measure the rounding of the code that runs
+    @functools.partial(jax.jit, compiler_options=DEFAULT_COMPILE)
     def run(s):
         return jax.lax.scan(lambda s, _: (jaxvm.step(system, s, jnp.zeros(6, jnp.float32), 1e-3), None), s, None,
                             length=steps)[0]

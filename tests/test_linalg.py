@@ -17,7 +17,9 @@ def test_spd_solve(impl):
     def solve(A, b):
         return linalg.spd_solve(A, b, impl=impl)
 
-    for n in (1, 5, 12, 24, 25, 32):
+    # above UNROLL_MAX the unrolled impl is the dense one: n = 25 checks the switch, and the dense
+    # case covers the larger sizes
+    for n in (1, 5, 12, 24, 25, 32) if impl == "dense" else (1, 5, 12, 24, 25):
         A = rng.normal(size=(n, n))
         A = A @ A.T + n * np.eye(n)
         b, B = rng.normal(size=n), rng.normal(size=(n, 3))
