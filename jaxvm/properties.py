@@ -23,11 +23,13 @@ from jaxvm import checks, dynamics, kinematics, lie
 from jaxvm.model import Model
 
 
-def mass_matrix_dot(model: Model, q, v):
-    """Mdot = sum_k dM/dq_k qdot_k (M depends on q only, eq. 2.13)."""
-    kinematics.check_q(model, q, "mass_matrix_dot")
+def mass_matrix_dot(model: Model, q, v, *, ball_R=None):
+    """Mdot = sum_k dM/dq_k qdot_k (M depends on q only, eq. 2.13); with ball joints (rotations
+    ``ball_R``) the derivatives along their child-frame local coordinates times their angular
+    velocities (:func:`jaxvm.dynamics.mass_matrix_derivatives`)."""
+    kinematics.check_q(model, q, "mass_matrix_dot", ball_R)
     checks.shape("v", v, (model.nv,), "mass_matrix_dot")
-    return jnp.einsum("kij,k->ij", dynamics.mass_matrix_derivatives(model, q), v[model.m:])
+    return jnp.einsum("kij,k->ij", dynamics.mass_matrix_derivatives(model, q, ball_R), v[model.m:])
 
 
 def boundedness(model: Model, samples):
@@ -118,20 +120,22 @@ def unbounded_joints(model: Model, configurations: int = 3, seed: int = 0,
     return tuple(out)
 
 
-def skew_matrix(model: Model, q, v, form: str = "skew"):
-    """``N = Mdot - 2C`` (paper eq. 38); skew-symmetric for ``form="skew"``."""
-    return mass_matrix_dot(model, q, v) - 2 * dynamics.coriolis_matrix(model, q, v, form)
+def skew_matrix(model: Model, q, v, form: str = "skew", *, ball_R=None):
+    """``N = Mdot - 2C`` (paper eq. 38); skew-symmetric for ``form="skew"``. ``ball_R``: the ball
+    joints' rotations, for a model with ball joints."""
+    return (mass_matrix_dot(model, q, v, ball_R=ball_R)
+            - 2 * dynamics.coriolis_matrix(model, q, v, form, ball_R=ball_R))
 
 
-def skew_residual(model: Model, q, v, form: str = "skew"):
+def skew_residual(model: Model, q, v, form: str = "skew", *, ball_R=None):
     """Frobenius norm of ``N + N^T`` with ``N = Mdot - 2C`` (zero iff N is skew-symmetric)."""
-    N = skew_matrix(model, q, v, form)
+    N = skew_matrix(model, q, v, form, ball_R=ball_R)
     return jnp.linalg.norm(N + N.T)
 
 
-def power_residual(model: Model, q, v, form: str = "lagrange"):
+def power_residual(model: Model, q, v, form: str = "lagrange", *, ball_R=None):
     """``v^T (Mdot - 2C) v``: zero for any valid Coriolis form (energy balance)."""
-    return v @ skew_matrix(model, q, v, form) @ v
+    return v @ skew_matrix(model, q, v, form, ball_R=ball_R) @ v
 
 
 def euler_rate_matrix_inv(theta):

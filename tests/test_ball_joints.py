@@ -28,7 +28,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxvm
-from jaxvm import mjcf
+from jaxvm import mjcf, properties
 from tests.helpers import BALL_TREE, mj_forward, random_ball_model, random_ball_state, random_rotation
 from tests.pinocchio_model import to_pinocchio
 
@@ -110,7 +110,10 @@ def test_ball_joints_match_mujoco(base):
         Mdot = jnp.einsum("kij,k->ij", jaxvm.mass_matrix_derivatives(model, s.q, s.ball_R), s.v[model.m:])
         return dict(M=jaxvm.mass_matrix(model, s.q, ball_R=s.ball_R), bias=jaxvm.bias_forces(model, s),
                     vdot=jaxvm.forward_dynamics(model, s, tau), n=jaxvm.gravity(model, s, s.q),
-                    C_l=C_l, C_s=C_s, Mdot=Mdot, E=jaxvm.total_energy(model, s))
+                    C_l=C_l, C_s=C_s, Mdot=Mdot, E=jaxvm.total_energy(model, s),
+                    Mdot_properties=properties.mass_matrix_dot(model, s.q, s.v, ball_R=s.ball_R),
+                    skew_residual=properties.skew_residual(model, s.q, s.v, ball_R=s.ball_R),
+                    power_residual=properties.power_residual(model, s.q, s.v, ball_R=s.ball_R))
 
     qfrc = rng.normal(size=mj.nv) * 3
     T = mjcf.velocity_transform(model, state)
@@ -129,6 +132,8 @@ def test_ball_joints_match_mujoco(base):
         "vdot": _max(r["vdot"], T @ d2.qacc + mjcf.velocity_transform_rate(model, state)),
         "Cv_n_lagrange": _max(r["C_l"] @ v + r["n"], r["bias"]), "Cv_n_skew": _max(r["C_s"] @ v + r["n"], r["bias"]),
         "skew": _max(N_s, -N_s.T), "power_lagrange": abs(float(v @ N_l @ v)),
+        "properties_Mdot": _max(r["Mdot_properties"], r["Mdot"]), "properties_skew": float(r["skew_residual"]),
+        "properties_power": abs(float(r["power_residual"])),
     }
     Mdot_fd = (plus["M"] - minus["M"]) / (2 * h)
     print(f"\nball joints on {base}: " + ", ".join(f"{k}={e:.1e}" for k, e in errors.items()),
