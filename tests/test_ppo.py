@@ -200,6 +200,15 @@ def test_wall_clock_budget_stops_after_the_call_that_spends_it(tmp_path):
     assert ppo.latest_step(tmp_path / "checkpoints") == 10
 
 
+def test_only_process_zero_writes_the_log_of_a_multi_host_run(tmp_path, monkeypatch):
+    """The processes of a multi-host run share ``out``: a process other than 0 writes no ``log.csv``
+    (orbax, which also asks ``jax.process_index``, leaves the checkpoint files to process 0)."""
+    monkeypatch.setattr(jax, "process_index", lambda *args, **kwargs: 1)
+    _, hist = ppo.train(CONFIG, ENV, out=tmp_path, progress=False, runner=initial(), chunk_fn=chunk,
+                        log=lambda *_: None, max_wall_s=0.0)
+    assert len(hist) == 10 and not (tmp_path / "log.csv").exists()
+
+
 def test_nan_observations_do_not_crash():
     """A non-finite observation (an env that blew up) yields a finite action and value."""
     runner, _ = trained()

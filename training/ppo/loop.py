@@ -14,6 +14,8 @@ A run directory (``out``) belongs to one run: ``log.csv`` (one row per iteration
   :class:`TrainingInterrupted` raised.
 - A non-finite loss metric or parameter stops the run with :class:`TrainingDiverged`, naming the
   iteration; the diverged state is not saved, the last finite one is (the chunk's start).
+- A multi-host run (``training.distributed``) shares ``out``: only process 0 writes ``log.csv``;
+  every process takes part in the orbax checkpoints, as orbax requires.
 """
 
 from __future__ import annotations
@@ -192,7 +194,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     saved_at = start if record is not None else None  # iteration of the newest checkpoint on disk
     todo = config.num_iterations - start
     history, writer, csv_file = [], None, None
-    if out is not None:
+    if out is not None and jax.process_index() == 0:  # a multi-host run shares ``out``: one writer
         path = os.path.join(os.fspath(out), "log.csv")
         append = record is not None and os.path.exists(path)
         if append:
