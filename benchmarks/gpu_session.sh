@@ -29,6 +29,8 @@ for s in "$@"; do
     accuracy) stage accuracy 300 python3 benchmarks/accuracy.py --batch 65536 --impls unrolled,dense --out "$OUT" ;;
     compile) stage compile 120 python3 benchmarks/compile.py --impls unrolled --stages scan,inline --programs step \
                --timeout-s 90 --no-cache --out "$OUT" ;;
+    compile_envs) stage compile_envs 300 python3 -m benchmarks.compile_envs --num-envs 4096 --no-cache --timeout-s 120 \
+               --out "$OUT" ;;
     ppo) stage ppo 170 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --budget-s 60 \
            --deadline-s 150 --cache /tmp/jax_cache --out /tmp/ppo_out
          cp /tmp/ppo_out/ppo_tasks.json "$OUT/" 2>/dev/null ;;
