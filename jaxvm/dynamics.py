@@ -413,6 +413,22 @@ def forward_dynamics(model: Model, state: State, tau, f_ext=None, *, impl: str =
     return _out(ops, model, vdot, state.v, state.q, tau)
 
 
+def forward_dynamics_batched(model: Model, state: State, tau, f_ext=None):
+    """:func:`forward_dynamics` of a batch of states at once (every field of ``state`` with a
+    leading batch axis B, ``tau`` (B, nv); returns (B, nv)): :func:`aba` on the batch-innermost
+    leaf operations :class:`jaxvm.kinematics.BatchedOps` (the batch the contiguous axis of every
+    array, so that XLA's CPU kernels vectorise over it), the same numbers as ``jax.vmap`` of
+    :func:`forward_dynamics` to rounding. For models with 1-DoF joints; ``f_ext`` (n+1, 6) is
+    shared by the batch."""
+    where = "forward_dynamics_batched"
+    B = kinematics.check_batched_state(model, state, where)
+    checks.shape("tau", tau, (B, model.nv), where)
+    _check_f_ext(model, f_ext, where)
+    ops = kinematics.batched_ops(model, B, where)
+    bl = kinematics.batch_last
+    return kinematics.batch_first(aba(ops, model, bl(state.R), bl(state.q), bl(state.v), bl(jnp.asarray(tau)), f_ext))
+
+
 def kinetic_energy(model: Model, state: State, *, impl: str = "auto"):
     """T = 1/2 v^T M(q) v (eq. 2.13)."""
     kinematics.check_state(model, state, "kinetic_energy")

@@ -56,13 +56,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvm import checks, kinematics, lie
+from jaxvm import checks, dynamics, kinematics, lie
 from jaxvm import linalg as la
 from jaxvm.model import Model, State, check_ball_rotations, check_ball_shape, check_rotation
 from jaxvm.system import INTEGRATORS, STAGES, System
 
-__all__ = ["ARRAY_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "joint_rates", "resolve_stages",
-           "rk4", "rkmk4", "rollout", "step"]
+__all__ = ["ARRAY_OPS", "BATCH_LAST_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "joint_rates",
+           "resolve_stages", "rk4", "rkmk4", "rollout", "step", "uses_batched"]
 
 
 # -- one RK4 tableau, one RKMK4 ------------------------------------------------------------------
@@ -119,6 +119,34 @@ def _dexp_inv_right(xi, V):
 
 ARRAY_OPS = GroupOps(operator.add, operator.mul, lie.right_exp, _dexp_inv_right)
 SCALAR_OPS = GroupOps(la.add, la.mul, lie.right_exp_scalars, lie.dexp_inv_right_scalars)
+
+
+def _lanes(x, rows):
+    """A batch-last array (rows..., B) as unrolled scalars: a tuple (of tuples) of (B,) arrays."""
+    return la.unpack_vector(kinematics.batch_first(x), rows) if x.ndim == 2 else la.unpack_matrix(
+        kinematics.batch_first(x))
+
+
+def _stack(xs):
+    """Unrolled scalars (a tuple, or a tuple of rows, of (B,) arrays) -> a batch-last array."""
+    if isinstance(xs[0], (tuple, list)):
+        return jnp.stack([_stack(r) for r in xs], 0)
+    return jnp.stack(xs, 0)
+
+
+def _right_exp_batch_last(R, p, xi):
+    R1, p1 = lie.right_exp_scalars(_lanes(R, 3), _lanes(p, 3), _lanes(xi, 6))
+    return _stack(R1), _stack(p1)
+
+
+def _dexp_inv_right_batch_last(xi, V):
+    return _stack(lie.dexp_inv_right_scalars(_lanes(xi, 6), _lanes(V, 6)))
+
+
+BATCH_LAST_OPS = GroupOps(operator.add, operator.mul, _right_exp_batch_last, _dexp_inv_right_batch_last)
+"""RKMK4's group operations on batch-last arrays (vectors (k, B), R (3, 3, B)): the scalar
+formulas of :data:`SCALAR_OPS`, each scalar a batch vector, so that every kernel is elementwise
+over the contiguous batch axis."""
 
 
 def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None, loop=False):
@@ -368,17 +396,88 @@ def _step(system: System, state: State, tau, dt) -> State:
     return new
 
 
+def uses_batched(system: System, tau=None) -> bool:
+    """Whether :func:`step` and :func:`rollout` run a batch of states on the batch-innermost
+    implementation (:class:`jaxvm.kinematics.BatchedOps`): ``impl="batched"``, or ``impl="auto"``
+    on the CPU for the systems it serves (rigid, 1-DoF joints, RKMK4, tau an array); otherwise a
+    batch is stepped as ``jax.vmap`` of the one-state step."""
+    supported = (system.hydro is None and system.base_motion is None and not system.reduced
+                 and system.model.nb == 0 and system.integrator in ("rk4", "rkmk4") and not callable(tau))
+    if system.impl == "batched":
+        return True
+    return supported and system.impl == "auto" and jax.default_backend() == "cpu"
+
+
+def _step_batch_last(system: System, R, p, q, v, tau, dt):
+    """One RKMK4 step (:func:`rkmk4`) of a batch on batch-last arrays R (3, 3, B), p (3, B),
+    q (n, B), v (nv, B), tau (nv, B), the forward dynamics by :func:`jaxvm.dynamics.aba` on
+    :class:`jaxvm.kinematics.BatchedOps`; returns (R, p, q, v)."""
+    model = system.model
+    ops = kinematics.batched_ops(model, v.shape[-1], "jaxvm.step")
+
+    def field(Rs, ps, qs, vs, t):
+        return (ops.base_twist(model, vs), vs[model.m:], dynamics.aba(ops, model, Rs, qs, vs, tau, system.f_ext),
+                None)
+
+    loop = resolve_stages(system.stages) == "scan"
+    k1 = None if loop else field(R, p, q, v, None)
+    y0 = (jnp.zeros((6,) + v.shape[1:], v.dtype), q, v, None)
+    R1, p1, q1, v1, _ = rkmk4(field, R, p, y0, dt, BATCH_LAST_OPS, k1, loop)
+    if system.orthonormalize:
+        R1 = _stack(lie.reorthonormalize_scalars(_lanes(R1, 3)))
+    return R1, p1, q1, v1
+
+
+def _check_batched(system: System, state: State, where: str) -> int:
+    """The batch size of a batched state, its shapes and rotations checked (errors name the field);
+    ``ValueError`` where ``impl="batched"`` cannot serve the system."""
+    B = kinematics.check_batched_state(system.model, state, where)
+    if system.base_motion is None:
+        check_rotation(state.R, what=f"{where}: state.R")
+    check_ball_rotations(system.model, state.ball_R, what=f"{where}: state.ball_R")
+    return B
+
+
+def _batched_tau_check(system, tau, B, where):
+    if callable(tau):
+        if system.impl == "batched":
+            raise ValueError(f'{where}: impl="batched" takes tau as an array (B, {system.nu}); a callable tau '
+                             f'steps with impl="auto", "dense" or "unrolled" (jax.vmap of the one-state step)')
+        return
+    checks.shape("tau", tau, (B, system.nu), where)
+
+
 def step(system: System, state: State, tau, dt) -> State:
     """Advance ``system`` (a :class:`jaxvm.System`) one step of length dt under the generalised
     forces ``tau`` (``system.nu``,), held constant over the step; or, with a callable
     ``tau(state) -> (system.nu,)`` (a feedback law, or a feed-forward profile of ``state.t``),
     evaluated at every stage of the integrator.
 
+    A batch of states (every field of ``state`` with a leading batch axis B: R (B, 3, 3), ...)
+    steps at once under tau (B, ``system.nu``) (or a callable, as above, per state): on the
+    batch-innermost implementation where :func:`uses_batched` says so (the CPU default for rigid
+    systems), as ``jax.vmap`` of the one-state step otherwise; the same numbers either way.
+
     Raises ``TypeError`` for a bare Model (use ``jaxvm.System.make(model)``) and ``ValueError``
     naming the argument for a ``tau`` or a ``state`` whose shapes do not match the model.
     """
     where = "jaxvm.step"
     _check_system(system, where)
+    if isinstance(state, State) and jnp.ndim(state.R) == 3:
+        B = _check_batched(system, state, where)
+        _batched_tau_check(system, tau, B, where)
+        if not uses_batched(system, tau):
+            return jax.vmap(lambda s, u: _step(system, s, u, dt), in_axes=(0, None if callable(tau) else 0))(
+                state, tau)
+        bl = kinematics.batch_last
+        R, p, q, v = _step_batch_last(system, bl(state.R), bl(state.p), bl(state.q), bl(state.v),
+                                      bl(jnp.asarray(tau, state.v.dtype)), dt)
+        bf = kinematics.batch_first
+        t = None if state.t is None else jnp.asarray(state.t, state.v.dtype) + dt
+        return State(R=bf(R), p=bf(p), q=bf(q), v=bf(v), t=t)
+    if system.impl == "batched":
+        raise ValueError(f'{where}: impl="batched" steps a batch of states (state.R (B, 3, 3), state.v '
+                         f'(B, {system.model.nv}), ...); got state.R of shape {tuple(jnp.shape(state.R))}')
     _check_state(system, state, where)
     if not callable(tau):
         checks.shape("tau", tau, (system.nu,), where)
@@ -390,11 +489,34 @@ def rollout(system: System, state: State, taus, dt):
 
     Returns the final state and the stacked trajectory (each leaf with a leading T axis) of the
     states *after* each step.
+
+    A batch of states (leading batch axis B, as in :func:`step`) takes ``taus`` (B, T,
+    ``system.nu``) and returns the final states and the trajectories with leading axes (B, T),
+    as ``jax.vmap`` of the one-state rollout does. On the batch-innermost implementation
+    (:func:`uses_batched`) the state is laid out batch-last once, the scan carries that layout,
+    and the trajectory is laid out batch-first once at the end.
     """
     where = "jaxvm.rollout"
     _check_system(system, where)
+    if isinstance(state, State) and jnp.ndim(state.R) == 3:
+        B = _check_batched(system, state, where)
+        shape = tuple(jnp.shape(taus))
+        if len(shape) != 3 or shape[0] != B or shape[2] != system.nu:
+            raise ValueError(f"{where}: taus of a batch of {B} states must have shape (B, T, nu) = "
+                             f"({B}, T, {system.nu}), got {shape}")
+        taus = jnp.asarray(taus, state.v.dtype)
+        if not uses_batched(system, taus):
+            return jax.vmap(lambda s, u: _rollout(system, s, u, dt))(state, taus)
+        return _rollout_batch_last(system, state, taus, dt)
+    if system.impl == "batched":
+        raise ValueError(f'{where}: impl="batched" rolls out a batch of states (state.R (B, 3, 3), ...); got '
+                         f'state.R of shape {tuple(jnp.shape(state.R))}')
     _check_state(system, state, where)
     checks.trailing("taus", taus, (system.nu,), where)
+    return _rollout(system, state, taus, dt)
+
+
+def _rollout(system: System, state: State, taus, dt):
     if state.t is not None:
         state = State(R=state.R, p=state.p, q=state.q, v=state.v, t=jnp.asarray(state.t, state.v.dtype),
                       ball_R=state.ball_R)
@@ -404,3 +526,22 @@ def rollout(system: System, state: State, taus, dt):
         return s2, s2
 
     return jax.lax.scan(body, state, jnp.asarray(taus, state.v.dtype))
+
+
+def _rollout_batch_last(system: System, state: State, taus, dt):
+    bl, bf = kinematics.batch_last, kinematics.batch_first
+    t0 = None if state.t is None else jnp.asarray(state.t, state.v.dtype)
+
+    def body(carry, tau):
+        (R, p, q, v), t = carry
+        new = _step_batch_last(system, R, p, q, v, tau, dt)
+        t = None if t is None else t + dt
+        return (new, t), (new, t)
+
+    carry0 = ((bl(state.R), bl(state.p), bl(state.q), bl(state.v)), t0)
+    ((R, p, q, v), t), (traj, tt) = jax.lax.scan(body, carry0, jnp.moveaxis(taus, 0, -1))
+    final = State(R=bf(R), p=bf(p), q=bf(q), v=bf(v), t=t)
+    # trajectory leaves (T, ..., B) -> (B, T, ...)
+    tb = [jnp.moveaxis(x, -1, 0) for x in traj]
+    traj_state = State(R=tb[0], p=tb[1], q=tb[2], v=tb[3], t=None if tt is None else jnp.swapaxes(tt, 0, 1))
+    return final, traj_state

@@ -59,6 +59,48 @@ def check_state(model: Model, state: State, where: str) -> None:
         checks.shape("state.ball_R", state.ball_R, (model.nb, 3, 3), where)
 
 
+def check_batched_state(model: Model, state: State, where: str) -> int:
+    """The batch size B of a batched ``state`` (a leading batch axis on every field: R (B, 3, 3),
+    p (B, 3), q (B, nq), v (B, nv), t (B,) or None, ball_R (B, nb, 3, 3) or None); raises
+    ``ValueError`` naming the field whose shape does not fit."""
+    if not isinstance(state, State):
+        raise TypeError(f"{where}: state must be a jaxvm.State, got {type(state).__name__}")
+    shape = tuple(jnp.shape(state.R))
+    if len(shape) != 3:
+        raise ValueError(f"{where}: a batched state.R must have shape (B, 3, 3), got {shape}")
+    B = shape[0]
+    checks.shape("state.R", state.R, (B, 3, 3), where)
+    checks.shape("state.p", state.p, (B, 3), where)
+    checks.shape("state.q", state.q, (B, model.nq), where)
+    checks.shape("state.v", state.v, (B, model.nv), where)
+    if state.t is not None:
+        checks.shape("state.t", state.t, (B,), where)
+    check_ball_shape(model, state.ball_R, f"{where}: state")
+    if model.nb:
+        checks.shape("state.ball_R", state.ball_R, (B, model.nb, 3, 3), where)
+    return B
+
+
+def batch_last(x):
+    """A batched array (B, ...) -> (..., B): the layout of :class:`BatchedOps`."""
+    return jnp.moveaxis(x, 0, -1)
+
+
+def batch_first(x):
+    """The inverse of :func:`batch_last`: (..., B) -> (B, ...)."""
+    return jnp.moveaxis(x, -1, 0)
+
+
+def batched_ops(model: Model, batch: int, where: str = "") -> BatchedOps:
+    """:class:`BatchedOps` for a batch of ``batch`` states; ``ValueError`` for a model with ball
+    joints (the batched implementation has 1-DoF joints only)."""
+    if model.nb:
+        names = [model.body_names[k + 1] for k in model.ball_joints]
+        at = f"{where}: " if where else ""
+        raise ValueError(f"{at}the batched implementation does not support ball joints (bodies {names})")
+    return BatchedOps(batch)
+
+
 def dof_twists(model: Model):
     """The twist of each arm velocity entry in its joint's (child) body frame, (nv - m, 6):
     ``X_k`` for a 1-DoF joint (``model.joint_twist`` itself for a model without ball joints),
@@ -654,7 +696,7 @@ class DenseOps(OneDofJoints):
     """Leaf operations of the ``"dense"`` implementation: vectors are arrays (..., k), a
     collection over bodies or joints is a pytree of arrays with the body (joint) axis first, and
     a tree is traversed one level at a time, every body of the level in one array operation
-    (``lax.scan`` over the levels beyond :data:`SCAN_DEPTH`)."""
+    (``lax.scan`` over the levels of trees deeper than :attr:`scan_depth`)."""
 
     name = "dense"
 
@@ -862,13 +904,17 @@ class DenseOps(OneDofJoints):
     def zip(*colls):
         return tuple(colls)
 
-    @staticmethod
-    def down(model: Model, f, root, xs):
+    @property
+    def scan_depth(self) -> int:
+        """Trees deeper than this are traversed by ``lax.scan`` over their levels (:data:`SCAN_DEPTH`)."""
+        return SCAN_DEPTH
+
+    def down(self, model: Model, f, root, xs):
         """As :meth:`UnrolledOps.down`, one tree level per array operation."""
         tm = jax.tree_util.tree_map
         levels, n = tree_levels(model), model.n
         parent = np.asarray(model.parent, int)
-        if len(levels) <= SCAN_DEPTH:
+        if len(levels) <= self.scan_depth:
             carry, outs = [root] + [None] * n, [None] * n
             for lev in levels:
                 idx = np.asarray(lev, int)
@@ -894,15 +940,14 @@ class DenseOps(OneDofJoints):
         (carry, outs), _ = jax.lax.scan(level, (carry, outs), _level_tables(levels[1:], parent, n))
         return tm(lambda a: a[:n + 1], carry), tm(lambda a: a[:n], outs)
 
-    @staticmethod
-    def up(model: Model, f, acc, xs):
+    def up(self, model: Model, f, acc, xs):
         """As :meth:`UnrolledOps.up`, one tree level per array operation (deepest first)."""
         tm = jax.tree_util.tree_map
         levels, n = tree_levels(model), model.n
         parent = np.asarray(model.parent, int)
         if n == 0:
             return acc, None
-        if len(levels) <= SCAN_DEPTH:
+        if len(levels) <= self.scan_depth:
             acc_l = [tm(lambda a, i=i: a[i], acc) for i in range(n + 1)]
             outs = [None] * n
             for lev in reversed(levels):
@@ -1027,3 +1072,256 @@ def ops(impl: str = "auto", model: Model | None = None, where: str = ""):
                              'use impl="dense" or impl="auto" (which picks "dense" for such a model)')
         return BALL_DENSE
     return DENSE if resolved == "dense" else UNROLLED
+
+
+# -- the batch-innermost implementation ------------------------------------------------------------
+def _bl_sum(terms):
+    """The sum of a list of arrays, added in order: the small-axis sums of the batch-last
+    products are explicit adds (elementwise kernels), not XLA ``reduce`` ops, which XLA's CPU
+    fusion recomputes for every element of a consumer."""
+    out = terms[0]
+    for t in terms[1:]:
+        out = out + t
+    return out
+
+
+def _bl_mv(A, x):
+    """``A x`` on batch-last arrays: A (..., r, c, B), x (..., c, B) -> (..., r, B)."""
+    return _bl_sum([A[..., :, k, :] * x[..., None, k, :] for k in range(A.shape[-2])])
+
+
+def _bl_mtv(A, x):
+    """``A^T x`` on batch-last arrays: A (..., r, c, B), x (..., r, B) -> (..., c, B)."""
+    return _bl_sum([A[..., k, :, :] * x[..., None, k, :] for k in range(A.shape[-3])])
+
+
+def _bl_mm(A, C):
+    """``A C`` on batch-last arrays: (..., i, k, B) x (..., k, j, B) -> (..., i, j, B)."""
+    return _bl_sum([A[..., :, k, None, :] * C[..., None, k, :, :] for k in range(A.shape[-2])])
+
+
+def _bl_dot(x, y):
+    """``x . y`` over the component axis of batch-last vectors (..., k, B) -> (..., B)."""
+    return _bl_sum([x[..., k, :] * y[..., k, :] for k in range(x.shape[-2])])
+
+
+def _bl_cross(a, b):
+    """``a x b`` of batch-last 3-vectors (..., 3, B): a stack of the three components."""
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -2)
+
+
+class BatchedOps(OneDofJoints):
+    """Leaf operations of the ``"batched"`` implementation: the batch as the last, contiguous axis
+    of every array, so that every elementwise kernel XLA emits loops over the batch innermost and
+    vectorises (:class:`DenseOps` under ``vmap`` has the batch first and a 3- or 6-vector's
+    components innermost).
+
+    A scalar is an array (B,), a vector (k, B), a matrix (r, c, B), a collection over bodies or
+    joints the same with the body (joint) axis first; products are broadcast multiplies and sums
+    over a small axis (no ``dot_general``). The model's constants are broadcast to the batch
+    (``batch``, the size B this instance serves), so that every value of a traversal has one
+    shape. The tree traversals are :class:`DenseOps`' (they act on the leading body axis only).
+    For models with 1-DoF joints only (:func:`ops` raises for ball joints).
+    """
+
+    name = "batched"
+
+    def __init__(self, batch: int):
+        self.batch = int(batch)
+
+    def _b(self, x):
+        """A model constant (...) -> (..., B)."""
+        x = jnp.asarray(x)
+        return jnp.broadcast_to(x[..., None], x.shape + (self.batch,))
+
+    # representation
+    def vector(self, x, n=None):
+        """A constant vector (k,) (gravity) broadcast to the batch; a batch-last (k, B) one as is."""
+        x = jnp.asarray(x)
+        return x if x.ndim == 2 else self._b(x)
+
+    @staticmethod
+    def matrix(A):
+        return jnp.asarray(A)
+
+    def rows(self, x, count, width):
+        """A constant (count, width) array (``f_ext``) -> a collection of batch-last vectors."""
+        return self._b(x)
+
+    def zeros(self, k, dtype=None):
+        return jnp.zeros((k, self.batch), dtype)
+
+    @staticmethod
+    def dtype(x):
+        return jnp.result_type(x)
+
+    def inertias(self, model: Model):
+        return self._b(model.inertia)
+
+    def joint_twists(self, model: Model):
+        return self._b(model.joint_twist)
+
+    def joint_frames(self, model: Model, q):
+        """``G_k exp(X_k^ q_k)`` for q (n, B) from the model-only products of
+        :func:`joint_frame_constants`: ``R = G_R + s G_R A + (1 - c) G_R A^2``,
+        ``p = G_p - s G_R A r - (1 - c) G_R A^2 r`` (revolute), ``R = G_R, p = G_p + q G_R a``
+        (prismatic); (R (n, 3, 3, B), p (n, 3, B))."""
+        n = model.n
+        with jax.ensure_compile_time_eval():
+            k = joint_frame_constants(model)[..., None]  # (n, 39, 1)
+        GR, Gp = k[:, 0:9].reshape(n, 3, 3, 1), k[:, 9:12]
+        G1, G2 = k[:, 12:21].reshape(n, 3, 3, 1), k[:, 21:30].reshape(n, 3, 3, 1)
+        c1, c2, Ga = k[:, 30:33], k[:, 33:36], k[:, 36:39]
+        s, omc = jnp.sin(q)[:, None, :], 1 - jnp.cos(q)[:, None, :]
+        rev = np.asarray(model.is_revolute, bool)
+        R, p = GR + s[:, None] * G1 + omc[:, None] * G2, Gp - s * c1 - omc * c2
+        if not rev.all():
+            R = jnp.where(rev[:, None, None, None], R, GR)
+            p = jnp.where(rev[:, None, None], p, Gp + q[:, None, :] * Ga)
+        return R, p
+
+    def base_twist(self, model: Model, v):
+        """``H V~`` (6, B) from v (nv, B) (eq. 2.4)."""
+        if model.base_pitch:
+            return _bl_mv(self._b(model.H), v[:model.m])
+        out = [jnp.zeros(v.shape[1:], v.dtype)] * 6
+        for j, c in enumerate(BASE_GROUPS[model.base]):
+            out[c] = v[j]
+        return jnp.stack(out, 0)
+
+    @staticmethod
+    def split(model: Model, v):
+        return v[:model.m], v[model.m:]
+
+    def joint_zeros(self, model: Model, dtype=None):
+        return jnp.zeros((model.n, self.batch), dtype)
+
+    @staticmethod
+    def leaf_articulation(model: Model):
+        return None
+
+    item, rest, field = staticmethod(DenseOps.item), staticmethod(DenseOps.rest), staticmethod(DenseOps.field)
+    bodies, zip = staticmethod(DenseOps.bodies), staticmethod(DenseOps.zip)
+    down, up = DenseOps.down, DenseOps.up
+    scan_depth = 1
+    """Every tree deeper than one level is traversed by ``lax.scan`` over its levels: the joint
+    frames and the other per-joint inputs are then materialised once as the scan's operands (XLA's
+    CPU fusion would otherwise recompute their sines and cosines in every kernel that reads a
+    frame), and each pass is traced once whatever the depth."""
+
+    def base_values(self, model: Model, F):
+        """``H^T F`` of batch-last 6-vectors (..., 6, B) -> (..., m, B)."""
+        if model.base_pitch:
+            return _bl_mtv(self._b(model.H), F)
+        return F[..., np.asarray(BASE_GROUPS[model.base], int), :]
+
+    def base_block(self, model: Model, A):
+        """``H^T A H`` of a batch-last 6 x 6 matrix."""
+        if model.base_pitch:
+            H = self._b(model.H)
+            return _bl_mm(jnp.swapaxes(H, 0, 1), _bl_mm(A, H))
+        cols = np.asarray(BASE_GROUPS[model.base], int)
+        return A[..., cols[:, None], cols[None, :], :]
+
+    def lift_base(self, model: Model, x):
+        return self.base_twist(model, x)
+
+    @staticmethod
+    def solve(M, b):
+        """``M x = b`` for a batch-last SPD M (m, m, B), b (m, B): the unrolled Cholesky of
+        :func:`jaxvm.linalg.spd_solve_unrolled` on the batch vectors of the entries."""
+        x = la.spd_solve_unrolled(la.unpack_matrix(jnp.moveaxis(M, -1, 0)), la.unpack_vector(jnp.moveaxis(b, -1, 0)))
+        return jnp.stack(x, 0)
+
+    @staticmethod
+    def concat(model: Model, base, joints):
+        return jnp.concatenate([base, joints], 0)
+
+    add = s_add = staticmethod(operator.add)
+    sub = s_sub = staticmethod(operator.sub)
+    emul = s_mul = staticmethod(operator.mul)
+    neg = staticmethod(operator.neg)
+
+    @staticmethod
+    def scale(s, x):
+        return jnp.asarray(s)[..., None, :] * x
+
+    dot, cross = staticmethod(_bl_dot), staticmethod(_bl_cross)
+    mv, mtv = staticmethod(_bl_mv), staticmethod(_bl_mtv)
+
+    @staticmethod
+    def recip(x):
+        return 1.0 / x
+
+    @staticmethod
+    def head(x):
+        return x[..., :3, :]
+
+    @staticmethod
+    def tail(x):
+        return x[..., 3:, :]
+
+    @staticmethod
+    def join(a, b):
+        a, b = jnp.broadcast_arrays(a, b)
+        return jnp.concatenate([a, b], -2)
+
+    @staticmethod
+    def abs_times(x):
+        return jnp.abs(x) * x
+
+    @staticmethod
+    def sym_rank1_sub(A, a, b):
+        return A - a[..., :, None, :] * b[..., None, :, :]
+
+    @staticmethod
+    def ad_inv(frame, V):
+        R, p = frame
+        v, w = V[..., :3, :], V[..., 3:, :]
+        return jnp.concatenate([_bl_mtv(R, v - _bl_cross(p, w)), _bl_mtv(R, w)], -2)
+
+    @staticmethod
+    def coad_inv(frame, F):
+        R, p = frame
+        f = _bl_mv(R, F[..., :3, :])
+        return jnp.concatenate([f, _bl_cross(p, f) + _bl_mv(R, F[..., 3:, :])], -2)
+
+    @staticmethod
+    def ad(V, Y):
+        v, w = V[..., :3, :], V[..., 3:, :]
+        return jnp.concatenate([_bl_cross(w, Y[..., :3, :]) + _bl_cross(v, Y[..., 3:, :]),
+                                _bl_cross(w, Y[..., 3:, :])], -2)
+
+    @staticmethod
+    def coad_neg(V, h):
+        v, w = V[..., :3, :], V[..., 3:, :]
+        return jnp.concatenate([_bl_cross(w, h[..., :3, :]),
+                                _bl_cross(v, h[..., :3, :]) + _bl_cross(w, h[..., 3:, :])], -2)
+
+    @staticmethod
+    def inertia_to_parent(frame, I):
+        """``Ad_{g^-1}^T I Ad_{g^-1}`` in 3 x 3 blocks: with ``I = [[A, B], [B^T, C]]`` in the
+        child frame, ``A' = R A R^T``, ``B' = R B R^T``, ``C' = R C R^T`` and ``P = p^``, it is
+        ``[[A', B' - A' P], [(B' - A' P)^T, C' + P (B' - A' P) + (P B')^T]]``
+        (as :func:`inertia_to_parent` on scalars)."""
+        R, p = frame
+        Rt = jnp.swapaxes(R, -2, -3)
+
+        def rot(S):
+            return _bl_mm(_bl_mm(R, S), Rt)
+
+        A1, B1, C1 = rot(I[..., :3, :3, :]), rot(I[..., :3, 3:, :]), rot(I[..., 3:, 3:, :])
+        P = _bl_hat(p)
+        T = B1 - _bl_mm(A1, P)
+        low = C1 + _bl_mm(P, T) + jnp.swapaxes(_bl_mm(P, B1), -2, -3)
+        Tt = jnp.swapaxes(T, -2, -3)
+        return jnp.concatenate([jnp.concatenate([A1, T], -2), jnp.concatenate([Tt, low], -2)], -3)
+
+
+def _bl_hat(w):
+    """``w^`` of batch-last 3-vectors (..., 3, B) -> (..., 3, 3, B)."""
+    x, y, z = w[..., 0, :], w[..., 1, :], w[..., 2, :]
+    o = jnp.zeros_like(x)
+    return jnp.stack([jnp.stack([o, -z, y], -2), jnp.stack([z, o, -x], -2), jnp.stack([-y, x, o], -2)], -3)

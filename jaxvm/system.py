@@ -20,7 +20,8 @@ kind of system the same way (:mod:`jaxvm.integrate`):
 
 Options are static (part of the pytree's treedef, so a jit cache key): ``integrator`` (one of
 :data:`INTEGRATORS`), ``impl`` (the dynamics' implementation, ``"auto"``, ``"dense"`` or
-``"unrolled"``), ``stages`` (``"auto"``, ``"scan"`` or ``"inline"``: whether the RK4-tableau integrators
+``"unrolled"``, or ``"batched"`` for batches of states, :data:`IMPLS`), ``stages`` (``"auto"``,
+``"scan"`` or ``"inline"``: whether the RK4-tableau integrators
 trace their stages once in a ``lax.scan`` or four times; the same numbers either way,
 :func:`jaxvm.integrate.resolve_stages`) and ``orthonormalize``: with it on (the default) every step ends with one
 Newton step of the polar projection of R onto SO(3) (:func:`jaxvm.lie.reorthonormalize`),
@@ -45,7 +46,10 @@ from jaxvm.model import Model, State
 INTEGRATORS = ("euler", "rk4", "rkmk4", "cf4", "rk4_euler_zyx", "rk4_quaternion")
 """The integrators of :mod:`jaxvm.integrate` (``"rk4"`` is an alias of ``"rkmk4"``)."""
 
-IMPLS = ("auto", "dense", "unrolled")
+IMPLS = ("auto", "dense", "unrolled", "batched")
+"""Values of the ``impl`` option: the dynamics' implementations of :data:`jaxvm.linalg.IMPLS`, and
+``"batched"``: a batch of states stepped at once on the batch-innermost implementation
+(:func:`jaxvm.integrate.uses_batched`; rigid systems with 1-DoF joints, RKMK4)."""
 
 STAGES = ("auto", "scan", "inline")
 """Values of the ``stages`` option: how the RK4-tableau integrators trace their stages
@@ -140,6 +144,14 @@ class System:
             raise ValueError(f"{where}: stages must be one of {STAGES}, got {stages!r}")
         if not isinstance(orthonormalize, bool):
             raise TypeError(f"{where}: orthonormalize must be a bool, got {orthonormalize!r}")
+        if impl == "batched":
+            bad = [k for k, x in (("hydro", hydro), ("base_motion", base_motion)) if x is not None]
+            bad += ["reduced=True"] if reduced else []
+            bad += [f"integrator={integrator!r}"] if integrator not in ("rk4", "rkmk4") else []
+            bad += ["ball joints"] if model.nb else []
+            if bad:
+                raise ValueError(f'{where}: impl="batched" steps rigid systems with 1-DoF joints by RKMK4; got '
+                                 f'{", ".join(bad)} (use impl="auto", "dense" or "unrolled")')
         if model.nb:
             names = [model.body_names[k + 1] for k in model.ball_joints]
             unsupported = [k for k, x in (("hydro", hydro), ("base_motion", base_motion)) if x is not None]
@@ -196,8 +208,9 @@ class System:
         return dynamics.forward_dynamics(model, state, tau, self.f_ext, **kw)
 
     def _impl_kwargs(self) -> dict:
-        # the one place where the option ``impl`` reaches the dynamics
-        return dict(impl=self.impl)
+        # the one place where the option ``impl`` reaches the dynamics (of one state: "batched"
+        # serves batches in jaxvm.step and jaxvm.rollout only)
+        return dict(impl="auto" if self.impl == "batched" else self.impl)
 
 
 def _plain_function(x) -> bool:
