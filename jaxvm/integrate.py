@@ -123,8 +123,9 @@ SCALAR_OPS = GroupOps(la.add, la.mul, lie.right_exp_scalars, lie.dexp_inv_right_
 
 def _lanes(x, rows):
     """A batch-last array (rows..., B) as unrolled scalars: a tuple (of tuples) of (B,) arrays."""
-    return la.unpack_vector(kinematics.batch_first(x), rows) if x.ndim == 2 else la.unpack_matrix(
-        kinematics.batch_first(x))
+    if x.ndim == 2:
+        return tuple(x[i] for i in range(rows))
+    return tuple(tuple(x[i, j] for j in range(x.shape[1])) for i in range(rows))
 
 
 def _stack(xs):
@@ -408,7 +409,42 @@ def uses_batched(system: System, tau=None) -> bool:
     return supported and system.impl == "auto" and jax.default_backend() == "cpu"
 
 
+BATCH_CHUNK = 256
+"""Largest batch the batch-innermost path runs as one set of kernels; larger batches run in
+chunks of this size (``lax.map``), so that each chunk's intermediate arrays stay in the CPU's
+cache (a forward dynamics evaluation touches about 22 kB per state)."""
+
+
+def _map_chunks(fn, arrays):
+    """``fn`` applied to the batch-last ``arrays`` (a pytree, batch axis last) in chunks of at most
+    :data:`BATCH_CHUNK` lanes (``lax.map`` over them; the last chunk padded with copies of the last state and
+    the padding dropped); the result has the batch last again."""
+    chunk = BATCH_CHUNK
+    B = jax.tree_util.tree_leaves(arrays)[0].shape[-1]
+    if B <= chunk:
+        return fn(arrays)
+    nc = -(-B // chunk)
+    pad = nc * chunk - B
+
+    def split(x):
+        if pad:
+            x = jnp.concatenate([x, jnp.broadcast_to(x[..., -1:], x.shape[:-1] + (pad,))], -1)
+        return jnp.moveaxis(x.reshape(x.shape[:-1] + (nc, chunk)), -2, 0)
+
+    def join(y):
+        y = jnp.moveaxis(y, 0, -2)
+        return y.reshape(y.shape[:-2] + (nc * chunk,))[..., :B]
+
+    out = jax.lax.map(fn, jax.tree_util.tree_map(split, arrays))
+    return jax.tree_util.tree_map(join, out)
+
+
 def _step_batch_last(system: System, R, p, q, v, tau, dt):
+    """:func:`_step_chunk` on batches of any size (:func:`_map_chunks`)."""
+    return _map_chunks(lambda a: _step_chunk(system, *a, dt), (R, p, q, v, tau))
+
+
+def _step_chunk(system: System, R, p, q, v, tau, dt):
     """One RKMK4 step (:func:`rkmk4`) of a batch on batch-last arrays R (3, 3, B), p (3, B),
     q (n, B), v (nv, B), tau (nv, B), the forward dynamics by :func:`jaxvm.dynamics.aba` on
     :class:`jaxvm.kinematics.BatchedOps`; returns (R, p, q, v)."""
@@ -529,19 +565,26 @@ def _rollout(system: System, state: State, taus, dt):
 
 
 def _rollout_batch_last(system: System, state: State, taus, dt):
-    bl, bf = kinematics.batch_last, kinematics.batch_first
+    """:func:`rollout` of a batch on the batch-innermost path: the state laid out batch-last once,
+    each chunk of :data:`BATCH_CHUNK` states scanned over the whole horizon (:func:`_map_chunks`),
+    the trajectory laid out (B, T, ...) once at the end."""
+    bl = kinematics.batch_last
     t0 = None if state.t is None else jnp.asarray(state.t, state.v.dtype)
 
-    def body(carry, tau):
-        (R, p, q, v), t = carry
-        new = _step_batch_last(system, R, p, q, v, tau, dt)
-        t = None if t is None else t + dt
-        return (new, t), (new, t)
+    def chunk(a):
+        (R, p, q, v), t, us = a
 
-    carry0 = ((bl(state.R), bl(state.p), bl(state.q), bl(state.v)), t0)
-    ((R, p, q, v), t), (traj, tt) = jax.lax.scan(body, carry0, jnp.moveaxis(taus, 0, -1))
+        def body(carry, u):
+            x, t = carry
+            new = _step_chunk(system, *x, u, dt)
+            t = None if t is None else t + dt
+            return (new, t), (new, t)
+
+        return jax.lax.scan(body, ((R, p, q, v), t), us)
+
+    ((R, p, q, v), t), (traj, tt) = _map_chunks(
+        chunk, ((bl(state.R), bl(state.p), bl(state.q), bl(state.v)), t0, jnp.moveaxis(taus, 0, -1)))
+    bf = kinematics.batch_first
     final = State(R=bf(R), p=bf(p), q=bf(q), v=bf(v), t=t)
-    # trajectory leaves (T, ..., B) -> (B, T, ...)
-    tb = [jnp.moveaxis(x, -1, 0) for x in traj]
-    traj_state = State(R=tb[0], p=tb[1], q=tb[2], v=tb[3], t=None if tt is None else jnp.swapaxes(tt, 0, 1))
-    return final, traj_state
+    tb = [bf(x) for x in traj]  # (T, ..., B) -> (B, T, ...)
+    return final, State(R=tb[0], p=tb[1], q=tb[2], v=tb[3], t=None if tt is None else bf(tt))

@@ -1232,7 +1232,8 @@ class BatchedOps(OneDofJoints):
     def solve(M, b):
         """``M x = b`` for a batch-last SPD M (m, m, B), b (m, B): the unrolled Cholesky of
         :func:`jaxvm.linalg.spd_solve_unrolled` on the batch vectors of the entries."""
-        x = la.spd_solve_unrolled(la.unpack_matrix(jnp.moveaxis(M, -1, 0)), la.unpack_vector(jnp.moveaxis(b, -1, 0)))
+        m = M.shape[0]
+        x = la.spd_solve_unrolled([[M[i, j] for j in range(m)] for i in range(m)], [b[i] for i in range(m)])
         return jnp.stack(x, 0)
 
     @staticmethod
