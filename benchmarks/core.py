@@ -5,6 +5,9 @@ below), in float32 by default:
 
 * forward dynamics: evaluations/s of ``jit(vmap(jaxvm.forward_dynamics))``;
 * jaxvm RK4: env-steps/s of ``jit(vmap(scan K x jaxvm.step(..., integrator="rk4")))``;
+* jaxvm batched RK4: env-steps/s of ``jit(jaxvm.rollout(...))`` of K steps on a batched State
+  with ``impl="batched"`` (:func:`rk4_batched_fn`; the batch innermost, the CPU default for a
+  batch), with its compile time and its error against MuJoCo C (``--no-batched`` skips it);
 * jaxvm fused RK4: env-steps/s of ``jaxvm.fused.rollout`` (the same RKMK4 steps, K of them in one
   Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
@@ -165,6 +168,17 @@ def rk4_fn(steps, dt, impl="auto", stages="auto"):
         return jax.lax.scan(body, state, None, length=steps)[0]
 
     return jax.vmap(rollout, in_axes=(None, 0, 0))
+
+
+def rk4_batched_fn(steps, dt, stages="auto"):
+    """K RKMK4 steps of a batch by ``jaxvm.rollout`` on a batched State (``impl="batched"``, the
+    batch the innermost axis of every array; the final states)."""
+    def rollout(model, state, tau):
+        system = jaxvm.System.make(model, integrator="rk4", impl="batched", stages=stages)
+        taus = jnp.broadcast_to(tau[:, None], (tau.shape[0], steps, tau.shape[1]))
+        return jaxvm.rollout(system, state, taus, dt)[0]
+
+    return rollout
 
 
 def fused_fn(model, steps, dt, block):
@@ -354,7 +368,9 @@ def plot(result, path):
 
     series("fd_evals_per_s", "jaxvm forward dynamics (evals/s)", "o-")
     series("baseline_fd_evals_per_s", "jaxvm FD before optimisation (evals/s)", "o:")
-    series("rk4_steps_per_s", "jaxvm RK4 (env-steps/s)", "s-")
+    series("rk4_steps_per_s", "jaxvm RK4, jit(vmap(scan(step))) (env-steps/s)", "s-")
+    series("rk4_batched_steps_per_s", "jaxvm RK4, batched rollout (env-steps/s)", "s--")
+    series("mujoco_c_steps_per_s", "MuJoCo C mujoco.rollout, threaded, float64 (env-steps/s)", "v-")
     series("fused_steps_per_s", "jaxvm fused RK4, Pallas (env-steps/s)", "D-")
     series("mjx_steps_per_s", "MJX RK4 (env-steps/s)", "^-")
     ax.set_xscale("log", base=2)
@@ -387,6 +403,7 @@ def main(argv=None):
     ap.add_argument("--stages", default="auto", choices=["auto", "scan", "inline"],
                     help="the System option of the jaxvm RK4 series (how the RK4 stages are traced)")
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--no-batched", action="store_true", help="skip the jaxvm batched RK4 series")
     ap.add_argument("--no-mujoco-c", action="store_true", help="skip MuJoCo C's threaded mujoco.rollout")
     ap.add_argument("--mujoco-threads", type=int, default=None, help="mujoco.rollout threads (default: all cores)")
     ap.add_argument("--mujoco-c-max-log2", type=int, default=None,
@@ -509,6 +526,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         s, t = abstract_inputs(B)
         jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt, stages=args.stages), (model, s, t))}
+        if not args.no_batched:
+            jobs["rk4b"] = (rk4_batched_fn(steps_for(B), dt, stages=args.stages), (model, s, t))
         if use_fused:
             jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
         if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):
@@ -569,8 +588,9 @@ def main(argv=None):
         if "mjx_steps_per_s" in row:
             row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
 
-    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'err':>8} {'MuJoCo C':>11} {'xC':>6} "
-           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} | compile s: FD RK4 MJX")
+    hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'err':>8} {'batched':>11} {'err':>8} "
+           f"{'xC':>6} {'MuJoCo C':>11} {'xC':>6} "
+           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} | compile s: FD RK4 batched MJX")
     print(hdr, flush=True)
     for B in order:
         if args.budget_s and time.perf_counter() - t_start > args.budget_s:
@@ -611,6 +631,19 @@ def main(argv=None):
                 head = jax.tree_util.tree_map(lambda x, n=nref: x[:n], sets[0])
                 ref = mjc.final(mjc.run(*mjc.inputs(*head, K)))
             row["rk4_vs_mujoco_c"] = state_errors([x[:nref] for x in to_mujoco(out_j)], ref)
+        if ("rk4b", B) in compiled:
+            c = compiled.pop(("rk4b", B))
+            row["rk4_batched_compile_s"] = compile_s[("rk4b", B)]
+            t, raw, _ = time_compiled(c, [(model, *sets[0])], args.reps, args.min_rep_s)
+            row.update(rk4_batched_s_per_call=t, rk4_batched_steps_per_s=B * K / t, rk4_batched_reps_s=raw)
+            out_b = c(model, *sets[0])
+            row["rk4_batched_finite"] = bool(jnp.all(jnp.isfinite(out_b.v)))
+            if "mujoco_c_s_per_call" in row:
+                row["ratio_rk4_batched_vs_mujoco_c"] = row["mujoco_c_s_per_call"] / t
+            if ref is not None:
+                row["rk4_batched_vs_mujoco_c"] = state_errors([x[:len(ref[0])] for x in to_mujoco(out_b)], ref)
+            row["ratio_rk4_batched_vs_rk4"] = row["rk4_batched_steps_per_s"] / row["rk4_steps_per_s"]
+            del out_b
         time_fused(row, sets[0], out_j)
         if ("mjx", B) in compiled:
             c = compiled.pop(("mjx", B))
@@ -634,12 +667,16 @@ def main(argv=None):
         nan = float("nan")
         print(f"{B:>8} {K:>4} {row['fd_evals_per_s']:>11.3e} {row['rk4_steps_per_s']:>11.3e} "
               f"{row.get('rk4_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e} "
+              f"{row.get('rk4_batched_steps_per_s', nan):>11.3e} "
+              f"{row.get('rk4_batched_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e} "
+              f"{row.get('ratio_rk4_batched_vs_mujoco_c', nan):>6.2f} "
               f"{row.get('mujoco_c_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mujoco_c', nan):>6.2f} "
               f"{row.get('fused_steps_per_s', nan):>11.3e} "
               f"{row.get('mjx_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mjx', nan):>7.2f} "
               f"{row.get('mjx_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e}"
               f" {row.get('baseline_fd_evals_per_s', nan):>10.3e} | {row['fd_compile_s']:.1f} "
-              f"{row['rk4_compile_s']:.1f} {row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
+              f"{row['rk4_compile_s']:.1f} {row.get('rk4_batched_compile_s', nan):.1f} "
+              f"{row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
 
     for row in result["rows"]:  # fused kernels that were still compiling: wait while the budget allows
         B = row["batch"]
@@ -662,6 +699,8 @@ def main(argv=None):
     if any("mujoco_c_steps_per_s" in r for r in rows):
         best["mujoco_c_steps_per_s"] = max(r.get("mujoco_c_steps_per_s", 0) for r in rows)
         best["ratio_best_rk4_vs_best_mujoco_c"] = best["rk4_steps_per_s"] / best["mujoco_c_steps_per_s"]
+    if any("rk4_batched_steps_per_s" in r for r in rows):
+        best["rk4_batched_steps_per_s"] = max(r.get("rk4_batched_steps_per_s", 0) for r in rows)
     if any("fused_steps_per_s" in r for r in rows):
         best["fused_steps_per_s"] = max(r.get("fused_steps_per_s", 0) for r in rows)
         if "mjx_steps_per_s" in best:

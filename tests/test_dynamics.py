@@ -239,3 +239,38 @@ def test_a_state_of_the_wrong_type_is_a_type_error():
     model, s = _shape_model()
     with pytest.raises(TypeError, match="state must be a jaxvm.State, got tuple"):
         jaxvm.forward_dynamics(model, (s.R, s.p, s.q, s.v), jnp.zeros(model.nv))
+
+
+def test_batched_forward_dynamics_matches_dense_and_checks_shapes():
+    """``forward_dynamics_batched`` (the batch-innermost implementation, kinematics.BatchedOps)
+    equals ``jax.vmap`` of the dense forward dynamics on a branched tree on SE(3) and on a screw
+    (helical) base, with f_ext, to 1e-12; bad shapes name the argument."""
+    for base, parents in [CASES[1], ("helical", (None, 0))]:
+        rng = np.random.default_rng(len(parents) + sum(map(ord, base)))
+        model = random_model(rng, base=base, parents=parents, prismatic=(1,))
+        states = [random_state(rng, model) for _ in range(3)]
+        batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *states)
+        tau = jnp.asarray(rng.normal(size=(3, model.nv)))
+        f_ext = jnp.asarray(rng.normal(size=(model.n + 1, 6)))
+        ref, out = jax.jit(lambda b, t, f, m=model: (
+            jax.vmap(lambda s, u: jaxvm.forward_dynamics(m, s, u, f, impl="dense"))(b, t),
+            jaxvm.dynamics.forward_dynamics_batched(m, b, t, f)))(batch, tau, f_ext)
+        np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12, err_msg=f"{base} {parents}")
+    # gradient (a chain on SE(3) through its joint angles, rates and torques) against central differences
+    def loss(q, v, t):
+        return jnp.sum(jnp.sin(jaxvm.dynamics.forward_dynamics_batched(model, dataclasses.replace(batch, q=q, v=v), t)))
+
+    vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1, 2)))
+    _, g = vg(batch.q, batch.v, tau)
+    d = [jnp.asarray(rng.normal(size=x.shape)) for x in (batch.q, batch.v, tau)]
+    eps = 1e-6
+    plus = vg(*(x + eps * dx for x, dx in zip((batch.q, batch.v, tau), d, strict=True)))[0]
+    minus = vg(*(x - eps * dx for x, dx in zip((batch.q, batch.v, tau), d, strict=True)))[0]
+    fd, an = float(plus - minus) / (2 * eps), float(sum(jnp.sum(a * b) for a, b in zip(g, d, strict=True)))
+    assert abs(fd - an) < 1e-7 * max(abs(fd), 1.0), (fd, an)
+    with pytest.raises(ValueError, match=r"forward_dynamics_batched: tau must have shape \(3, "):
+        jaxvm.dynamics.forward_dynamics_batched(model, batch, tau[:2])
+    with pytest.raises(ValueError, match=r"state.v must have shape \(3, "):
+        jaxvm.dynamics.forward_dynamics_batched(model, dataclasses.replace(batch, v=batch.v[:, :1]), tau)
+    with pytest.raises(ValueError, match=r"a batched state.R must have shape \(B, 3, 3\)"):
+        jaxvm.dynamics.forward_dynamics_batched(model, states[0], tau[0])

@@ -375,3 +375,47 @@ def test_nonholonomic_base_never_slips_sideways():
     print(f"max lateral velocity {lateral:.1e}, forward speed up to {np.abs(body_vel[:, 0]).max():.2f}")
     assert lateral < 1e-6 * np.abs(body_vel[:, 0]).max()  # measured 4e-8 (and ~dt^4)
     np.testing.assert_allclose(body_vel[:, 0], v[2:-2, 0], atol=1e-5)
+
+
+# -- the batched (batch-innermost) path ------------------------------------------------------------
+def test_batched_step_and_rollout_match_vmap_dense(monkeypatch):
+    """A batch of states stepped at once (``impl="batched"``, and ``"auto"`` on the CPU) equals
+    ``jax.vmap`` of the dense one-state step and rollout in float64 (chunks of 2 states, the last
+    padded, so that the chunked path runs), and bad shapes raise errors naming the argument. (The
+    gradient of the batched forward dynamics is checked in test_dynamics; a gradient through
+    the batched rollout compiles for about 40 CPU s, beyond the suite's budget.)"""
+    monkeypatch.setattr(jaxvm.integrate, "BATCH_CHUNK", 2)
+    rng = np.random.default_rng(11)
+    model = arm(seed=3)
+    B, T, dt = 5, 4, 0.01
+    states, taus1 = _random_batch(rng, model, B)
+    states = jaxvm.State(R=states.R, p=states.p, q=states.q, v=0.5 * states.v, t=jnp.zeros(B))
+    taus = taus1[:, None] * jnp.linspace(0.5, 1.5, T)[None, :, None]
+    dense = jaxvm.System.make(model, impl="dense")
+    batched = jaxvm.System.make(model, impl="batched")
+    assert jaxvm.integrate.uses_batched(jaxvm.System.make(model)) == (jax.default_backend() == "cpu")
+
+    @jax.jit
+    def both(states, taus):
+        ref = jax.vmap(lambda s, u: jaxvm.rollout(dense, s, u, dt))(states, taus)
+        return ref, jaxvm.rollout(batched, states, taus, dt), jaxvm.step(batched, states, taus[:, 0], dt)
+
+    (ref_final, ref_traj), (final, traj), one = both(states, taus)
+    for a, b in zip(jax.tree_util.tree_leaves((ref_final, ref_traj)), jax.tree_util.tree_leaves((final, traj)),
+                    strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    for a, b in zip(jax.tree_util.tree_leaves(jax.tree_util.tree_map(lambda x: x[:, 0], ref_traj)),
+                    jax.tree_util.tree_leaves(one), strict=True):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+
+    with pytest.raises(ValueError, match="tau must have shape"):
+        jaxvm.step(batched, states, taus1[:B - 1], dt)
+    with pytest.raises(ValueError, match="taus of a batch"):
+        jaxvm.rollout(batched, states, taus[:, :, :2], dt)
+    with pytest.raises(ValueError, match="state.q must have shape"):
+        jaxvm.step(batched, dataclasses.replace(states, q=states.q[:2]), taus1, dt)
+    with pytest.raises(ValueError, match='impl="batched" steps a batch'):
+        jaxvm.step(batched, jax.tree_util.tree_map(lambda x: x[0], states), taus1[0], dt)
+    with pytest.raises(ValueError, match='impl="batched" steps rigid systems'):
+        jaxvm.System.make(model, impl="batched", integrator="euler")
