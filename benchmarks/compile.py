@@ -2,7 +2,8 @@
 arm on a free SE(3) base), and of the same programs in a second process through JAX's persistent
 compilation cache.
 
-Programs (float32, RK4 = RKMK4, ``jit(vmap(...))`` over a batch of ``--batch`` states):
+Programs (float32, RK4 = RKMK4, ``jit(vmap(...))`` over a batch of ``--batch`` states; with
+``--impls batched``, ``jit(...)`` of the batched State itself, the batch-innermost path):
 
 * ``step``: one ``jaxvm.step``;
 * ``rollout``: ``jaxvm.rollout`` over ``--steps`` generalised forces.
@@ -55,11 +56,14 @@ def measure(program, impl, stages, batch, steps, cache_dir):
     state, tau = core.make_inputs(model, batch, 0, dtype)
     system = jaxvm.System.make(model, integrator="rk4", impl=impl, stages=stages)
     dt = 1e-3
+    batched = impl == "batched"  # the batch-innermost path: the batched State itself, no vmap
     if program == "step":
-        fn = jax.vmap(lambda s, u: jaxvm.step(system, s, u, dt))
+        fn = (lambda s, u: jaxvm.step(system, s, u, dt)) if batched else jax.vmap(
+            lambda s, u: jaxvm.step(system, s, u, dt))
         args = (state, tau)
     elif program == "rollout":
-        fn = jax.vmap(lambda s, u: jaxvm.rollout(system, s, u, dt)[0])
+        fn = (lambda s, u: jaxvm.rollout(system, s, u, dt)[0]) if batched else jax.vmap(
+            lambda s, u: jaxvm.rollout(system, s, u, dt)[0])
         args = (state, jnp.broadcast_to(tau[:, None], (batch, steps, model.nv)))
     else:
         raise ValueError(f"program must be 'step' or 'rollout', got {program!r}")
@@ -71,7 +75,8 @@ def measure(program, impl, stages, batch, steps, cache_dir):
     compile_s, compile_cpu_s = time.perf_counter() - t, time.process_time() - c
     jax.block_until_ready(compiled(*args))
     return dict(lower_s=lower_s, compile_s=compile_s, compile_cpu_s=compile_cpu_s,
-                device=jax.devices()[0].device_kind, impl_resolved=jaxvm.linalg.resolve_impl(impl),
+                device=jax.devices()[0].device_kind,
+                impl_resolved="batched" if batched else jaxvm.linalg.resolve_impl(impl),
                 stages_resolved=jaxvm.integrate.resolve_stages(stages))
 
 

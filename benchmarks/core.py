@@ -590,7 +590,8 @@ def main(argv=None):
 
     hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'err':>8} {'batched':>11} {'err':>8} "
            f"{'xC':>6} {'MuJoCo C':>11} {'xC':>6} "
-           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} | compile s: FD RK4 batched MJX")
+           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} "
+           "| compile s: FD RK4 batched MJX")
     print(hdr, flush=True)
     for B in order:
         if args.budget_s and time.perf_counter() - t_start > args.budget_s:

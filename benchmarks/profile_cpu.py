@@ -1,6 +1,8 @@
 """Where the CPU time of the RK4 step goes: the compiled HLO of ``benchmarks/core.py``'s RK4 series
-(``jit(vmap(scan K x jaxvm.step))``, 6R arm on SE(3), float32) counted by kind, with the time per
-step.
+(``jit(vmap(scan K x jaxvm.step))``, 6R arm on SE(3), float32; ``--impls batched``: its batched
+series, ``jit(jaxvm.rollout)`` of a batched State) counted by kind, with the time per step.
+Kernels inside loops (the RK4 stages' scan, the batched path's scans over the tree levels) are
+counted once, not per iteration.
 
 For each ``--impls`` x ``--stages`` pair it reports the compile time (wall, process CPU), the
 number of kernels XLA emits for one scan iteration (fusions and unfused ops in the loop body),
@@ -84,7 +86,9 @@ def main(argv=None):
     for impl in args.impls.split(","):
         for stages in args.stages.split(","):
             row = dict(impl=impl, stages=stages, load_average_at_start=os.getloadavg())
-            lowered = jax.jit(core.rk4_fn(args.steps, 1e-3, impl, stages)).lower(model, state, tau)
+            fn = (core.rk4_batched_fn(args.steps, 2e-3, stages) if impl == "batched"
+                  else core.rk4_fn(args.steps, 2e-3, impl, stages))
+            lowered = jax.jit(fn).lower(model, state, tau)
             t, c = time.perf_counter(), time.process_time()
             compiled = lowered.compile()
             row.update(compile_s=time.perf_counter() - t, compile_cpu_s=time.process_time() - c)
