@@ -7,7 +7,7 @@ below), in float32 by default:
 * jaxvm RK4: env-steps/s of ``jit(vmap(scan K x jaxvm.step(..., integrator="rk4")))``;
 * jaxvm batched RK4: env-steps/s of ``jit(jaxvm.rollout(...))`` of K steps on a batched State
   with ``impl="batched"`` (:func:`rk4_batched_fn`; the batch innermost, the CPU default for a
-  batch), with its compile time and its error against MuJoCo C (``--no-batched`` skips it);
+  batch), with its compile time and its error against MuJoCo C (``--batched``: on the CPU by default);
 * jaxvm fused RK4: env-steps/s of ``jaxvm.fused.rollout`` (the same RKMK4 steps, K of them in one
   Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
@@ -403,7 +403,8 @@ def main(argv=None):
     ap.add_argument("--stages", default="auto", choices=["auto", "scan", "inline"],
                     help="the System option of the jaxvm RK4 series (how the RK4 stages are traced)")
     ap.add_argument("--no-mjx", action="store_true")
-    ap.add_argument("--no-batched", action="store_true", help="skip the jaxvm batched RK4 series")
+    ap.add_argument("--batched", default="auto", choices=["auto", "on", "off"],
+                    help="time the jaxvm batched RK4 series (auto: on the CPU, where it is the default path)")
     ap.add_argument("--no-mujoco-c", action="store_true", help="skip MuJoCo C's threaded mujoco.rollout")
     ap.add_argument("--mujoco-threads", type=int, default=None, help="mujoco.rollout threads (default: all cores)")
     ap.add_argument("--mujoco-c-max-log2", type=int, default=None,
@@ -526,7 +527,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         s, t = abstract_inputs(B)
         jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt, stages=args.stages), (model, s, t))}
-        if not args.no_batched:
+        if args.batched == "on" or (args.batched == "auto" and not gpu):
             jobs["rk4b"] = (rk4_batched_fn(steps_for(B), dt, stages=args.stages), (model, s, t))
         if use_fused:
             jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
