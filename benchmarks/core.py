@@ -8,6 +8,9 @@ below), in float32 by default:
 * jaxvm batched RK4: env-steps/s of ``jit(jaxvm.rollout(...))`` of K steps on a batched State
   with ``impl="batched"`` (:func:`rk4_batched_fn`; the batch innermost, the CPU default for a
   batch), with its compile time and its error against MuJoCo C (``--batched``: on the CPU by default);
+  on a CPU exposed as several host devices (``XLA_FLAGS=--xla_force_host_platform_device_count=N``,
+  set before the run) its states are sharded over all of them along the batch (``host_devices``
+  in the JSON), the way JAX uses several cores, as MuJoCo C's rollout uses ``nthread`` of them;
 * jaxvm fused RK4: env-steps/s of ``jaxvm.fused.rollout`` (the same RKMK4 steps, K of them in one
   Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
@@ -500,11 +503,19 @@ def main(argv=None):
     def steps_for(B):
         return max(10, min(args.steps, args.max_steps_per_call // B))
 
-    def abstract_inputs(B):
-        sds = jax.ShapeDtypeStruct
+    def abstract_inputs(B, sharding=None):
+        def sds(shape, dtype):
+            return jax.ShapeDtypeStruct(shape, dtype, sharding=sharding)
         state = jaxvm.State(R=sds((B, 3, 3), dtype), p=sds((B, 3), dtype), q=sds((B, model.n), dtype),
                             v=sds((B, model.nv), dtype))
         return state, sds((B, model.nv), dtype)
+
+    # the batched series on every host device (the CPU's cores as devices), the batch sharded over them
+    host_sharding = None
+    if not gpu and jax.device_count() > 1:
+        mesh = jax.sharding.Mesh(np.asarray(jax.devices()), ("batch",))
+        host_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    result["host_devices"] = 1 if host_sharding is None else jax.device_count()
 
     use_fused = args.fused == "on" or (args.fused == "auto" and gpu)
     result["fused_block"] = args.fused_block if use_fused else None
@@ -528,7 +539,8 @@ def main(argv=None):
         s, t = abstract_inputs(B)
         jobs = {"fd": (fd, (model, s, t)), "rk4": (rk4_fn(steps_for(B), dt, stages=args.stages), (model, s, t))}
         if args.batched == "on" or (args.batched == "auto" and not gpu):
-            jobs["rk4b"] = (rk4_batched_fn(steps_for(B), dt, stages=args.stages), (model, s, t))
+            jobs["rk4b"] = (rk4_batched_fn(steps_for(B), dt, stages=args.stages),
+                            (model, *abstract_inputs(B, host_sharding)) if host_sharding is not None else (model, s, t))
         if use_fused:
             jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
         if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):
@@ -636,9 +648,10 @@ def main(argv=None):
         if ("rk4b", B) in compiled:
             c = compiled.pop(("rk4b", B))
             row["rk4_batched_compile_s"] = compile_s[("rk4b", B)]
-            t, raw, _ = time_compiled(c, [(model, *sets[0])], args.reps, args.min_rep_s)
+            placed = sets[0] if host_sharding is None else jax.device_put(sets[0], host_sharding)
+            t, raw, _ = time_compiled(c, [(model, *placed)], args.reps, args.min_rep_s)
             row.update(rk4_batched_s_per_call=t, rk4_batched_steps_per_s=B * K / t, rk4_batched_reps_s=raw)
-            out_b = c(model, *sets[0])
+            out_b = c(model, *placed)
             row["rk4_batched_finite"] = bool(jnp.all(jnp.isfinite(out_b.v)))
             if "mujoco_c_s_per_call" in row:
                 row["ratio_rk4_batched_vs_mujoco_c"] = row["mujoco_c_s_per_call"] / t

@@ -417,8 +417,12 @@ cache (a forward dynamics evaluation touches about 22 kB per state)."""
 
 def _map_chunks(fn, arrays):
     """``fn`` applied to the batch-last ``arrays`` (a pytree, batch axis last) in chunks of at most
-    :data:`BATCH_CHUNK` lanes (``lax.map`` over them; the last chunk padded with copies of the last state and
-    the padding dropped); the result has the batch last again."""
+    :data:`BATCH_CHUNK` lanes (``lax.map`` over them; the batch padded with copies of the last state to
+    a multiple of the chunk and the padding dropped); the result has the batch last again.
+
+    Chunk j holds the lanes j, j + nc, j + 2 nc, ... (nc chunks): interleaved, not contiguous, so
+    that a batch sharded over devices along its axis (``jax.sharding``, e.g. the cores of a CPU as
+    host devices) keeps every chunk split over all of them and the chunks need no communication."""
     chunk = BATCH_CHUNK
     B = jax.tree_util.tree_leaves(arrays)[0].shape[-1]
     if B <= chunk:
@@ -429,10 +433,10 @@ def _map_chunks(fn, arrays):
     def split(x):
         if pad:
             x = jnp.concatenate([x, jnp.broadcast_to(x[..., -1:], x.shape[:-1] + (pad,))], -1)
-        return jnp.moveaxis(x.reshape(x.shape[:-1] + (nc, chunk)), -2, 0)
+        return jnp.moveaxis(x.reshape(x.shape[:-1] + (chunk, nc)), -1, 0)
 
     def join(y):
-        y = jnp.moveaxis(y, 0, -2)
+        y = jnp.moveaxis(y, 0, -1)
         return y.reshape(y.shape[:-2] + (nc * chunk,))[..., :B]
 
     out = jax.lax.map(fn, jax.tree_util.tree_map(split, arrays))
