@@ -35,6 +35,7 @@ import dataclasses
 import json
 import os
 import platform
+import sys
 import time
 
 import jax
@@ -89,13 +90,26 @@ def pinocchio_base_parameters(model, rec, window, stride, beta):
     return beta @ np.concatenate(pi_body)
 
 
-def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick):
+EXPERIMENTS = {
+    "default": {},
+    # the yaw joint driven 3 x harder than the others (multisine accelerations of order 9 rad/s^2)
+    "yaw": {"joint_amplitude": [9.0, 3.0, 3.0, 3.0]},
+}
+"""Rigid-body excitation experiments: keyword arguments of :func:`jaxvm.sysid.record.simulate_mujoco`."""
+
+
+def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick, experiment="default",
+                weightings=inertial.WEIGHTINGS):
     model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
     t0 = time.perf_counter()
-    full = record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0)
+    full = record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0, **EXPERIMENTS[experiment])
     sim_s = time.perf_counter() - t0
     pi_true = np.asarray(inertial.model_parameters(model))
     scale = body_scales(pi_true)
+    # the base parameters, once: pivoted QR of the noiseless record's filtered regression, so that
+    # every fit is compared on the same combinations (pivoting on a noisy regression can choose
+    # other, equally valid ones)
+    idx, beta = inertial.base_parameters(inertial.filtered_regression(model, full, width, grid)[0])
     middle = sorted(noises)[len(noises) // 2]
     cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises for seed in range(seeds)]
     # the Savitzky-Golay path on the longest record, for the comparison (and Pinocchio's regressor)
@@ -105,30 +119,42 @@ def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick)
         base_rec = full.slice(0, int(round(length / full.dt)) + 1)
         rec = record.add_noise(base_rec, noise, np.random.default_rng(100 + seed))
         t0 = time.perf_counter()
-        res = inertial.identify(model, rec, method, width=width, grid=grid, window=window, stride=stride)
-        fit_s = time.perf_counter() - t0
-        bt, be = res.base(pi_true), res.base()
-        idx = res.independent
-        err = np.abs(be - bt) / np.maximum(np.abs(bt), scale[idx])
-        z = np.abs(be - bt) / res.base_std
-        nonzero = np.abs(bt) > 1e-9 * scale[idx]
-        row = dict(length_s=length, noise=noise, seed=seed, method=method, fit_s=fit_s, n_base=int(len(idx)),
-                   max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max()),
-                   max_z=float(z.max()), n_nonzero=int(nonzero.sum()), n_within_2pct=int((err <= 0.02).sum()),
-                   base=[dict(name=f"{inertial.PARAMETER_NAMES[i % 10]}[{model.body_names[i // 10]}]",
-                              truth=float(a), estimate=float(b), std=float(s), error=float(e))
-                         for i, a, b, s, e in zip(idx, bt, be, res.base_std, err, strict=True)])
-        if method == "acceleration" and noise == middle:
-            bp = pinocchio_base_parameters(model, rec, window, stride, res.beta)
-            row["pinocchio_max_rel_diff"] = float(np.max(np.abs(bp - be) / np.maximum(np.abs(be), scale[idx])))
-        rows.append(row)
-        print(f"rigid {method} {length:5.1f} s noise {noise:.3f} seed {seed}: max error {row['max_err_nonzero']:.4f}"
-              f" (nonzero truth), {row['max_err_zero']:.4f} (zero truth, body units), {row['max_z']:.1f} std; "
-              f"{row['n_within_2pct']}/{row['n_base']} within 2 %"
-              + (f"; vs Pinocchio {row['pinocchio_max_rel_diff']:.2e}" if "pinocchio_max_rel_diff" in row
-                 else ""), flush=True)
+        if method == "filtered":
+            Y, F = inertial.filtered_regression(model, rec, width, grid)
+        else:
+            Y, F = inertial.acceleration_regression(model, rec, window, stride=stride)
+        regression_s = time.perf_counter() - t0
+        for weighting in weightings:
+            t0 = time.perf_counter()
+            res = inertial.fit_regression(model, Y, F, weighting)
+            fit_s = regression_s + time.perf_counter() - t0
+            bt, be = beta @ pi_true, beta @ res.pi
+            err = np.abs(be - bt) / np.maximum(np.abs(bt), scale[idx])
+            # standard errors of these combinations (the fit's own base set may differ)
+            G = np.linalg.lstsq(res.beta.T, beta.T, rcond=None)[0].T  # beta = G res.beta
+            std = np.sqrt(np.einsum("ij,j,ij->i", G, res.base_std ** 2, G))
+            z = np.abs(be - bt) / std
+            nonzero = np.abs(bt) > 1e-9 * scale[idx]
+            row = dict(length_s=length, noise=noise, seed=seed, method=method, weighting=weighting,
+                       experiment=experiment, fit_s=fit_s, n_base=int(len(idx)),
+                       max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max()),
+                       max_z=float(z.max()), n_nonzero=int(nonzero.sum()), n_within_2pct=int((err <= 0.02).sum()),
+                       base=[dict(name=f"{inertial.PARAMETER_NAMES[i % 10]}[{model.body_names[i // 10]}]",
+                                  truth=float(a), estimate=float(b), std=float(s), error=float(e))
+                             for i, a, b, s, e in zip(idx, bt, be, std, err, strict=True)])
+            if method == "acceleration" and noise == middle and weighting == "rms":
+                bp = pinocchio_base_parameters(model, rec, window, stride, beta)
+                row["pinocchio_max_rel_diff"] = float(np.max(np.abs(bp - be) / np.maximum(np.abs(be), scale[idx])))
+            rows.append(row)
+            print(f"rigid {experiment} {method} {weighting} {length:5.1f} s noise {noise:.3f} seed {seed}: max error "
+                  f"{row['max_err_nonzero']:.4f} (nonzero truth), {row['max_err_zero']:.4f} (zero truth, body units), "
+                  f"{row['max_z']:.1f} std; {row['n_within_2pct']}/{row['n_base']} within 2 %"
+                  + (f"; vs Pinocchio {row['pinocchio_max_rel_diff']:.2e}" if "pinocchio_max_rel_diff" in row
+                     else ""), flush=True)
         out["rigid"] = dict(preset="bluerov2_alpha5", simulator="MuJoCo C mj_step RK4, 1 kHz", sim_s=sim_s,
-                            width=width, grid=grid, window=window, stride=stride, rows=rows)
+                            width=width, grid=grid, window=window, stride=stride, rows=rows,
+                            experiments={k: v for k, v in EXPERIMENTS.items()
+                                         if k in {r.get("experiment", "default") for r in rows}})
         yield
 
 
@@ -190,12 +216,17 @@ def markdown(out) -> str:
         lines += [f"Rigid body, {r['preset']} ({r['simulator']}), least squares on the regressor: "
                   f"filtered (Hann windows of {r['width']} samples, no differentiation) or acceleration "
                   f"(Savitzky-Golay window {r['window']} samples, every {r['stride']}th sample); "
-                  f"{r['rows'][0]['n_base']} base parameters, {r['rows'][0]['n_nonzero']} of them nonzero:", "",
-                  "| record | noise | seed | method | max error, nonzero base parameters | max error, zero ones "
-                  "(body units) | max error / standard error | within 2 % | fit (s) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  f"{r['rows'][0]['n_base']} base parameters, {r['rows'][0]['n_nonzero']} of them nonzero. Weighting: "
+                  "covariance (generalised least squares, the inverse residual covariance across the coordinates) "
+                  "or rms (each coordinate scaled by the RMS of its forces). Experiments (keyword arguments of "
+                  "`record.simulate_mujoco`): " + "; ".join(f"{k}: {json.dumps(v) if v else 'the defaults'}"
+                                                          for k, v in r.get("experiments", {}).items()) + ".", "",
+                  "| experiment | record | noise | seed | method | weighting | max error, nonzero base parameters | "
+                  "max error, zero ones (body units) | max error / standard error | within 2 % | fit (s) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for row in r["rows"]:
-            lines.append(f"| {row['length_s']:g} s | {100 * row['noise']:g} % | {row['seed']} | {row['method']} | "
+            lines.append(f"| {row.get('experiment', 'default')} | {row['length_s']:g} s | {100 * row['noise']:g} % | "
+                         f"{row['seed']} | {row['method']} | {row.get('weighting', 'rms')} | "
                          f"{100 * row['max_err_nonzero']:.2f} % | {100 * row['max_err_zero']:.1f} % | "
                          f"{row['max_z']:.1f} | {row['n_within_2pct']}/{row['n_base']} | {row['fit_s']:.0f} |")
         pin = [row for row in r["rows"] if "pinocchio_max_rel_diff" in row]
@@ -230,15 +261,22 @@ def main(argv=None):
     p.add_argument("--only", choices=("rigid", "hydro"), default=None)
     p.add_argument("--merge", nargs="*", default=(), help="JSON files of earlier runs whose studies are kept")
     p.add_argument("--rigid-lengths", type=float, nargs="+", default=[10.0, 30.0], help="record lengths (s)")
+    p.add_argument("--rigid-noises", type=float, nargs="+", default=[0.0, 0.01, 0.03], help="noise levels")
+    p.add_argument("--rigid-seeds", type=int, default=3, help="noise seeds per rigid row")
+    p.add_argument("--rigid-experiment", choices=tuple(EXPERIMENTS), default="default",
+                   help="the excitation of the rigid record (EXPERIMENTS)")
+    p.add_argument("--rigid-weightings", nargs="+", choices=inertial.WEIGHTINGS, default=list(inertial.WEIGHTINGS))
     p.add_argument("--hydro-lengths", type=float, nargs="+", default=[30.0, 60.0], help="record lengths (s)")
     p.add_argument("--hydro-noises", type=float, nargs="+", default=[0.0, 0.01, 0.03], help="noise levels")
     p.add_argument("--hydro-substeps", type=int, default=1, help="RKMK4 steps per sample period in the fit")
     p.add_argument("--hydro-iterations", type=int, default=1000, help="L-BFGS iterations at most")
     p.add_argument("--hydro-seeds", type=int, default=2, help="noise seeds per noisy row")
     a = p.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     os.makedirs(a.out, exist_ok=True)
     out = dict(machine=platform.processor() or platform.machine(), device=str(jax.devices()[0]),
-               dtype="float64", command="python -m benchmarks.sysid " + " ".join(argv or []))
+               dtype="float64", command="python -m benchmarks.sysid " + " ".join(argv or []),
+               load_average_at_start=os.getloadavg())
     path = os.path.join(a.out, f"sysid_{a.tag}.json")
     for other in a.merge:
         with open(other) as f:
@@ -247,7 +285,8 @@ def main(argv=None):
         studies = [rigid_study([0.01], [2.0], 100, 5, 51, 20, 1, out, True),
                    hydro_study([0.01], [4.0], 10, 5, out, True)]
     else:
-        studies = [rigid_study([0.0, 0.01, 0.03], a.rigid_lengths, 200, 1, 201, 5, 2, out, False),
+        studies = [rigid_study(a.rigid_noises, a.rigid_lengths, 200, 1, 201, 5, a.rigid_seeds, out, False,
+                               a.rigid_experiment, a.rigid_weightings),
                    hydro_study(a.hydro_noises, a.hydro_lengths, 25, a.hydro_iterations, out, False,
                                a.hydro_substeps, a.hydro_seeds)]
     if a.only:

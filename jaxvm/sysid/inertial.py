@@ -288,24 +288,86 @@ def base_parameters(Y, rtol: float = 1e-8):
     return perm[:r], beta
 
 
-def least_squares(Y, tau, prior=None, row_scale=None):
+def least_squares(Y, tau, prior=None, row_scale=None, whitening=None):
     """Least-squares parameters of ``Y pi = tau`` (Y (N, nv, P), tau (N, nv)).
 
     Each generalised coordinate j is scaled by ``1 / row_scale[j]`` (default: the RMS of tau_j, so
-    forces and torques of different units weigh alike). Unidentifiable directions (the null space
-    of Y) are not moved from ``prior`` (default zero): the solution is ``prior + delta`` with the
-    minimum-norm ``delta``. Returns pi (P,).
+    forces and torques of different units weigh alike). ``whitening`` (nv, nv), if given, replaces
+    that scaling: every sample's equations are multiplied by it, ``T (Y pi - tau)``, so that the
+    fit minimises ``sum_k r_k^T T^T T r_k`` (generalised least squares with the weight ``T^T T``,
+    :func:`residual_whitening`). Unidentifiable directions (the null space of Y) are not moved
+    from ``prior`` (default zero): the solution is ``prior + delta`` with the minimum-norm
+    ``delta``. Returns pi (P,).
     """
     Y, tau = np.asarray(Y, float), np.asarray(tau, float)
     if Y.ndim != 3 or tau.shape != Y.shape[:2]:
         raise ValueError(f"least_squares: Y must be (N, nv, P) and tau (N, nv), got {Y.shape} and {tau.shape}")
-    scale = np.sqrt(np.mean(tau ** 2, 0)) if row_scale is None else np.asarray(row_scale, float)
-    scale = np.where(scale > 0, scale, 1.0)
     prior = np.zeros(Y.shape[-1]) if prior is None else np.asarray(prior, float)
-    A = (Y / scale[None, :, None]).reshape(-1, Y.shape[-1])
-    b = ((tau - Y @ prior) / scale).reshape(-1)
+    T = _row_transform(tau, row_scale, whitening, "least_squares")
+    A = np.einsum("ab,kbp->kap", T, Y).reshape(-1, Y.shape[-1])
+    b = ((tau - Y @ prior) @ T.T).reshape(-1)
     delta, *_ = np.linalg.lstsq(A, b, rcond=1e-10)
     return prior + delta
+
+
+def _row_transform(tau, row_scale, whitening, where):
+    """The (nv, nv) matrix applied to every sample's equations: ``whitening``, or the diagonal
+    ``1 / row_scale`` (default: 1 / RMS of tau_j)."""
+    nv = tau.shape[1]
+    if whitening is not None:
+        T = np.asarray(whitening, float)
+        if T.shape != (nv, nv) or not np.all(np.isfinite(T)):
+            raise ValueError(f"{where}: whitening must be a finite ({nv}, {nv}) matrix, got shape {T.shape}")
+        return T
+    scale = np.sqrt(np.mean(tau ** 2, 0)) if row_scale is None else np.asarray(row_scale, float)
+    if scale.shape != (nv,):
+        raise ValueError(f"{where}: row_scale must have shape ({nv},), got {scale.shape}")
+    return np.diag(1.0 / np.where(scale > 0, scale, 1.0))
+
+
+def residual_whitening(residual, floor=None):
+    """T (nv, nv) with ``T^T T = Sigma^-1``, Sigma the covariance across the generalised coordinates
+    of a residual (N, nv) (rows the samples or windows of one fit): the weight of generalised
+    least squares, which is the best linear unbiased estimate when the equations of one sample
+    have correlated errors of covariance Sigma (Aitken 1935) and is what the filtered regression's
+    rows have: the measurement noise of v enters every coordinate through ``M(q) v`` (eq. 2.13).
+
+    A coordinate whose residual standard deviation is below ``floor`` (nv,) (default 1e-12 of the
+    largest) is weighed with that floor instead (a fixed base's zero rows, an exactly fitted
+    coordinate), so T stays finite; the correlations are regularised by 1e-10 on the diagonal.
+    """
+    r = np.asarray(residual, float)
+    if r.ndim != 2 or r.shape[0] < 2:
+        raise ValueError(f"residual_whitening: residual must be (N >= 2, nv), got shape {r.shape}")
+    r = r - r.mean(0)
+    s = np.sqrt(np.mean(r ** 2, 0))
+    floor = 1e-12 * max(s.max(), np.finfo(float).tiny) if floor is None else np.asarray(floor, float)
+    small = s <= floor
+    s = np.where(small, floor, s)
+    u = r / s
+    C = (u.T @ u) / len(u)
+    C[small, :] = 0.0
+    C[:, small] = 0.0
+    C[np.diag_indices_from(C)] = np.where(small, 1.0, np.diag(C)) + 1e-10
+    L = np.linalg.cholesky(np.linalg.inv(C))  # C^-1 = L L^T
+    return L.T / s[None, :]
+
+
+def generalised_least_squares(Y, tau, prior=None, iterations: int = 3):
+    """Feasible generalised least squares of ``Y pi = tau`` (Y (N, nv, P), tau (N, nv)): an RMS-scaled
+    :func:`least_squares` fit, then ``iterations`` refits, each weighted by the inverse covariance
+    of the previous fit's residual across the generalised coordinates (:func:`residual_whitening`).
+    Unidentifiable directions stay at ``prior``, as in :func:`least_squares`.
+    Returns (pi (P,), T (nv, nv): the whitening of the last refit).
+    """
+    if not (isinstance(iterations, int) and iterations >= 1):
+        raise ValueError(f"generalised_least_squares: iterations must be a positive int, got {iterations!r}")
+    Y, tau = np.asarray(Y, float), np.asarray(tau, float)
+    pi = least_squares(Y, tau, prior)
+    for _ in range(iterations):
+        T = residual_whitening(tau - Y @ pi)
+        pi = least_squares(Y, tau, prior, whitening=T)
+    return pi, T
 
 
 @dataclasses.dataclass(frozen=True)
@@ -313,7 +375,8 @@ class RegressionResult:
     """Least-squares inertial parameters of a record: the fitted model, its stacked parameters
     pi (10 (n + 1),), the base-parameter map (``independent``, ``beta``, :func:`base_parameters`)
     and the standard errors of the base parameters ``base_std`` (r,): ``sigma^2 (A_B^T A_B)^-1``
-    of the row-scaled least squares, sigma^2 from its residual (rows taken as independent)."""
+    of the row-scaled (or whitened) least squares, sigma^2 from its residual (windows taken as
+    independent)."""
 
     model: Model
     pi: np.ndarray
@@ -327,10 +390,12 @@ class RegressionResult:
 
 
 METHODS = ("filtered", "acceleration")
+WEIGHTINGS = ("covariance", "rms")
 
 
 def identify(model: Model, record, method: str = "filtered", *, width: int = 200, grid: int = 1,
-             window: int = 201, polyorder: int = 3, stride: int = 5, impl: str = "auto") -> RegressionResult:
+             window: int = 201, polyorder: int = 3, stride: int = 5, weighting: str = "covariance",
+             impl: str = "auto") -> RegressionResult:
     """The classical identification of the rigid-body parameters from a record (method (b)):
     least squares on a regressor of eq. 2.14, linear in the parameters.
 
@@ -344,31 +409,62 @@ def identify(model: Model, record, method: str = "filtered", *, width: int = 200
       Filtering the signals before the nonlinear regressor biases the estimate (by the
       filter's error on ``C(q, v) v`` and ``M(q) vdot``), however long the record.
 
+    ``weighting``: ``"covariance"`` (default) weighs the equations of each window by the inverse
+    covariance of the residual across the coordinates (:func:`generalised_least_squares`, three
+    refits): the noise of v, q and the attitude enters all coordinates through ``M(q) v`` and
+    ``b``, so the rows of one window are correlated (0.9 and more between the base's pitch moment
+    and the two pitch joints of the BlueROV2 + Alpha 5 arm); ``"rms"`` scales each coordinate by
+    the RMS of its forces (:func:`least_squares`' default).
+
     Unidentifiable directions keep ``model``'s values (the prior); :attr:`RegressionResult.base`
     gives the identifiable combinations.
     """
-    from jaxvm.sysid.record import smoothed
-
     if method not in METHODS:
         raise ValueError(f"identify: method must be one of {METHODS}, got {method!r}")
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"identify: weighting must be one of {WEIGHTINGS}, got {weighting!r}")
     if method == "filtered":
         Y, F = filtered_regression(model, record, width, grid, impl=impl)
     else:
-        if not (isinstance(stride, int) and stride >= 1):
-            raise ValueError(f"identify: stride must be a positive int, got {stride!r}")
-        rec, vdot = smoothed(record, window, polyorder)
-        keep = slice(window, len(rec) - window, stride)
-        if len(range(len(rec))[keep]) < 1:
-            raise ValueError(f"identify: the record ({len(rec)} samples) is too short for window = {window}")
-        states = jax.tree.map(lambda x: x[keep], rec.states())
-        Y = np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl))
-        F = rec.tau[keep]
+        Y, F = acceleration_regression(model, record, window, polyorder, stride, impl=impl)
+    return fit_regression(model, Y, F, weighting)
+
+
+def acceleration_regression(model: Model, record, window: int = 201, polyorder: int = 3, stride: int = 5, *,
+                            impl: str = "auto"):
+    """(Y, F): :func:`regressor` at every ``stride``-th sample of the Savitzky-Golay-smoothed record
+    (:func:`jaxvm.sysid.record.smoothed`, ``window`` samples; the first and last ``window``
+    dropped) with the smoothed forces: the textbook regression of :func:`identify`'s
+    ``"acceleration"`` method. Y (samples, m + n, 10 (n + 1)), F (samples, m + n)."""
+    from jaxvm.sysid.record import smoothed
+
+    if not (isinstance(stride, int) and stride >= 1):
+        raise ValueError(f"acceleration_regression: stride must be a positive int, got {stride!r}")
+    rec, vdot = smoothed(record, window, polyorder)
+    keep = slice(window, len(rec) - window, stride)
+    if len(range(len(rec))[keep]) < 1:
+        raise ValueError(f"acceleration_regression: the record ({len(rec)} samples) is too short for "
+                         f"window = {window}")
+    states = jax.tree.map(lambda x: x[keep], rec.states())
+    return np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl)), rec.tau[keep]
+
+
+def fit_regression(model: Model, Y, F, weighting: str = "covariance") -> RegressionResult:
+    """The least-squares fit of a regression ``Y pi = F`` (Y (N, nv, P), F (N, nv); the rows of
+    :func:`filtered_regression` or of :func:`regressor`), weighted as ``weighting`` says
+    (:func:`identify`), with ``model``'s parameters as the prior of the unidentifiable directions,
+    the base parameters of Y and their standard errors."""
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"fit_regression: weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    Y, F = np.asarray(Y, float), np.asarray(F, float)
     independent, beta = base_parameters(Y)
-    pi = least_squares(Y, F, prior=np.asarray(model_parameters(model), float))
-    scale = np.sqrt(np.mean(F ** 2, 0))
-    scale = np.where(scale > 0, scale, 1.0)
-    A = (Y[..., independent] / scale[None, :, None]).reshape(-1, len(independent))
-    r = ((Y @ pi - F) / scale).reshape(-1)
+    prior = np.asarray(model_parameters(model), float)
+    if weighting == "covariance":
+        pi, T = generalised_least_squares(Y, F, prior)
+    else:
+        pi, T = least_squares(Y, F, prior), _row_transform(F, None, None, "fit_regression")
+    A = np.einsum("ab,kbp->kap", T, Y[..., independent]).reshape(-1, len(independent))
+    r = ((Y @ pi - F) @ T.T).reshape(-1)
     sigma2 = float(r @ r) / max(r.size - len(independent), 1)
     base_std = np.sqrt(sigma2 * np.diag(np.linalg.pinv(A.T @ A)))
     return RegressionResult(with_parameters(model, pi), pi, independent, beta, base_std)

@@ -149,18 +149,30 @@ def smoothed(record: Record, window: int = 31, polyorder: int = 3):
 def multisine(rng: np.random.Generator, t, channels: int, f_min: float = 0.1, f_max: float = 1.5,
               components: int = 6):
     """(len(t), channels) sums of ``components`` sines of random frequency in [f_min, f_max] Hz
-    and random phase, each channel of unit RMS: a persistently exciting input."""
-    f = rng.uniform(f_min, f_max, (components, channels))
+    (``f_max`` a number or one per channel) and random phase, each channel of unit RMS: a
+    persistently exciting input."""
+    f = rng.uniform(f_min, np.broadcast_to(np.asarray(f_max, float), (channels,)), (components, channels))
     ph = rng.uniform(0, 2 * np.pi, (components, channels))
     x = np.sin(2 * np.pi * f[None] * np.asarray(t)[:, None, None] + ph[None]).sum(1)
     return x / np.sqrt(np.mean(x ** 2, 0))
 
 
-def _joint_gains(model: Model):
-    """PD gains (kp, kd) of the joints for a 0.5 Hz critically damped loop on diag M(0)."""
+def _joint_gains(model: Model, bandwidth=0.5):
+    """PD gains (kp, kd) of the joints for a critically damped loop of ``bandwidth`` Hz (a number
+    or one per joint) on diag M(0)."""
     Mjj = np.diag(np.asarray(dynamics.mass_matrix(model, jnp.zeros(model.n, model.inertia.dtype))))[model.m:]
-    w = 2 * np.pi * 0.5
+    w = 2 * np.pi * np.asarray(bandwidth, float)
     return Mjj * w * w, 2 * Mjj * w
+
+
+def _per_coordinate(x, k: int, name: str) -> np.ndarray:
+    """A number or a (k,) array as a (k,) array of finite non-negative floats."""
+    a = np.asarray(x, float)
+    if a.ndim == 0:
+        a = np.full(k, float(a))
+    if a.shape != (k,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"{name} must be a non-negative number or {k} of them, got {x!r}")
+    return a
 
 
 def _with_base_wrench_actuators(xml: str) -> str:
@@ -181,16 +193,19 @@ def _with_base_wrench_actuators(xml: str) -> str:
 
 
 def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, timestep: float = 0.001,
-                    amplitude: float = 3.0, seed: int = 0, f_max: float = 1.5,
-                    joint_amplitude: float | None = None) -> Record:
+                    amplitude=3.0, seed: int = 0, f_max=1.5, joint_amplitude=None,
+                    joint_bandwidth=0.5) -> Record:
     """A record of the rigid system simulated by MuJoCo C (``mujoco.mj_step``, RK4, ``timestep``)
     on ``jaxvm.to_mjcf(model)`` (SE3 or fixed base), sampled every ``sample_dt``.
 
-    The commanded forces are a multisine (:func:`multisine`) scaled per coordinate by diag M(0)
-    (accelerations of order ``amplitude``; ``joint_amplitude``, default ``amplitude``, on the
-    joints), plus the weight of the whole system held by the base
-    (as buoyancy would) and a PD loop that keeps the joints near zero; they are held constant
-    over each sample period. ``tau`` is recorded in jaxvm's coordinates: the base wrench in the
+    The commanded forces are a multisine (:func:`multisine`, frequencies in [0.1, ``f_max``] Hz)
+    scaled per coordinate by diag M(0) (accelerations of order ``amplitude``; ``joint_amplitude``,
+    default ``amplitude``, on the joints), plus the weight of the whole system held by the base
+    (as buoyancy would) and a PD loop of ``joint_bandwidth`` Hz (critically damped on diag M(0))
+    that keeps the joints near zero; they are held constant over each sample period.
+    ``amplitude`` and ``f_max`` are a number or one per coordinate (m + n,), ``joint_amplitude``
+    and ``joint_bandwidth`` a number or one per joint (n,): an experiment can move one joint
+    faster than the others. ``tau`` is recorded in jaxvm's coordinates: the base wrench in the
     body frame (eq. 2.4), applied by six site actuators on the base body so that MuJoCo holds it
     constant in the body frame over each step, as the record says (the ``qfrc_applied`` of a
     free joint holds its force constant in the world frame, which differs from the recorded
@@ -215,10 +230,14 @@ def simulate_mujoco(model: Model, seconds: float, sample_dt: float = 0.005, time
     N = int(round(seconds / sample_dt)) + 1
     t = np.arange(N) * sample_dt
     M0 = np.diag(np.asarray(dynamics.mass_matrix(model, jnp.zeros(model.n, model.inertia.dtype))))
-    gain = np.full(model.nv, float(amplitude))
-    gain[model.m:] = amplitude if joint_amplitude is None else joint_amplitude
+    gain = _per_coordinate(amplitude, model.nv, "amplitude")
+    if joint_amplitude is not None:
+        gain[model.m:] = _per_coordinate(joint_amplitude, model.n, "joint_amplitude")
+    f_max = _per_coordinate(f_max, model.nv, "f_max")
+    if np.any(f_max <= 0.1):
+        raise ValueError(f"simulate_mujoco: f_max must exceed the lowest frequency 0.1 Hz, got {f_max}")
     ff = gain * M0 * multisine(rng, t, model.nv, f_max=f_max)
-    kp, kd = _joint_gains(model)
+    kp, kd = _joint_gains(model, _per_coordinate(joint_bandwidth, model.n, "joint_bandwidth"))
     weight = -float(np.sum(np.asarray(model.body_mass))) * np.asarray(model.gravity, float)
     out = {k: [] for k in FIELDS[1:]}
     floating = model.base == "SE3"
