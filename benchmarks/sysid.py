@@ -278,9 +278,13 @@ def main(argv=None):
                dtype="float64", command="python -m benchmarks.sysid " + " ".join(argv or []),
                load_average_at_start=os.getloadavg())
     path = os.path.join(a.out, f"sysid_{a.tag}.json")
+    commands = []
     for other in a.merge:
         with open(other) as f:
-            out.update({k: v for k, v in json.load(f).items() if k in ("rigid", "hydro")})
+            earlier = json.load(f)
+        out.update({k: v for k, v in earlier.items() if k in ("rigid", "hydro")})
+        commands += earlier.get("commands", [earlier["command"]] if "command" in earlier else [])
+    out["commands"] = commands + [out["command"]]  # the runs whose rows the file holds, this one last
     if a.quick:
         studies = [rigid_study([0.01], [2.0], 100, 5, 51, 20, 1, out, True),
                    hydro_study([0.01], [4.0], 10, 5, out, True)]

@@ -81,20 +81,88 @@ def test_filtered_regression_is_exact_on_a_mujoco_record():
     """On a noiseless MuJoCo C record (the base wrench held in the body frame, as recorded), the
     Hann-filtered momentum form of eq. 2.14 holds to 1e-5 of the filtered forces, and its least
     squares recovers every base parameter: the nonzero ones to 1e-4 relative, the zero ones to
-    1e-2 of the body's m rho^2 (rho its radius of gyration about its origin)."""
+    1e-2 of the body's m rho^2 (rho its radius of gyration about its origin), with either
+    weighting."""
     model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
     rec = record.simulate_mujoco(model, 1.0, sample_dt=0.001, seed=1)
     pi = np.asarray(inertial.model_parameters(model))
     Y, F = inertial.filtered_regression(model, rec, 100, 2)
     np.testing.assert_allclose(Y @ pi, F, rtol=0, atol=1e-5 * np.abs(F).max())
-    res = inertial.identify(model, rec, width=100, grid=2)
-    bt, be = res.base(pi), res.base()
-    body = res.independent // 10
-    scale = np.asarray([0.5 * (pi[10 * k + 4] + pi[10 * k + 6] + pi[10 * k + 9]) for k in body])
-    nonzero = np.abs(bt) > 1e-9 * scale
-    np.testing.assert_allclose(be[nonzero], bt[nonzero], rtol=1e-4)
-    np.testing.assert_array_less(np.abs(be[~nonzero]), 1e-2 * scale[~nonzero])
-    assert np.all(res.base_std > 0) and res.base_std.shape == be.shape
+    for weighting in inertial.WEIGHTINGS:
+        res = inertial.fit_regression(model, Y, F, weighting)
+        bt, be = res.base(pi), res.base()
+        body = res.independent // 10
+        scale = np.asarray([0.5 * (pi[10 * k + 4] + pi[10 * k + 6] + pi[10 * k + 9]) for k in body])
+        nonzero = np.abs(bt) > 1e-9 * scale
+        np.testing.assert_allclose(be[nonzero], bt[nonzero], rtol=1e-4)
+        np.testing.assert_array_less(np.abs(be[~nonzero]), 1e-2 * scale[~nonzero])
+        assert np.all(res.base_std > 0) and res.base_std.shape == be.shape
+    # identify is filtered_regression + fit_regression (default weighting: covariance)
+    np.testing.assert_allclose(inertial.identify(model, rec, width=100, grid=2).pi,
+                               inertial.fit_regression(model, Y, F).pi, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="weighting must be one of"):
+        inertial.identify(model, rec, width=100, grid=2, weighting="equal")
+
+
+def test_generalised_least_squares_is_the_closed_form_gls_and_exact_without_noise():
+    """residual_whitening whitens a residual (T Sigma T^T = 1 for its covariance Sigma); with
+    T^T T = Sigma^-1 of a known Sigma, least_squares(whitening=T) is the closed-form GLS
+    (sum_k Y_k^T W Y_k)^-1 sum_k Y_k^T W tau_k to 1e-10; the feasible GLS from the data is
+    within 5 % of the known-Sigma GLS' error from it and better than the RMS scaling on strongly correlated
+    errors, and exact (1e-10) on noiseless equations."""
+    rng = np.random.default_rng(4)
+    N, nv, P = 4000, 4, 6
+    Y = rng.normal(size=(N, nv, P)) * np.array([1.0, 3.0, 0.1, 1.0])[None, :, None]
+    pi = rng.normal(size=P)
+    # errors: one common source in all coordinates (as the noise of v enters through M(q) v) plus a little more
+    common = rng.normal(size=(N, 1)) * np.array([1.0, 2.0, 0.1, -1.0])[None]
+    e = 0.05 * (common + 0.05 * rng.normal(size=(N, nv)))
+    tau = Y @ pi + e
+    Sigma = 0.05 ** 2 * (np.outer([1.0, 2.0, 0.1, -1.0], [1.0, 2.0, 0.1, -1.0]) + 0.05 ** 2 * np.eye(nv))
+    T = inertial.residual_whitening(e)
+    np.testing.assert_allclose(T @ np.cov(e.T, bias=True) @ T.T, np.eye(nv), atol=1e-6)
+    W = np.linalg.inv(Sigma)
+    closed = np.linalg.solve(np.einsum("kap,ab,kbq->pq", Y, W, Y), np.einsum("kap,ab,kb->p", Y, W, tau))
+    L = np.linalg.cholesky(W)
+    np.testing.assert_allclose(inertial.least_squares(Y, tau, whitening=L.T), closed, rtol=0, atol=1e-10)
+    est, T_fit = inertial.generalised_least_squares(Y, tau)
+    err_gls, err_rms = np.abs(est - pi).max(), np.abs(inertial.least_squares(Y, tau) - pi).max()
+    assert np.abs(est - closed).max() < 0.05 * np.abs(closed - pi).max()
+    assert err_gls < 0.2 * err_rms
+    exact, _ = inertial.generalised_least_squares(Y, Y @ pi)
+    np.testing.assert_allclose(exact, pi, rtol=0, atol=1e-10)
+    # a coordinate without residual (a fixed base's zero rows) keeps the whitening finite
+    Y0 = Y.copy()
+    Y0[:, 2] = 0.0
+    exact0, T0 = inertial.generalised_least_squares(Y0, Y0 @ pi)
+    assert np.all(np.isfinite(T0))
+    np.testing.assert_allclose(exact0, pi, rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="whitening must be a finite"):
+        inertial.least_squares(Y, tau, whitening=np.eye(3))
+    with pytest.raises(ValueError, match="residual must be"):
+        inertial.residual_whitening(e[:, 0])
+    with pytest.raises(ValueError, match="iterations must be a positive int"):
+        inertial.generalised_least_squares(Y, tau, iterations=0)
+
+
+def test_simulate_mujoco_per_coordinate_excitation():
+    """Per-coordinate amplitudes and per-joint loop bandwidths: equal values give the record of
+    the scalar arguments; a larger amplitude on one joint changes its commanded force; bad shapes
+    are rejected with the argument's name."""
+    model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
+    a = record.simulate_mujoco(model, 0.2, sample_dt=0.001, seed=2)
+    b = record.simulate_mujoco(model, 0.2, sample_dt=0.001, seed=2, amplitude=[3.0] * model.nv,
+                               f_max=[1.5] * model.nv, joint_amplitude=[3.0] * model.n,
+                               joint_bandwidth=[0.5] * model.n)
+    for f in record.FIELDS:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    c = record.simulate_mujoco(model, 0.2, sample_dt=0.001, seed=2, joint_amplitude=[9.0, 3.0, 3.0, 3.0])
+    np.testing.assert_array_equal(c.tau[0, :model.m + 1] != a.tau[0, :model.m + 1],
+                                  [False] * model.m + [True])  # the first command: feed-forward of joint 1 only
+    with pytest.raises(ValueError, match="joint_amplitude must be"):
+        record.simulate_mujoco(model, 0.2, sample_dt=0.001, joint_amplitude=[1.0, 2.0])
+    with pytest.raises(ValueError, match="f_max must exceed"):
+        record.simulate_mujoco(model, 0.2, sample_dt=0.001, f_max=0.05)
 
 
 def test_parametrisations_round_trip_and_stay_physical():

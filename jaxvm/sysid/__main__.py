@@ -88,6 +88,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--grid", type=_positive(int), default=1, help="filtered: every grid-th sample in the sums")
     r.add_argument("--window", type=_positive(int), default=201, help="acceleration: Savitzky-Golay window (odd)")
     r.add_argument("--stride", type=_positive(int), default=5, help="acceleration: every stride-th sample")
+    r.add_argument("--weighting", choices=("covariance", "rms"), default="covariance",
+                   help="covariance: generalised least squares (the residual covariance across the coordinates); "
+                        "rms: each coordinate scaled by the RMS of its forces")
     r.add_argument("--out", required=True)
     return p
 
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
         rec = record.load(args.record, model, hyd)
         if args.command == "fit-rigid":
             res = inertial.identify(model, rec, args.method, width=args.width, grid=args.grid, window=args.window,
-                                    stride=args.stride)
+                                    stride=args.stride, weighting=args.weighting)
             fitted.save(args.out, fitted.collect(res.model, None, {"inertia": model.body_names}, args.preset))
             print(f"wrote {args.out}: {len(res.independent)} identifiable combinations of {res.pi.size} parameters")
             return 0
