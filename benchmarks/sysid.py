@@ -111,9 +111,11 @@ def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick,
     # other, equally valid ones)
     idx, beta = inertial.base_parameters(inertial.filtered_regression(model, full, width, grid)[0])
     middle = sorted(noises)[len(noises) // 2]
-    cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises for seed in range(seeds)]
+    cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises
+             for seed in range(seeds if noise > 0 else 1)]
     # the Savitzky-Golay path on the longest record, for the comparison (and Pinocchio's regressor)
-    cases += [(max(lengths), noise, 0, "acceleration") for noise in sorted(noises) if noise <= middle]
+    if experiment == "default":
+        cases += [(max(lengths), noise, 0, "acceleration") for noise in sorted(noises) if noise <= middle]
     rows = list(out.get("rigid", {}).get("rows", []))  # rows of --merge'd runs come first
     for length, noise, seed, method in cases:
         base_rec = full.slice(0, int(round(length / full.dt)) + 1)

@@ -97,7 +97,7 @@ def test_filtered_regression_is_exact_on_a_mujoco_record():
         np.testing.assert_allclose(be[nonzero], bt[nonzero], rtol=1e-4)
         np.testing.assert_array_less(np.abs(be[~nonzero]), 1e-2 * scale[~nonzero])
         assert np.all(res.base_std > 0) and res.base_std.shape == be.shape
-    # identify is filtered_regression + fit_regression (default weighting: covariance)
+    # identify is filtered_regression + fit_regression (default weighting: rms)
     np.testing.assert_allclose(inertial.identify(model, rec, width=100, grid=2).pi,
                                inertial.fit_regression(model, Y, F).pi, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="weighting must be one of"):

@@ -88,9 +88,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--grid", type=_positive(int), default=1, help="filtered: every grid-th sample in the sums")
     r.add_argument("--window", type=_positive(int), default=201, help="acceleration: Savitzky-Golay window (odd)")
     r.add_argument("--stride", type=_positive(int), default=5, help="acceleration: every stride-th sample")
-    r.add_argument("--weighting", choices=("covariance", "rms"), default="covariance",
-                   help="covariance: generalised least squares (the residual covariance across the coordinates); "
-                        "rms: each coordinate scaled by the RMS of its forces")
+    r.add_argument("--weighting", choices=("rms", "covariance"), default="rms",
+                   help="rms: each coordinate scaled by the RMS of its forces; covariance: generalised least "
+                        "squares (the inverse residual covariance across the coordinates)")
     r.add_argument("--out", required=True)
     return p
 

@@ -390,11 +390,11 @@ class RegressionResult:
 
 
 METHODS = ("filtered", "acceleration")
-WEIGHTINGS = ("covariance", "rms")
+WEIGHTINGS = ("rms", "covariance")
 
 
 def identify(model: Model, record, method: str = "filtered", *, width: int = 200, grid: int = 1,
-             window: int = 201, polyorder: int = 3, stride: int = 5, weighting: str = "covariance",
+             window: int = 201, polyorder: int = 3, stride: int = 5, weighting: str = "rms",
              impl: str = "auto") -> RegressionResult:
     """The classical identification of the rigid-body parameters from a record (method (b)):
     least squares on a regressor of eq. 2.14, linear in the parameters.
@@ -409,12 +409,13 @@ def identify(model: Model, record, method: str = "filtered", *, width: int = 200
       Filtering the signals before the nonlinear regressor biases the estimate (by the
       filter's error on ``C(q, v) v`` and ``M(q) vdot``), however long the record.
 
-    ``weighting``: ``"covariance"`` (default) weighs the equations of each window by the inverse
-    covariance of the residual across the coordinates (:func:`generalised_least_squares`, three
-    refits): the noise of v, q and the attitude enters all coordinates through ``M(q) v`` and
-    ``b``, so the rows of one window are correlated (0.9 and more between the base's pitch moment
-    and the two pitch joints of the BlueROV2 + Alpha 5 arm); ``"rms"`` scales each coordinate by
-    the RMS of its forces (:func:`least_squares`' default).
+    ``weighting``: ``"rms"`` (default) scales each coordinate by the RMS of its forces
+    (:func:`least_squares`' default); ``"covariance"`` weighs the equations of each window by the
+    inverse covariance of the residual across the coordinates (:func:`generalised_least_squares`,
+    three refits): the noise of v, q and the attitude enters all coordinates through ``M(q) v``
+    and ``b``, so the rows of one window are correlated (0.9 and more between the base's pitch
+    moment and the two pitch joints of the BlueROV2 + Alpha 5 arm). docs/sysid.md compares the
+    two; ``"covariance"`` has the smaller errors on most noisy records, not on all.
 
     Unidentifiable directions keep ``model``'s values (the prior); :attr:`RegressionResult.base`
     gives the identifiable combinations.
@@ -449,7 +450,7 @@ def acceleration_regression(model: Model, record, window: int = 201, polyorder: 
     return np.asarray(stacked_regressor(model, states, jnp.asarray(vdot[keep]), impl=impl)), rec.tau[keep]
 
 
-def fit_regression(model: Model, Y, F, weighting: str = "covariance") -> RegressionResult:
+def fit_regression(model: Model, Y, F, weighting: str = "rms") -> RegressionResult:
     """The least-squares fit of a regression ``Y pi = F`` (Y (N, nv, P), F (N, nv); the rows of
     :func:`filtered_regression` or of :func:`regressor`), weighted as ``weighting`` says
     (:func:`identify`), with ``model``'s parameters as the prior of the unidentifiable directions,
