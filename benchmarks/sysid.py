@@ -106,10 +106,12 @@ def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick,
     sim_s = time.perf_counter() - t0
     pi_true = np.asarray(inertial.model_parameters(model))
     scale = body_scales(pi_true)
-    # the base parameters, once: pivoted QR of the noiseless record's filtered regression, so that
-    # every fit is compared on the same combinations (pivoting on a noisy regression can choose
-    # other, equally valid ones)
-    idx, beta = inertial.base_parameters(inertial.filtered_regression(model, full, width, grid)[0])
+    # the base parameters, once: pivoted QR of the default experiment's noiseless record's filtered
+    # regression, so that every fit of every experiment is compared on the same combinations
+    # (pivoting on a noisy regression, another window or another record can choose other, equally
+    # valid ones)
+    ref = full if experiment == "default" else record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0)
+    idx, beta = inertial.base_parameters(inertial.filtered_regression(model, ref, width, grid)[0])
     middle = sorted(noises)[len(noises) // 2]
     cases = [(length, noise, seed, "filtered") for length in lengths for noise in noises
              for seed in range(seeds if noise > 0 else 1)]
@@ -252,6 +254,13 @@ def markdown(out) -> str:
                          f"{100 * row['max_rel_error']:.2f} % | "
                          f"{mx['added_mass']:.2f} % | {mx['drag_linear']:.2f} % | {mx['drag_quadratic']:.2f} % | "
                          f"{zero} | {row['iterations']} | {row['fit_s']:.0f} |")
+    if out.get("commands"):
+        load = out.get("load_average_at_start")
+        lines += ["", "Made by (in this order, each run merging the previous file): "
+                  + "; ".join(f"`{c}`" for c in out["commands"])
+                  + f". Machine: {out.get('machine', '?')}, {out.get('device', '?')}"
+                  + (f", load average {', '.join(f'{x:.1f}' for x in load)} (1, 5, 15 min) at the start of the last"
+                     " run" if load else "") + "."]
     return "\n".join(lines) + "\n"
 
 
