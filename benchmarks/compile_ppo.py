@@ -173,10 +173,11 @@ def measure(task: str, num_envs: int, num_steps: int, iterations_per_call: int, 
 
 def run_child(task: str, a, cache_dir: str, src: str, hlo: bool) -> dict:
     cmd = [sys.executable, "-m", "benchmarks.compile_ppo", "--child", task, "--num-envs", str(a.num_envs),
-           "--num-steps", str(a.num_steps), "--iterations-per-call", str(a.iterations_per_call), "--cache-dir", cache_dir]
+           "--num-steps", str(a.num_steps), "--iterations-per-call", str(a.iterations_per_call),
+           "--cache-dir", cache_dir]
     if hlo:
         cmd.append("--hlo")
-    env = dict(os.environ, PYTHONPATH=src)  # src's trainer, envs and jaxvm (and its copy of this benchmark)
+    env = dict(os.environ, PYTHONPATH=src)  # src's trainer, envs, jaxvm (and its copy of this benchmark)
     try:
         res = subprocess.run(cmd, cwd=src, env=env, capture_output=True, text=True, timeout=a.timeout_s)
     except subprocess.TimeoutExpired:

@@ -166,15 +166,17 @@ def tree_put(tree, idx, rows):
 
 
 def check_same_types(fresh, stepped, name: str):
-    """ValueError naming the first leaf where the reset and the stepped states differ in shape or dtype."""
+    """ValueError naming the first leaf where batches of reset and of stepped states differ in
+    structure, per-env shape or dtype (the batch sizes may differ: a chunk of resets, all envs)."""
     if jax.tree_util.tree_structure(fresh) != jax.tree_util.tree_structure(stepped):
         raise ValueError(f"{name}.reset and {name}.step return states of different structure: "
                          f"{jax.tree_util.tree_structure(fresh)} vs {jax.tree_util.tree_structure(stepped)}")
     for (path, x), y in zip(jax.tree_util.tree_flatten_with_path(fresh)[0], jax.tree_util.tree_leaves(stepped),
                             strict=True):
-        if (x.shape, x.dtype) != (jnp.shape(y), jnp.result_type(y)):
+        if (x.shape[1:], x.dtype) != (jnp.shape(y)[1:], jnp.result_type(y)):
             raise ValueError(f"{name}.reset and {name}.step disagree on state{jax.tree_util.keystr(path)}: "
-                             f"reset gives {x.dtype}{list(x.shape)}, step {jnp.result_type(y)}{list(jnp.shape(y))}")
+                             f"reset gives {x.dtype}{list(x.shape[1:])}, step {jnp.result_type(y)}"
+                             f"{list(jnp.shape(y)[1:])} per env")
 
 
 class AutoReset:
@@ -217,15 +219,20 @@ class AutoReset:
         n = mask.shape[0]
         chunk = min(n, self.reset_chunk or default_reset_chunk(n))
         inputs = (draws, base_params, randomize)
-        check_same_types(jax.eval_shape(jax.vmap(self._reset_drawn), *inputs), env, type(self.env).__name__)
+
+        def fresh_states(rows, env):  # the reset traced once, checked against the stepped states there
+            fresh = jax.vmap(self._reset_drawn)(*rows)
+            check_same_types(fresh, env, type(self.env).__name__)
+            return fresh
+
         if chunk >= n:  # the whole batch, only when some env needs it
-            return jax.lax.cond(jnp.any(mask), lambda e: tree_where(mask, jax.vmap(self._reset_drawn)(*inputs), e),
+            return jax.lax.cond(jnp.any(mask), lambda e: tree_where(mask, fresh_states(inputs, e), e),
                                 lambda e: e, env)
 
         def reset_chunk(carry):  # the first `chunk` envs still to reset (then index n: dropped)
             env, todo = carry
             idx = jnp.nonzero(todo, size=chunk, fill_value=n)[0]
-            env = tree_put(env, idx, jax.vmap(self._reset_drawn)(*tree_take(inputs, idx)))
+            env = tree_put(env, idx, fresh_states(tree_take(inputs, idx), env))
             return env, todo.at[idx].set(False, mode="drop")
 
         return jax.lax.while_loop(lambda carry: jnp.any(carry[1]), reset_chunk, (env, mask))[0]

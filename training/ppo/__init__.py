@@ -64,6 +64,7 @@ from training.ppo.networks import (
 )
 from training.ppo.rollout import (
     PER_ENV_FIELDS,
+    Programs,
     RunnerState,
     Sample,
     autoreset,
@@ -74,15 +75,16 @@ from training.ppo.rollout import (
     make_iteration,
     make_rollout,
     optimizer,
+    programs,
 )
 
 __all__ = [
     "CSV_FIELDS", "DEFAULT_CHECKPOINT_MINUTES", "PER_ENV_FIELDS", "ActorCritic", "CheckpointError", "PPOConfig",
-    "RunError", "RunnerState", "RunningStats", "Sample", "TrainingDiverged", "TrainingInterrupted",
+    "Programs", "RunError", "RunnerState", "RunningStats", "Sample", "TrainingDiverged", "TrainingInterrupted",
     "add_config_args", "autoreset", "checkpoint_dir", "config_env", "config_from_args", "differences",
     "evaluate", "finish", "gae", "gaussian_entropy", "gaussian_log_prob", "init_runner", "init_stats",
     "latest_step", "load_config", "load_policy", "main", "make_chunk", "make_evaluator", "make_iteration",
     "make_policy", "make_rollout", "network", "normalize", "optimizer", "parse_env_kwargs", "plot_history",
-    "policy_action", "ppo_loss", "read_meta", "record_video", "restore_runner", "save_checkpoint",
+    "policy_action", "ppo_loss", "programs", "read_meta", "record_video", "restore_runner", "save_checkpoint",
     "steady_rate", "to_host", "train", "update_stats",
 ]

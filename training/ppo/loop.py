@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import functools
 import math
 import os
 import signal
@@ -35,7 +34,7 @@ from training import progress as progress_lib
 from training import rundir
 from training.ppo.checkpoint import latest_step, read_meta, restore_runner, save_checkpoint
 from training.ppo.config import PPOConfig, config_env, differences
-from training.ppo.rollout import RunnerState, init_runner, make_chunk
+from training.ppo.rollout import RunnerState, init_runner, programs
 
 CSV_FIELDS = ("iteration", "env_steps", "wall_s", "env_steps_per_s", "episodes", "episode_return",
               "episode_length", "step_reward", "value", "policy_loss", "value_loss", "entropy", "approx_kl",
@@ -162,11 +161,13 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     ``out``: the run directory (see the module docstring for ``resume`` and ``overwrite``).
     ``checkpoint_every`` (iterations, 0: none by count) and ``checkpoint_minutes`` (0: none by time)
     set the periodic checkpoints. ``chunk_fn(n)`` / ``place(runner)`` let ``training.distributed``
-    substitute a sharded chunk and placement; by default a jitted single-device chunk. ``max_wall_s``
-    stops after the first jitted call that ends past that many seconds of this call (a wall-clock
-    budget; the learning-rate schedule still follows ``config.total_steps``). ``catch_signals``:
-    SIGINT/SIGTERM checkpoint and raise :class:`TrainingInterrupted`. A diverged run raises
-    :class:`TrainingDiverged`.
+    substitute a sharded chunk and placement; by default the jitted single-device programs of
+    ``training.ppo.rollout.programs(config, env)``: compiled once per process (a second call with the
+    same config and env compiles nothing), ``init`` and the first chunk at once
+    (``Programs.start``). ``max_wall_s`` stops after the first jitted call that ends past that many
+    seconds of this call (a wall-clock budget; the learning-rate schedule still follows
+    ``config.total_steps``). ``catch_signals``: SIGINT/SIGTERM checkpoint and raise
+    :class:`TrainingInterrupted`. A diverged run raises :class:`TrainingDiverged`.
     """
     if int(checkpoint_every) < 0 or not float(checkpoint_minutes) >= 0:
         raise ValueError(f"checkpoint_every and checkpoint_minutes must be >= 0, got {checkpoint_every}, "
@@ -178,7 +179,12 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     env = config_env(config) if env is None else env
     ckpt_dir = None if out is None else prepare_run_dir(out, resume, overwrite)
     record = check_resume(ckpt_dir, config, env) if resume and ckpt_dir is not None else None
-    if runner is None:
+    left = config.num_iterations - (int(record["step"]) if record is not None else 0)  # step: iteration saved
+    if runner is None and chunk_fn is None:  # the programs of (config, env), compiled together, once per process
+        progs = programs(config, env)
+        runner = progs.start(min(config.iterations_per_call, left)) if left > 0 else progs.init()
+        chunk_fn = progs.chunk
+    elif runner is None:
         runner = init_runner(config, env)
     wall_offset = 0.0
     if record is not None:
@@ -188,7 +194,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     place = place or (lambda r: r)
     runner = place(runner)
     if chunk_fn is None:
-        chunk_fn = functools.lru_cache(lambda n: jax.jit(make_chunk(config, env, n)))
+        chunk_fn = programs(config, env).chunk
 
     start = int(runner.iteration)
     saved_at = start if record is not None else None  # iteration of the newest checkpoint on disk

@@ -16,6 +16,7 @@ sharded over devices (``training.distributed``: ``axis_name="data"``, means beco
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 from typing import Any, NamedTuple
 
@@ -83,9 +84,10 @@ def autoreset(env) -> AutoReset:
 
 
 def init_runner(config: PPOConfig, env, compiler_options: dict | None = None) -> RunnerState:
-    """Fresh network, optimiser, statistics and ``num_envs`` reset envs, all from ``config.seed`` (jitted;
-    ``compiler_options`` go to ``jax.jit``, e.g. ``{"xla_backend_optimization_level": 0}``)."""
-    return jax.jit(functools.partial(_init_runner, config, env), compiler_options=compiler_options)()
+    """Fresh network, optimiser, statistics and ``num_envs`` reset envs, all from ``config.seed`` (jitted
+    once per (config, env, options): :func:`programs`; ``compiler_options`` go to ``jax.jit``, e.g.
+    ``{"xla_backend_optimization_level": 0}``)."""
+    return programs(config, env, compiler_options).init()
 
 
 def _init_runner(config: PPOConfig, env) -> RunnerState:
@@ -195,9 +197,62 @@ def make_iteration(config: PPOConfig, env, axis_name: str | None = None):
 
 
 def make_chunk(config: PPOConfig, env, n: int, axis_name: str | None = None):
-    """``n`` iterations fused by ``lax.scan`` (not jitted: the caller jits or shard_maps it)."""
+    """``n`` iterations fused by ``lax.scan`` (not jitted: the caller jits or shard_maps it; the
+    iteration is traced once, whatever ``n``)."""
     it = make_iteration(config, env, axis_name)
-    return lambda runner: jax.lax.scan(lambda r, _: it(r), runner, None, length=n)
+
+    def chunk(runner):
+        return jax.lax.scan(lambda r, _: it(r), runner, None, length=n)
+
+    return chunk
+
+
+class Programs:
+    """The jitted programs of one run, (config, env, compiler options): ``init`` (``() -> runner``)
+    and ``chunk(n)`` (``runner -> (runner, metrics)``, :func:`make_chunk`), each traced and compiled
+    once however often it is called (a second ``training.ppo.train`` of the same config and env
+    compiles nothing); :meth:`start` compiles both at once."""
+
+    def __init__(self, config: PPOConfig, env, compiler_options: dict | None = None):
+        self.config, self.env, self.compiler_options = config, env, compiler_options
+        self.init = jax.jit(functools.partial(_init_runner, config, env), compiler_options=compiler_options)
+        self.chunks: dict = {}
+        self.started: set = set()
+
+    def chunk(self, n: int):
+        """The jitted chunk of ``n`` iterations (one jit object per ``n``)."""
+        if n not in self.chunks:
+            self.chunks[n] = jax.jit(make_chunk(self.config, self.env, n), compiler_options=self.compiler_options)
+        return self.chunks[n]
+
+    def start(self, n: int) -> RunnerState:
+        """A fresh runner (as :func:`init_runner`), with ``chunk(n)`` compiled for it: XLA compiles
+        ``init`` in a second thread while the chunk is traced and lowered and then compiled (both
+        compiles release the GIL), so the time to the first iteration is about the chunk's alone."""
+        if n not in self.started:
+            lowered = self.init.lower()
+            with concurrent.futures.ThreadPoolExecutor(1) as pool:
+                init_compiled = pool.submit(lowered.compile)
+                self.chunk(n).lower(lowered.out_info).compile()
+                init_compiled.result()
+            self.started.add(n)
+        return self.init()  # the executable compiled above (jax's cache of jit(...).lower().compile())
+
+
+@functools.lru_cache(maxsize=8)
+def _programs(config: PPOConfig, env, options: tuple) -> Programs:
+    return Programs(config, env, dict(options) or None)
+
+
+def programs(config: PPOConfig, env, compiler_options: dict | None = None) -> Programs:
+    """The :class:`Programs` of (config, env, options), shared by every call (the 8 latest kept);
+    an env that is not hashable gets new ones each time."""
+    options = tuple(sorted((compiler_options or {}).items()))
+    try:
+        hash((config, env, options))
+    except TypeError:
+        return Programs(config, env, compiler_options)
+    return _programs(config, env, options)
 
 
 # ----------------------------------------------------------------------------- evaluation
