@@ -26,6 +26,7 @@ from training.ppo.networks import make_policy
 from training.ppo.rollout import make_evaluator
 
 EXIT_DIVERGED = 3
+DEFAULT_COMPILATION_CACHE = os.path.join("~", ".cache", "jaxvm", "jax")
 TRUE, FALSE = ("true", "1", "yes"), ("false", "0", "no")
 
 
@@ -77,7 +78,25 @@ def add_config_args(parser: argparse.ArgumentParser):
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--max-wall-s", type=bounded(float, 0.0), default=None,
                         help="stop training after this many seconds (checkpoint and evaluation still run)")
+    parser.add_argument("--compilation-cache", default=DEFAULT_COMPILATION_CACHE, metavar="DIR",
+                        help="JAX's persistent compilation cache: a second run of the same sizes loads its programs "
+                        "instead of compiling them ('none': off; JAX_COMPILATION_CACHE_DIR, when set, wins)")
     return parser
+
+
+def enable_compilation_cache(path) -> str | None:
+    """Turn on JAX's persistent compilation cache in ``path`` for every program, however small (the
+    env's eager set-up compiles many; ``None`` or ``"none"``: leave it off). A cache already set up
+    (``JAX_COMPILATION_CACHE_DIR``, ``jax.config``) is kept as it is. Returns the cache in use."""
+    current = jax.config.jax_compilation_cache_dir
+    if current or path is None or str(path).lower() == "none":
+        return current or None
+    path = os.path.abspath(os.path.expanduser(os.fspath(path)))
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    return path
 
 
 def given_flags(argv) -> frozenset:
@@ -202,6 +221,7 @@ def run(args, parser: argparse.ArgumentParser, train_fn=loop.train):
     data-parallel one), then :func:`finish` on process 0. A diverged run writes ``summary.json``
     (status ``diverged``) and exits with :data:`EXIT_DIVERGED`; SIGINT/SIGTERM exit with 128 + signum."""
     t_start = time.perf_counter()
+    enable_compilation_cache(getattr(args, "compilation_cache", None))  # before the first compile
     config = config_from_args(resume_defaults(args, parser), parser)
     try:
         env = config_env(config)

@@ -163,7 +163,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     set the periodic checkpoints. ``chunk_fn(n)`` / ``place(runner)`` let ``training.distributed``
     substitute a sharded chunk and placement; by default the jitted single-device programs of
     ``training.ppo.rollout.programs(config, env)``: compiled once per process (a second call with the
-    same config and env compiles nothing), ``init`` and the first chunk at once
+    same config and env compiles nothing), ``init``'s compile beside the first chunk's tracing
     (``Programs.start``). ``max_wall_s`` stops after the first jitted call that ends past that many
     seconds of this call (a wall-clock budget; the learning-rate schedule still follows
     ``config.total_steps``). ``catch_signals``: SIGINT/SIGTERM checkpoint and raise

@@ -211,7 +211,7 @@ class Programs:
     """The jitted programs of one run, (config, env, compiler options): ``init`` (``() -> runner``)
     and ``chunk(n)`` (``runner -> (runner, metrics)``, :func:`make_chunk`), each traced and compiled
     once however often it is called (a second ``training.ppo.train`` of the same config and env
-    compiles nothing); :meth:`start` compiles both at once."""
+    compiles nothing); :meth:`start` compiles ``init`` while the first chunk is traced."""
 
     def __init__(self, config: PPOConfig, env, compiler_options: dict | None = None):
         self.config, self.env, self.compiler_options = config, env, compiler_options
@@ -227,13 +227,17 @@ class Programs:
 
     def start(self, n: int) -> RunnerState:
         """A fresh runner (as :func:`init_runner`), with ``chunk(n)`` compiled for it: XLA compiles
-        ``init`` in a second thread while the chunk is traced and lowered and then compiled (both
-        compiles release the GIL), so the time to the first iteration is about the chunk's alone."""
+        ``init`` in a second thread (the compile releases the GIL) while the chunk is traced and
+        lowered; on an accelerator the chunk's compile runs beside it too, on the CPU it waits (two
+        concurrent XLA CPU compiles hung once on a 2-core machine, docs/measurements/history.md)."""
         if n not in self.started:
             lowered = self.init.lower()
             with concurrent.futures.ThreadPoolExecutor(1) as pool:
                 init_compiled = pool.submit(lowered.compile)
-                self.chunk(n).lower(lowered.out_info).compile()
+                chunk = self.chunk(n).lower(lowered.out_info)
+                if jax.default_backend() == "cpu":
+                    init_compiled.result()
+                chunk.compile()
                 init_compiled.result()
             self.started.add(n)
         return self.init()  # the executable compiled above (jax's cache of jit(...).lower().compile())
