@@ -13,12 +13,16 @@ with the persistent cache warm, the HLO of the chunk (op counts of the StableHLO
 optimised module). Each task runs twice: with an empty persistent compilation cache (``cold``) and
 again in a new process with the directory the first one filled (``cached``).
 
+``--components TASKS`` instead compiles the pieces of one iteration one by one (env step, env reset,
+autoreset step, rollout, iteration, init), to say which part of the chunk's compile is the env's.
+
 ``--baseline-src DIR`` runs every child a second time with another source tree on ``PYTHONPATH``
 (an export of the commit before a change, with this script), alternating with this tree's, so that both see the
 same machine load::
 
     python -m benchmarks.compile_ppo --out benchmarks/results --tag cpu
     python -m benchmarks.compile_ppo --tasks SpaceArm --baseline-src /tmp/before --out /tmp/r
+    python -m benchmarks.compile_ppo --components SpaceArm,SpaceArmResidual --out benchmarks/results --tag cpu
 
 Writes ``compile_ppo_<tag>.json`` into ``--out`` after every task, with the device, the command and
 the load average (``os.getloadavg``) at the start and end of every child.
@@ -122,6 +126,42 @@ def hlo_stats(lowered) -> dict:
                 flops=float(cost.get("flops", 0.0)) if cost else None)
 
 
+def components(task: str, num_envs: int, num_steps: int) -> dict:
+    """Lowering and XLA compile (wall and process CPU seconds) of the pieces of one PPO iteration,
+    each its own program in this process: the batched env step and reset, the autoreset step
+    (step plus the masked reset), the rollout, the iteration (rollout plus update), and ``init``."""
+    import jax
+    import jax.numpy as jnp
+
+    from benchmarks.ppo_tasks import PRESETS
+    from envs.wrappers import AutoReset, AutoresetMode
+    from training import ppo
+
+    config = ppo.PPOConfig(env=task, **PRESETS[task], num_envs=num_envs, num_steps=num_steps,
+                           total_steps=num_envs * num_steps)
+    env = ppo.config_env(config)
+    runner = ppo.init_runner(config, env)
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    actions = jnp.zeros((num_envs, env.action_size), jnp.float32)
+    pieces = (("env step", jax.vmap(env.step), (runner.env_state.env, actions)),
+              ("env reset", jax.vmap(env.reset), (keys,)),
+              ("autoreset step", AutoReset(env, AutoresetMode.SAME_STEP).step, (runner.env_state, actions)),
+              ("rollout", ppo.make_rollout(config, env), (runner,)),
+              ("iteration", ppo.make_iteration(config, env), (runner,)),
+              ("init", ppo.Programs(config, env).init, ()))
+    out = {}
+    for name, fn, args in pieces:
+        t, c = time.perf_counter(), time.process_time()
+        lowered = (fn if hasattr(fn, "lower") else jax.jit(fn)).lower(*args)
+        lower = (time.perf_counter() - t, time.process_time() - c)
+        t, c = time.perf_counter(), time.process_time()
+        compiled = lowered.compile()
+        out[name] = dict(lower_s=lower[0], lower_cpu_s=lower[1], compile_s=time.perf_counter() - t,
+                         compile_cpu_s=time.process_time() - c, hlo_ops=compiled.as_text().count(" = "))
+    return dict(device=jax.devices()[0].device_kind, num_envs=num_envs, num_steps=num_steps, pieces=out,
+                load_average=os.getloadavg())
+
+
 def measure(task: str, num_envs: int, num_steps: int, iterations_per_call: int, cache_dir: str | None,
             hlo: bool) -> dict:
     """In this process: import, build the env, train one jitted call, then a second; see the module docstring."""
@@ -177,7 +217,8 @@ def run_child(task: str, a, cache_dir: str, src: str, hlo: bool) -> dict:
            "--cache-dir", cache_dir]
     if hlo:
         cmd.append("--hlo")
-    env = dict(os.environ, PYTHONPATH=src)  # src's trainer, envs, jaxvm (and its copy of this benchmark)
+    paths = [src] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths))  # src's trainer, envs, jaxvm and this benchmark
     try:
         res = subprocess.run(cmd, cwd=src, env=env, capture_output=True, text=True, timeout=a.timeout_s)
     except subprocess.TimeoutExpired:
@@ -207,6 +248,9 @@ def main(argv=None):
     ap.add_argument("--baseline-src", default=None, help="another source tree to time beside this one")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--components", default=None, metavar="TASKS",
+                    help="instead: compile the pieces of an iteration (env step, reset, autoreset step, rollout, "
+                    "iteration, init) of these comma-separated tasks, in this process")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--cache-dir", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--hlo", action="store_true", help=argparse.SUPPRESS)
@@ -217,6 +261,20 @@ def main(argv=None):
     if a.child is not None:
         print(json.dumps(measure(a.child, a.num_envs, a.num_steps, a.iterations_per_call, a.cache_dir, a.hlo)))
         return None
+    if a.components is not None:  # in this process, no persistent cache
+        sys.path.insert(0, ROOT)
+        result = dict(benchmark="compile_ppo --components", command="python -m benchmarks.compile_ppo " + " ".join(
+            sys.argv[1:] if argv is None else argv), host_cpus=os.cpu_count(), load_average_at_start=os.getloadavg(),
+            started=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), rows=[])
+        os.makedirs(a.out, exist_ok=True)
+        for task in a.components.split(","):
+            result["rows"].append(dict(task=task, **components(task, a.num_envs, a.num_steps)))
+            result["device"] = result["rows"][-1]["device"]
+            path = os.path.join(a.out, f"compile_ppo_components_{a.tag or result['device'].lower()}.json")
+            with open(path, "w") as f:
+                json.dump(result, f, indent=1)
+            print(task, {k: round(v["compile_cpu_s"], 1) for k, v in result["rows"][-1]["pieces"].items()}, flush=True)
+        return result
     sys.path.insert(0, ROOT)
     from benchmarks.ppo_tasks import PRESETS
 

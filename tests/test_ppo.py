@@ -190,6 +190,36 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
         assert len(f.readlines()) == 11  # header + 10 resumed iterations
 
 
+def test_a_second_training_call_compiles_nothing_and_repeats_the_first():
+    """``train`` compiles its programs once per process (``training.ppo.programs``): a second call
+    with the same config and env needs no XLA compile (not even a persistent-cache lookup) and gives
+    the same result bit for bit; the programs compiled together (``Programs.start``) give what
+    ``init_runner`` and a separately jitted chunk give."""
+    config = dataclasses.replace(CONFIG, total_steps=2 * CONFIG.batch_size, iterations_per_call=2)
+    compiles = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(kwargs.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        first, history = ppo.train(config, ENV, progress=False, log=lambda *_: None)
+        compiled_first = list(compiles)
+        second, history2 = ppo.train(config, ENV, progress=False, log=lambda *_: None)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert {"jit(_init_runner)", "jit(chunk)"} <= set(compiled_first), compiled_first
+    assert compiles == compiled_first, compiles[len(compiled_first):]  # nothing compiled by the second call
+    separate, _ = jax.jit(ppo.make_chunk(config, ENV, 2))(ppo.init_runner(config, ENV))
+    for runner in (second, separate):
+        for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(runner), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    timing = ("wall_s", "env_steps_per_s")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in history] == [
+        {k: v for k, v in r.items() if k not in timing} for r in history2]
+
+
 def test_wall_clock_budget_stops_after_the_call_that_spends_it(tmp_path):
     """``max_wall_s=0`` stops after the first jitted call (10 of 20 iterations), checkpointed there."""
     messages = []
