@@ -221,3 +221,26 @@ def test_the_trainer_imports_no_task():
             found += [f"{path.name}: {n}" for n in names if n.startswith(forbidden)]
     assert len(list((Path(__file__).resolve().parents[1] / "training" / "ppo").glob("*.py"))) >= 7
     assert found == []
+
+
+def test_the_cli_turns_on_the_persistent_compilation_cache_once(tmp_path):
+    """``--compilation-cache DIR`` turns JAX's persistent cache on for every program in a process that
+    has none (a fresh interpreter); ``none`` leaves it off; a cache already set up (this test
+    session's, ``JAX_COMPILATION_CACHE_DIR``) is kept, whatever the flag says."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    session = jax.config.jax_compilation_cache_dir
+    assert session and cli.enable_compilation_cache(tmp_path / "other") == session
+    assert jax.config.jax_compilation_cache_dir == session and not (tmp_path / "other").exists()
+    code = ("import sys, jax; from training.ppo.cli import enable_compilation_cache as enable; "
+            "print(enable(sys.argv[1]), jax.config.jax_compilation_cache_dir, "
+            "jax.config.jax_persistent_cache_min_compile_time_secs)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([root, env.get("PYTHONPATH", "")])
+    outputs = [subprocess.run([sys.executable, "-c", code, arg], env=env, cwd=root, capture_output=True, text=True,
+                              check=True).stdout.split() for arg in (str(tmp_path / "cache"), "none")]
+    assert outputs[0] == [str(tmp_path / "cache")] * 2 + ["0.0"] and (tmp_path / "cache").is_dir()
+    assert outputs[1][:2] == ["None", "None"]
