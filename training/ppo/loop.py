@@ -180,7 +180,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     ckpt_dir = None if out is None else prepare_run_dir(out, resume, overwrite)
     record = check_resume(ckpt_dir, config, env) if resume and ckpt_dir is not None else None
     left = config.num_iterations - (int(record["step"]) if record is not None else 0)  # step: iteration saved
-    if runner is None and chunk_fn is None:  # the programs of (config, env), compiled together, once per process
+    if runner is None and chunk_fn is None:  # the programs of (config, env), compiled once per process
         progs = programs(config, env)
         runner = progs.start(min(config.iterations_per_call, left)) if left > 0 else progs.init()
         chunk_fn = progs.chunk

@@ -211,7 +211,8 @@ class Programs:
     """The jitted programs of one run, (config, env, compiler options): ``init`` (``() -> runner``)
     and ``chunk(n)`` (``runner -> (runner, metrics)``, :func:`make_chunk`), each traced and compiled
     once however often it is called (a second ``training.ppo.train`` of the same config and env
-    compiles nothing); :meth:`start` compiles ``init`` while the first chunk is traced."""
+    compiles nothing; as with any jitted closure, an env changed in place is not traced again);
+    :meth:`start` compiles ``init`` while the first chunk is traced."""
 
     def __init__(self, config: PPOConfig, env, compiler_options: dict | None = None):
         self.config, self.env, self.compiler_options = config, env, compiler_options
