@@ -11,8 +11,6 @@ below), in float32 by default:
   on a CPU exposed as several host devices (``XLA_FLAGS=--xla_force_host_platform_device_count=N``,
   set before the run) its states are sharded over all of them along the batch (``host_devices``
   in the JSON), the way JAX uses several cores, as MuJoCo C's rollout uses ``nthread`` of them;
-* jaxvm fused RK4: env-steps/s of ``jaxvm.fused.rollout`` (the same RKMK4 steps, K of them in one
-  Pallas/Triton kernel per block of environments, the model baked in as constants; GPU only);
 * MJX RK4: env-steps/s of ``jit(vmap(scan K x mjx.step))`` on the same system exported with
   ``jaxvm.to_mjcf`` (no geoms, contacts disabled, ``opt.integrator = RK4``, ``impl="jax"``),
   with the same generalised forces as ``ctrl`` of the motors of :func:`actuated_mjcf` (body-fixed
@@ -180,13 +178,6 @@ def rk4_batched_fn(steps, dt, stages="auto"):
         system = jaxvm.System.make(model, integrator="rk4", impl="batched", stages=stages)
         taus = jnp.broadcast_to(tau[:, None], (tau.shape[0], steps, tau.shape[1]))
         return jaxvm.rollout(system, state, taus, dt)[0]
-
-    return rollout
-
-
-def fused_fn(model, steps, dt, block):
-    def rollout(state, tau):
-        return jaxvm.fused.rollout(model, state, tau, dt, steps, block=block, backend="pallas")
 
     return rollout
 
@@ -374,7 +365,6 @@ def plot(result, path):
     series("rk4_steps_per_s", "jaxvm RK4, jit(vmap(scan(step))) (env-steps/s)", "s-")
     series("rk4_batched_steps_per_s", "jaxvm RK4, batched rollout (env-steps/s)", "s--")
     series("mujoco_c_steps_per_s", "MuJoCo C mujoco.rollout, threaded, float64 (env-steps/s)", "v-")
-    series("fused_steps_per_s", "jaxvm fused RK4, Pallas (env-steps/s)", "D-")
     series("mjx_steps_per_s", "MJX RK4 (env-steps/s)", "^-")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
@@ -414,11 +404,6 @@ def main(argv=None):
                     help="largest batch timed on MuJoCo C (default: all on CPU, 16 on GPU)")
     ap.add_argument("--ref-batch", type=int, default=4096,
                     help="the error columns compare the first this many states of a batch with MuJoCo C (float64)")
-    ap.add_argument("--fused", default="auto", choices=["auto", "on", "off"],
-                    help="time jaxvm.fused.rollout (auto: on a GPU)")
-    ap.add_argument("--fused-block", type=int, default=128)
-    ap.add_argument("--fused-wait-s", type=float, default=90,
-                    help="how long a batch size waits for its fused kernel's compile before moving on")
     ap.add_argument("--baseline", action="store_true", help="also time benchmarks/baseline_v0.py")
     ap.add_argument("--baseline-max-log2", type=int, default=None)
     ap.add_argument("--mjx-max-log2", type=int, default=None)
@@ -517,8 +502,6 @@ def main(argv=None):
         host_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     result["host_devices"] = 1 if host_sharding is None else jax.device_count()
 
-    use_fused = args.fused == "on" or (args.fused == "auto" and gpu)
-    result["fused_block"] = args.fused_block if use_fused else None
     order = sorted(batches, reverse=True)
     workers = args.compile_workers if args.compile_workers is not None else (12 if gpu else 0)
 
@@ -541,8 +524,6 @@ def main(argv=None):
         if args.batched == "on" or (args.batched == "auto" and not gpu):
             jobs["rk4b"] = (rk4_batched_fn(steps_for(B), dt, stages=args.stages),
                             (model, *abstract_inputs(B, host_sharding)) if host_sharding is not None else (model, s, t))
-        if use_fused:
-            jobs["fused"] = (fused_fn(model, steps_for(B), dt, args.fused_block), (s, t))
         if fd_base is not None and (args.baseline_max_log2 is None or B <= 2**args.baseline_max_log2):
             jobs["fd0"] = (fd_base, (model, s, t))
         if not args.no_mjx and (args.mjx_max_log2 is None or B <= 2**args.mjx_max_log2):
@@ -566,51 +547,26 @@ def main(argv=None):
     print(f"traced and lowered {len(futures)} programs in {lower_s:.1f} s", flush=True)
     compiled, compile_s = {}, {}
 
-    def ready(B, wait_fused=None):
+    def ready(B):
         for key in [k for k in futures if k[1] == B]:
             try:
-                if key[0] == "fused":  # a Triton compile may take long: don't hold up the other timings
-                    compiled[key], compile_s[key] = futures[key].result(timeout=wait_fused)
-                    futures.pop(key)
-                else:
-                    compiled[key], compile_s[key] = futures.pop(key).result()
-            except concurrent.futures.TimeoutError:
-                print(f"fused kernel for batch {B} not compiled yet; timed at the end if time allows", flush=True)
+                compiled[key], compile_s[key] = futures.pop(key).result()
             except Exception as e:  # noqa: BLE001  (a variant that fails to compile is reported, not fatal)
                 if key[0] in ("fd", "rk4"):
                     raise
                 result.setdefault("errors", {})[f"{key[0]}_{key[1]}"] = repr(e)[:2000]
                 print("compile failed:", key, repr(e)[:2000], flush=True)
 
-    def time_fused(row, inputs, out_j):
-        B, K = row["batch"], row["steps_per_call"]
-        if ("fused", B) not in compiled:
-            row["fused_pending"] = ("fused", B) in futures
-            return
-        c = compiled.pop(("fused", B))
-        row["fused_compile_s"] = compile_s[("fused", B)]
-        row.pop("fused_pending", None)
-        t, raw, _ = time_compiled(c, [inputs], args.reps, args.min_rep_s)
-        row.update(fused_s_per_call=t, fused_steps_per_s=B * K / t, fused_reps_s=raw)
-        out_f = c(*inputs)
-        row["fused_finite"] = bool(jnp.all(jnp.isfinite(out_f.v)))
-        if out_j is not None:
-            row["fused_vs_rk4_max_abs_diff"] = dict(
-                R=float(jnp.abs(out_f.R - out_j.R).max()), q=float(jnp.abs(out_f.q - out_j.q).max()),
-                v=float(jnp.abs(out_f.v - out_j.v).max()), max_abs_v=float(jnp.abs(out_j.v).max()))
-        if "mjx_steps_per_s" in row:
-            row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
-
     hdr = (f"{'batch':>8} {'K':>4} {'FD evals/s':>11} {'RK4 st/s':>11} {'err':>8} {'batched':>11} {'err':>8} "
            f"{'xC':>6} {'MuJoCo C':>11} {'xC':>6} "
-           f"{'fused st/s':>11} {'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} "
+           f"{'MJX st/s':>11} {'xMJX':>7} {'err':>8} {'FD0 ev/s':>10} "
            "| compile s: FD RK4 batched MJX")
     print(hdr, flush=True)
     for B in order:
         if args.budget_s and time.perf_counter() - t_start > args.budget_s:
             result["stopped_early"] = f"time budget {args.budget_s} s reached before batch {B}"
             break
-        ready(B, wait_fused=args.fused_wait_s)
+        ready(B)
         K = steps_for(B)
         row = dict(batch=B, steps_per_call=K)
         sets = [make_inputs(model, B, 100 + i, dtype) for i in range(3)]
@@ -659,7 +615,6 @@ def main(argv=None):
                 row["rk4_batched_vs_mujoco_c"] = state_errors([x[:len(ref[0])] for x in to_mujoco(out_b)], ref)
             row["ratio_rk4_batched_vs_rk4"] = row["rk4_batched_steps_per_s"] / row["rk4_steps_per_s"]
             del out_b
-        time_fused(row, sets[0], out_j)
         if ("mjx", B) in compiled:
             c = compiled.pop(("mjx", B))
             row["mjx_compile_s"] = compile_s[("mjx", B)]
@@ -672,8 +627,6 @@ def main(argv=None):
             if ref is not None:
                 row["mjx_vs_mujoco_c"] = state_errors([x[:len(ref[0])] for x in out_m], ref)
             row["ratio_rk4_vs_mjx"] = row["rk4_steps_per_s"] / row["mjx_steps_per_s"]
-            if "fused_steps_per_s" in row:
-                row["ratio_fused_vs_mjx"] = row["fused_steps_per_s"] / row["mjx_steps_per_s"]
             del d, out_m
         del sets, c, out_j
         result["rows"].append(row)
@@ -686,21 +639,12 @@ def main(argv=None):
               f"{row.get('rk4_batched_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e} "
               f"{row.get('ratio_rk4_batched_vs_mujoco_c', nan):>6.2f} "
               f"{row.get('mujoco_c_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mujoco_c', nan):>6.2f} "
-              f"{row.get('fused_steps_per_s', nan):>11.3e} "
               f"{row.get('mjx_steps_per_s', nan):>11.3e} {row.get('ratio_rk4_vs_mjx', nan):>7.2f} "
               f"{row.get('mjx_vs_mujoco_c', {}).get('qvel_rel_max', nan):>8.1e}"
               f" {row.get('baseline_fd_evals_per_s', nan):>10.3e} | {row['fd_compile_s']:.1f} "
               f"{row['rk4_compile_s']:.1f} {row.get('rk4_batched_compile_s', nan):.1f} "
               f"{row.get('mjx_compile_s', float('nan')):.1f}", flush=True)
 
-    for row in result["rows"]:  # fused kernels that were still compiling: wait while the budget allows
-        B = row["batch"]
-        left = (args.budget_s or 1e9) - (time.perf_counter() - t_start)
-        if ("fused", B) in futures and left > 5:
-            ready(B, wait_fused=left)
-            time_fused(row, make_inputs(model, B, 100, dtype), None)
-            print(f"{B:>8} fused {row.get('fused_steps_per_s', float('nan')):.3e} env-steps/s", flush=True)
-            save()
     pool.shutdown(wait=False, cancel_futures=True)
     if mjc is not None:
         mjc.close()
@@ -716,10 +660,6 @@ def main(argv=None):
         best["ratio_best_rk4_vs_best_mujoco_c"] = best["rk4_steps_per_s"] / best["mujoco_c_steps_per_s"]
     if any("rk4_batched_steps_per_s" in r for r in rows):
         best["rk4_batched_steps_per_s"] = max(r.get("rk4_batched_steps_per_s", 0) for r in rows)
-    if any("fused_steps_per_s" in r for r in rows):
-        best["fused_steps_per_s"] = max(r.get("fused_steps_per_s", 0) for r in rows)
-        if "mjx_steps_per_s" in best:
-            best["ratio_best_fused_vs_best_mjx"] = best["fused_steps_per_s"] / best["mjx_steps_per_s"]
     if any("baseline_fd_evals_per_s" in r for r in rows):
         best["baseline_fd_evals_per_s"] = max(r.get("baseline_fd_evals_per_s", 0) for r in rows)
     result["best"] = best

@@ -35,8 +35,7 @@ for s in "$@"; do
            --deadline-s 150 --cache /tmp/jax_cache --out /tmp/ppo_out
          cp /tmp/ppo_out/ppo_tasks.json "$OUT/" 2>/dev/null ;;
     core) stage core 450 python3 benchmarks/core.py --reps 3 --min-log2 16 --max-log2 20 --log2-step 4 \
-            --mujoco-c-max-log2 -1 --fused off --budget-s 420 --tag gpu --out "$OUT" ;;
-    fused) stage fused 450 python3 benchmarks/fused.py --out "$OUT" ;;
+            --mujoco-c-max-log2 -1 --budget-s 420 --tag gpu --out "$OUT" ;;
     envs) stage envs 450 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
             --out "$OUT" ;;
     *) echo "unknown stage $s"; exit 2 ;;

@@ -6,7 +6,7 @@ tree of 1-DoF and ball joints (on SO(3)). Everything is a pure function of pytre
 and differentiates.
 """
 
-from jaxvm import control, forced, fused, hydro, lie, prediction, properties, waves
+from jaxvm import control, forced, hydro, lie, prediction, properties, waves
 from jaxvm.dynamics import (
     bias_forces,
     coriolis_matrix,
@@ -51,7 +51,7 @@ from jaxvm.system import System
 __all__ = [
     "BASE_GROUPS", "BaseBody", "INTEGRATORS", "Link", "Model", "Site", "State", "System",
     "base_twist", "bias_forces", "body_jacobian", "build_model", "check_state", "control", "coriolis_matrix",
-    "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf", "fused",
+    "end_effector_pose", "end_effector_twist", "forward_dynamics", "from_mjcf",
     "geometric_jacobians", "gravity", "hydro", "inverse_dynamics", "kinetic_energy", "lie",
     "link_jacobians", "link_poses", "link_twists", "mass_matrix", "mass_matrix_derivatives",
     "potential_energy", "prediction", "properties", "rollout", "selection_matrix", "spatial_inertia",

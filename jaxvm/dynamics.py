@@ -175,12 +175,6 @@ def aba(ops, model: Model, R, q, v, tau, f_ext=None, body_wrench=None, world_vec
     return ops.concat(model, vdot_b, ops.joint_zeros(model, dtype) if qdd is None else qdd)
 
 
-def aba_scalars(model: Model, R, q, v, tau, f_ext=None):
-    """:func:`aba` on the unrolled scalars (R, q, v, tau arrays or tuples of scalars; returns nv
-    scalars), for code that traces its own scalar programs (:mod:`jaxvm.fused`)."""
-    return aba(kinematics.UNROLLED, model, R, q, v, tau, f_ext)
-
-
 # -- the public functions ---------------------------------------------------------------------
 def _out(ops, model: Model, x, *like):
     """An algorithm's generalised vector as an array (unrolled scalars packed with the dtype of

@@ -43,13 +43,13 @@ Every integrator evaluates the system's vector field through :meth:`jaxvm.System
 and :meth:`jaxvm.System.acceleration`, so rigid, marine, forced-base and reduced systems (and
 their combinations) share the same schemes. Time is carried in ``State.t`` when it is set (a
 forced base needs it): each stage sees its own time, and a step advances ``t`` by ``dt``.
-RKMK4 and the classical RK4 baselines share one RK4 tableau (:func:`rk4`), on arrays here and on
-unrolled scalars in :mod:`jaxvm.fused` (:data:`SCALAR_OPS`).
+RKMK4 and the classical RK4 baselines share one RK4 tableau (:func:`rk4`), on arrays (the dense
+and unrolled implementations, :data:`ARRAY_OPS`) and on batch-last arrays (the batched path,
+:data:`BATCH_LAST_OPS`).
 """
 
 from __future__ import annotations
 
-import operator
 from typing import NamedTuple
 
 import jax
@@ -57,29 +57,27 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvm import checks, dynamics, kinematics, lie
-from jaxvm import linalg as la
 from jaxvm.model import Model, State, check_ball_rotations, check_ball_shape, check_rotation
 from jaxvm.system import INTEGRATORS, STAGES, System
 
-__all__ = ["ARRAY_OPS", "BATCH_LAST_OPS", "INTEGRATORS", "SCALAR_OPS", "STAGES", "euler_rate_matrix", "joint_rates",
+__all__ = ["ARRAY_OPS", "BATCH_LAST_OPS", "INTEGRATORS", "STAGES", "euler_rate_matrix", "joint_rates",
            "resolve_stages", "rk4", "rkmk4", "rollout", "step", "uses_batched"]
 
 
 # -- one RK4 tableau, one RKMK4 ------------------------------------------------------------------
-def rk4(f, y0, dt, add=operator.add, mul=operator.mul, k1=None, loop=False):
-    """Classical RK4 ``y+ = y + h/6 (k1 + 2 k2 + 2 k3 + k4)`` on a pytree y with ``f(y) -> y'``.
+def rk4(f, y0, dt, k1=None, loop=False):
+    """Classical RK4 ``y+ = y + h/6 (k1 + 2 k2 + 2 k3 + k4)`` on a pytree y of arrays with ``f(y) -> y'``.
 
-    ``add``/``mul`` combine the leaves: Python's operators for arrays, :func:`jaxvm.linalg.add` /
-    :func:`jaxvm.linalg.mul` for unrolled scalars (structural zeros drop out). ``k1``, when
-    given, is ``f(y0)`` already evaluated. ``None`` leaves (e.g. an unset time) stay ``None``.
+    ``k1``, when given, is ``f(y0)`` already evaluated. ``None`` leaves (e.g. an unset time) stay
+    ``None``.
 
-    ``loop=True`` (arrays only, ``k1`` not given) evaluates the four stages in one ``lax.scan``
+    ``loop=True`` (``k1`` not given) evaluates the four stages in one ``lax.scan``
     over the tableau's rows ``(c_i h, b_i / b_1)`` = (0, 1), (h/2, 2), (h/2, 2), (h, 1), from
     k_0 = 0 and a zero sum: ``f`` is traced once instead of four times (a quarter of the program
     to compile), with the same operations in the same order (``y0 + 0 * 0`` is y0, ``0 + 1 * k1``
     is k1), so the result is the same to the last bit."""
     def axpy(h, k, y):
-        return jax.tree_util.tree_map(lambda a, b: add(a, mul(h, b)), y, k)
+        return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
 
     if loop:
         if k1 is not None:
@@ -101,14 +99,13 @@ def rk4(f, y0, dt, add=operator.add, mul=operator.mul, k1=None, loop=False):
     k3 = f(axpy(0.5 * dt, k2, y0))
     k4 = f(axpy(dt, k3, y0))
     return jax.tree_util.tree_map(
-        lambda y, a, b, c, d: add(y, mul(dt / 6, add(add(add(a, mul(2, b)), mul(2, c)), d))), y0, k1, k2, k3, k4)
+        lambda y, a, b, c, d: y + (dt / 6) * (((a + 2 * b) + 2 * c) + d), y0, k1, k2, k3, k4)
 
 
 class GroupOps(NamedTuple):
-    """The operations RKMK4 needs, on arrays or on unrolled scalars (:mod:`jaxvm.linalg`)."""
+    """The group operations RKMK4 needs, on arrays (:data:`ARRAY_OPS`) or on batch-last arrays
+    (:data:`BATCH_LAST_OPS`)."""
 
-    add: object
-    mul: object
     right_exp: object       # (R, p, xi) -> g exp(xi^)
     dexp_inv_right: object  # (xi, V) -> dexp^-1_{-xi}(V)
 
@@ -117,8 +114,7 @@ def _dexp_inv_right(xi, V):
     return lie.dexp_inv(-xi, V)
 
 
-ARRAY_OPS = GroupOps(operator.add, operator.mul, lie.right_exp, _dexp_inv_right)
-SCALAR_OPS = GroupOps(la.add, la.mul, lie.right_exp_scalars, lie.dexp_inv_right_scalars)
+ARRAY_OPS = GroupOps(lie.right_exp, _dexp_inv_right)
 
 
 def _lanes(x, rows):
@@ -144,10 +140,10 @@ def _dexp_inv_right_batch_last(xi, V):
     return _stack(lie.dexp_inv_right_scalars(_lanes(xi, 6), _lanes(V, 6)))
 
 
-BATCH_LAST_OPS = GroupOps(operator.add, operator.mul, _right_exp_batch_last, _dexp_inv_right_batch_last)
+BATCH_LAST_OPS = GroupOps(_right_exp_batch_last, _dexp_inv_right_batch_last)
 """RKMK4's group operations on batch-last arrays (vectors (k, B), R (3, 3, B)): the scalar
-formulas of :data:`SCALAR_OPS`, each scalar a batch vector, so that every kernel is elementwise
-over the contiguous batch axis."""
+formulas :func:`jaxvm.lie.right_exp_scalars` and :func:`jaxvm.lie.dexp_inv_right_scalars`, each
+scalar a batch vector, so that every kernel is elementwise over the contiguous batch axis."""
 
 
 def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None, loop=False):
@@ -165,7 +161,7 @@ def rkmk4(field, R, p, y0, dt, ops: GroupOps = ARRAY_OPS, k1=None, loop=False):
         V, qd, vd, td = field(Rs, ps, q, v, t)
         return ops.dexp_inv_right(xi, V), qd, vd, td
 
-    xi, q, v, t = rk4(f, y0, dt, ops.add, ops.mul, k1, loop)
+    xi, q, v, t = rk4(f, y0, dt, k1, loop)
     R1, p1 = ops.right_exp(R, p, xi)
     return R1, p1, q, v, t
 

@@ -136,7 +136,7 @@ def joint_frames(model: Model, q):
     ``p = G_p - G_R (s A + (1 - c) A^2) r``; the products ``G_R A``, ``G_R A^2`` and their
     images of r depend on the model only, so under ``vmap`` over states they are computed once.
     """
-    if model.nb:  # the unrolled implementation (and jaxvm.fused on it) has 1-DoF joints only
+    if model.nb:  # the unrolled implementation has 1-DoF joints only
         ops("unrolled", model, "joint_frames")
     qs = la.unpack_vector(q, model.n)
     with jax.ensure_compile_time_eval():  # model constants stay constants (see linalg.baked_constants)

@@ -168,7 +168,7 @@ def _so3_coefficients(w):
 
 def so3_coefficients(theta2):
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3 from t^2 = |w|^2 (elementwise
-    operations only, as a fused kernel needs); Taylor branches for t^2 < 1e-2."""
+    operations only, so that it also runs on unrolled and batch-last scalars); Taylor branches for t^2 < 1e-2."""
     small = theta2 < 1e-2
     t2s = jnp.where(small, 1.0, theta2)
     t = jnp.sqrt(t2s)

@@ -145,7 +145,8 @@ _BAKE = [False]
 def baked_constants():
     """Inside this context, :func:`unpack_vector` and :func:`unpack_matrix` turn concrete (non-traced)
     1-D and 2-D arrays into Python floats: the model's numbers become constants of the traced
-    program (its structural zeros are dropped), as a fused GPU kernel (jaxvm.fused) needs."""
+    program (its structural zeros are dropped), as the unrolled hydrodynamic parameters of
+    :mod:`jaxvm.hydro` use it."""
     _BAKE.append(True)
     try:
         yield

@@ -282,7 +282,7 @@ def test_ball_joint_errors_and_mjcf():
     with pytest.raises(ValueError, match=r'impl="unrolled" does not support ball joints'):
         jaxvm.System.make(model, impl="unrolled")
     with pytest.raises(ValueError, match=r'joint_frames: impl="unrolled" does not support ball joints'):
-        jaxvm.kinematics.joint_frames(model, good.q)  # the unrolled scalars (jaxvm.fused) have no balls
+        jaxvm.kinematics.joint_frames(model, good.q)  # the unrolled scalars have no balls
     with pytest.raises(ValueError, match="hydro.*with ball joints"):
         jaxvm.System.make(model, hydro=jaxvm.hydro.build(model, dtype=jnp.float64))
     bad = jaxvm.State(R=good.R, p=good.p, q=good.q, v=good.v, ball_R=good.ball_R.at[0].multiply(1.1))

@@ -1,6 +1,6 @@
 """jaxvm.lie, the one home of the Lie algebra: hat/vee, exp/log on SO(3) and SE(3), Ad and ad,
 dexp^-1, the right-acting update and the polar projection, each array form against its scalar
-form (the unrolled code of :mod:`jaxvm.fused` and the dynamics) and against closed forms."""
+form (the unrolled code of the dynamics and the batched integrator) and against closed forms."""
 
 from __future__ import annotations
 
