@@ -23,7 +23,7 @@ terminating one may exceed them; the Gymnasium faces clip it into the box); none
 
 Reward per step (the sum of these terms, each reported in ``info["reward_<name>"]``):
 ``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m);
-``hold = w_hold * [d < hold_radius]``;
+``hold = w_hold * [d < hold_radius]`` (default 5; was 1: see below);
 ``attitude = -w_attitude * |log(R0^T R)|^2`` (rad^2);
 ``effort = -w_effort * mean(a^2)``;
 ``failure = -w_failure`` on the step that fails (below). Why: every other term but ``hold`` is a
@@ -31,6 +31,14 @@ cost, so without it ending the episode early paid: PPO learned to fail within a 
 about -16 against -147 for a zero action held over 200 steps, 0 % success). The default 200 is
 above the cost of any running episode at the typical distances (zero action: -147, resolved rate:
 -59 on the training scenarios), so failing never pays.
+Why ``w_hold = 5`` (was 1): with 1, the attitude cost outweighed the hold bonus. Summed over the
+episodes of the resolved-rate controller on the 128 held-out scenarios (``python -m
+benchmarks.residual_noise``, seed 0) the terms were attitude -164, hold +110, distance -28, failure
+-33: an episode that reached paid less than one that stopped short while the base attitude was
+still small, and a PPO residual on that controller learned to give up the reach (6.2 % success
+against the controller's 82.8 %). At 5 the hold bonus of a step is twice the largest attitude cost
+of a running step (``w_attitude * max_attitude_error^2 = 2.5``), so holding the target always
+pays and the attitude term only ranks the ways of getting there.
 Termination: a non-finite state (``info["nonfinite"]``), or task failure (``info["failure"]``):
 base attitude change above ``max_attitude_error`` rad or a joint rate above ``max_joint_speed``
 rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
@@ -98,7 +106,7 @@ class SpaceArmEnv(tc.ArmTask):
                  end_effector: str = "end_effector", dt: float = 0.05, substeps: int = 5,
                  max_episode_steps: int = 200, integrator: str = "rkmk4", dtype=jnp.float32,
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 1.0,
-                 w_hold: float = 1.0, w_attitude: float = 10.0, w_effort: float = 0.01,
+                 w_hold: float = 5.0, w_attitude: float = 10.0, w_effort: float = 0.01,
                  w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
                  randomization=None):
         tc.check_dtype(dtype)

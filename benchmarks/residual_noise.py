@@ -1,0 +1,75 @@
+"""Diagnosis of a torque residual (``envs.residual``, kind "torque") before training: what PPO starts from.
+
+For the task's reference baseline plus Gaussian residual noise of each given std (in units of the
+residual action, i.e. ``clip(baseline(s) + scale * sigma * n)``, n ~ N(0, I) per step), on the
+held-out scenarios of ``training.evaluate``: success, failure (and its cause), the undiscounted
+return and the sum of each reward term (``info["reward_<name>"]``) up to the end of the episode. The
+row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ::
+
+    python -m benchmarks.residual_noise --env SpaceArmResidual --sigmas 0 0.135 0.37 --episodes 128 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from training import evaluate as ev
+
+
+def noisy_rollout(res_env, states0, sigma: float):
+    """Per-episode arrays: success, failed, return, per-term sums, attitude max, final distance."""
+    task = res_env.env
+    system = ev.task_name(task)
+
+    def act(s, k):
+        return sigma * jax.random.normal(jax.random.fold_in(s.key, k), (res_env.action_size,), s.obs.dtype)
+
+    info, actions, term = ev.run_episodes(res_env, states0, act)
+    m = ev.episode_metrics(system, task, states0, info, actions, term)
+    # steps up to and including the first termination
+    ended_before = np.concatenate([np.zeros_like(term[:, :1]), np.cumsum(term, 1)[:, :-1] > 0], 1)
+    alive = ~ended_before
+    out = {k: np.asarray(v, float) for k, v in m.items()}
+    terms = [k for k in info if k.startswith("reward_")]
+    out["return"] = sum((np.asarray(info[k]) * alive).sum(1) for k in terms)
+    for k in terms:
+        out[k] = (np.asarray(info[k]) * alive).sum(1)
+    out["episode_length"] = alive.sum(1).astype(float)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="SpaceArmResidual", choices=("SpaceArmResidual", "AUVArmResidual"))
+    ap.add_argument("--env-kwargs", default="{}")
+    ap.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.135, 0.37])
+    ap.add_argument("--episodes", type=int, default=128)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--wide", action="store_true")
+    ap.add_argument("--out", default=None, help="JSON file for the table")
+    args = ap.parse_args(argv)
+    res_env = envs.make_functional(args.env, **json.loads(args.env_kwargs))
+    _, states0 = ev.scenario_states(res_env.env, args.episodes, args.seed, args.wide)
+    rows = {}
+    for sigma in args.sigmas:
+        r = noisy_rollout(res_env, states0, sigma)
+        rows[f"{sigma:g}"] = {k: float(np.mean(v)) for k, v in r.items()}
+        print(f"sigma {sigma:g}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[f"{sigma:g}"].items()), flush=True)
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump(dict(env=args.env, env_kwargs=args.env_kwargs, scale=res_env.scale.tolist(),
+                           episodes=args.episodes, seed=args.seed, wide=args.wide, rows=rows), f, indent=1)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
