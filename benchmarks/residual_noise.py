@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -66,7 +68,13 @@ def main(argv=None):
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, "w") as f:
-            json.dump(dict(env=args.env, env_kwargs=args.env_kwargs, scale=res_env.scale.tolist(),
+            task = res_env.env
+            weights = {k: float(getattr(task, k)) for k in sorted(vars(task)) if k.startswith("w_")}
+            json.dump(dict(command="python -m benchmarks.residual_noise " + " ".join(argv if argv is not None
+                                                                                    else sys.argv[1:]),
+                           machine=f"{platform.node()} {jax.devices()[0].device_kind}, load {os.getloadavg()}",
+                           env=args.env, env_kwargs=args.env_kwargs, reward_weights=weights,
+                           scale=res_env.scale.tolist(),
                            episodes=args.episodes, seed=args.seed, wide=args.wide, rows=rows), f, indent=1)
     return rows
 
