@@ -22,23 +22,31 @@ termination enforces these, so they hold for every observation of a running epis
 terminating one may exceed them; the Gymnasium faces clip it into the box); none (inf) for V_b and the positions.
 
 Reward per step (the sum of these terms, each reported in ``info["reward_<name>"]``):
-``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m);
-``hold = w_hold * [d < hold_radius]`` (default 5; was 1: see below);
-``attitude = -w_attitude * |log(R0^T R)|^2`` (rad^2);
+``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m; ``w_distance`` 2, was 1);
+``hold = w_hold * [d < hold_radius]`` (``w_hold`` 5, was 1);
+``attitude = -w_attitude * |log(R0^T R)|^2`` (rad^2; ``w_attitude`` 1, was 10);
 ``effort = -w_effort * mean(a^2)``;
 ``failure = -w_failure`` on the step that fails (below). Why: every other term but ``hold`` is a
 cost, so without it ending the episode early paid: PPO learned to fail within a few steps (return
-about -16 against -147 for a zero action held over 200 steps, 0 % success). The default 200 is
-above the cost of any running episode at the typical distances (zero action: -147, resolved rate:
--59 on the training scenarios), so failing never pays.
-Why ``w_hold = 5`` (was 1): with 1, the attitude cost outweighed the hold bonus. Summed over the
-episodes of the resolved-rate controller on the 128 held-out scenarios (``python -m
+about -16 against -147 for a zero action held over 200 steps, 0 % success; weights of that time:
+distance 1, hold 1, attitude 10). The default 200 is above the discounted cost of a running
+episode at the typical distances: a zero action held over 200 steps costs about -294 at distance
+weight 2 (-147 measured at weight 1), but 127 of it discounted with PPO's gamma 0.99, and an episode
+that reaches earns the hold bonus, so failing does not pay.
+Why the weights of distance, hold and attitude changed (issue 22): with distance 1, hold 1,
+attitude 10 the attitude cost outweighed the reach. Summed over the episodes of the resolved-rate
+controller on the 128 held-out scenarios of ``training.evaluate`` (``python -m
 benchmarks.residual_noise``, seed 0) the terms were attitude -164, hold +110, distance -28, failure
--33: an episode that reached paid less than one that stopped short while the base attitude was
-still small, and a PPO residual on that controller learned to give up the reach (6.2 % success
-against the controller's 82.8 %). At 5 the hold bonus of a step is twice the largest attitude cost
-of a running step (``w_attitude * max_attitude_error^2 = 2.5``), so holding the target always
-pays and the attitude term only ranks the ways of getting there.
+-33, and a PPO residual on that controller learned to stop short of the target while the base
+attitude was still small (6.2 % success against the controller's 82.8 %). Raising the hold bonus
+to 5 alone was not enough (41 % success after 1.1 M env steps, final reach error 9 cm): near the
+target the attitude term's slope (``2 w_attitude |log|`` per rad, about 6 per m of end-effector
+motion at 0.3 rad) is steeper than the distance term's (``w_distance`` per m), so the last
+centimetres before the hold radius cost more than they earn until the bonus is hit; the same with
+distance 10 (35 %, 11 cm). With attitude 1 and distance 2 the distance slope dominates the
+attitude slope below the failure limit (``2 x 1 x 0.5 = 1 < 2``), the hold bonus of a step (5) is
+20 times the largest attitude cost of a running step (``w_attitude * max_attitude_error^2``), and
+the base attitude is still bounded by the failure limit and ranked by the attitude term.
 Termination: a non-finite state (``info["nonfinite"]``), or task failure (``info["failure"]``):
 base attitude change above ``max_attitude_error`` rad or a joint rate above ``max_joint_speed``
 rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
@@ -105,8 +113,8 @@ class SpaceArmEnv(tc.ArmTask):
     def __init__(self, arm: str = "sc_3dof", model: jaxvm.Model | None = None, dem: bool = False,
                  end_effector: str = "end_effector", dt: float = 0.05, substeps: int = 5,
                  max_episode_steps: int = 200, integrator: str = "rkmk4", dtype=jnp.float32,
-                 q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 1.0,
-                 w_hold: float = 5.0, w_attitude: float = 10.0, w_effort: float = 0.01,
+                 q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 2.0,
+                 w_hold: float = 5.0, w_attitude: float = 1.0, w_effort: float = 0.01,
                  w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
                  randomization=None):
         tc.check_dtype(dtype)
