@@ -12,6 +12,7 @@ row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -25,15 +26,27 @@ import envs
 from training import evaluate as ev
 
 
+@functools.lru_cache(maxsize=8)
+def rollout_fn(res_env):
+    """``jit((states0, sigma) -> (info, actions, terminated))`` of the baseline plus noise of std
+    ``sigma`` (traced: every std runs the one compiled rollout), noise seeded by each episode's key."""
+
+    def run(states0, sigma):
+        def act(s, k):
+            noise = jax.random.normal(jax.random.fold_in(s.key, k), (res_env.action_size,), s.obs.dtype)
+            return sigma.astype(s.obs.dtype) * noise
+
+        return ev.episodes_fn(res_env, act)(states0)
+
+    return jax.jit(run)
+
+
 def noisy_rollout(res_env, states0, sigma: float):
     """Per-episode arrays: success, failed, return, per-term sums, attitude max, final distance."""
     task = res_env.env
     system = ev.task_name(task)
-
-    def act(s, k):
-        return sigma * jax.random.normal(jax.random.fold_in(s.key, k), (res_env.action_size,), s.obs.dtype)
-
-    info, actions, term = ev.run_episodes(res_env, states0, act)
+    info, actions, term = jax.device_get(rollout_fn(res_env)(states0, jnp.asarray(sigma, jnp.float32)))
+    actions, term = np.asarray(actions), np.asarray(term)
     m = ev.episode_metrics(system, task, states0, info, actions, term)
     # steps up to and including the first termination
     ended_before = np.concatenate([np.zeros_like(term[:, :1]), np.cumsum(term, 1)[:, :-1] > 0], 1)
