@@ -400,15 +400,6 @@ def test_rate_residual_env_is_a_checked_gymnasium_env_and_records_video(tmp_path
     assert (tmp_path / "eval.gif").stat().st_size > 1000
 
 
-@pytest.fixture
-def unoptimized_xla():
-    """XLA without most optimisations for one test whose time is compiles of tiny computations."""
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
-
-
 def test_torque_residual_on_space_and_auv_and_the_held_out_evaluation(tmp_path, unoptimized_xla):
     """``SpaceArmResidual`` / ``AUVArmResidual`` (envs.residual, kind "torque"): a zero action is the
     task's reference baseline, a residual adds ``scale a`` to it (clipped to [-1, 1]), and the path

@@ -5,7 +5,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import envs
 from benchmarks import residual_noise
@@ -13,15 +12,6 @@ from envs import baselines
 from training import evaluate
 
 KW = dict(max_episode_steps=4, substeps=1, integrator="euler")  # cheap to compile
-
-
-@pytest.fixture
-def unoptimized_xla():
-    """XLA without most optimisations: the test's time is compiles of tiny computations."""
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
 
 
 def test_zero_noise_is_the_baseline_and_the_return_is_the_env_reward(unoptimized_xla):
@@ -34,7 +24,7 @@ def test_zero_noise_is_the_baseline_and_the_return_is_the_env_reward(unoptimized
     zero = residual_noise.noisy_rollout(res, states0, 0.0)
     step = jax.jit(lambda s: (lambda a: (task.step(s, a), a))(baselines.space_arm_policy(task)(s)))
     for i in range(2):
-        s = jax.tree_util.tree_map(lambda x: x[i], states0)
+        s = jax.tree_util.tree_map(lambda x, i=i: x[i], states0)
         total, effort = 0.0, 0.0
         for _ in range(task.max_episode_steps):
             s, a = step(s)
