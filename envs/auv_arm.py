@@ -5,7 +5,8 @@ Dynamics: ``jaxvm.presets.marine.bluerov2_alpha5()`` (default: BlueROV2 Heavy wi
 and a 4-DoF Alpha-5-like arm) or ``rexrov_arm6()``, with the full marine model of
 ``jaxvm.hydro`` (added mass on every body, C_A, linear and quadratic damping on the velocity
 relative to the current, eq. 2.43, weight and buoyancy), integrated with RKMK4 in ``substeps``
-substeps per control step; the current is constant over an episode.
+substeps per control step (``impl`` and ``stages``: as for SpaceArm, :class:`jaxvm.System`'s
+options); the current is constant over an episode.
 
 Action (``8 + n`` for the BlueROV2): ``[thruster commands (k), joint torques (n)]`` in [-1, 1];
 a thruster command ``a`` gives the thrust ``a * upper`` for ``a >= 0`` and ``a * |lower|`` for
@@ -93,8 +94,8 @@ class AUVArmEnv(tc.ArmTask):
 
     def __init__(self, system: str = "bluerov2_alpha5", model: jaxvm.Model | None = None,
                  hydro: hydro_lib.Hydro | None = None, end_effector: str = "end_effector", dt: float = 0.05,
-                 substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4",
-                 dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
+                 substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4", impl: str = "auto",
+                 stages: str = "auto", dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
                  hold_radius: float = 0.03,
                  w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
                  w_effort: float = 0.01, w_failure: float = 200.0, max_station_error: float = 1.0,
@@ -118,7 +119,7 @@ class AUVArmEnv(tc.ArmTask):
         if not model.is_revolute.all():
             raise ValueError("AUVArm needs revolute joints (the observation uses sin/cos of q)")
         dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
-        tc.check_choice("integrator", integrator, jaxvm.INTEGRATORS)
+        integrator, impl, stages = tc.check_physics(integrator, impl, stages)
         joint_accel = tc.check_number("joint_accel", joint_accel, tc.POSITIVE)
         hold_margin = tc.check_number("hold_margin", hold_margin, tc.NONNEGATIVE)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
@@ -129,6 +130,7 @@ class AUVArmEnv(tc.ArmTask):
         max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         self.model, self.hydro, self.end_effector, self.dtype = model, hydro, end_effector, dtype
         self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
+        self.impl, self.stages = impl, stages
         n, k = model.n, hydro.thruster_matrix.shape[1]
         self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
         if self.q0.shape != (n,):
@@ -201,7 +203,8 @@ class AUVArmEnv(tc.ArmTask):
 
     def _physics_step(self, params, s, tau):
         hyd, h = self.episode_hydro(params), self.dt / self.substeps
-        system = jaxvm.System.make(self.model, hydro=hyd, current=params["current"], integrator=self.integrator)
+        system = jaxvm.System.make(self.model, hydro=hyd, current=params["current"], integrator=self.integrator,
+                                   impl=self.impl, stages=self.stages)
         return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 
     def _evaluate(self, sim, params, action):

@@ -3,7 +3,9 @@ while disturbing its base attitude as little as possible (thesis section 2.5, ch
 
 Dynamics: the full SE(3) model of ``jaxvm.presets.sc_3dof()`` (default) or ``satellite_iiwa7()``
 with zero base wrench (free-floating: the spatial momentum, zero at reset, is conserved, eq. 2.79),
-integrated with RKMK4 in ``substeps`` substeps per control step. ``dem=True`` integrates the
+integrated with RKMK4 in ``substeps`` substeps per control step. ``impl`` and ``stages`` pick the
+dynamics' implementation and how the RK4 stages are traced (:class:`jaxvm.System`; the same
+numbers to rounding, another compile time and speed). ``dem=True`` integrates the
 Dynamically Equivalent Manipulator instead (``jaxvm.dem``: an SO(3)-based fixed manipulator at the
 system centre of mass, eqs. 2.82, 6.36-6.42), which gives the same joint and attitude motion for
 zero linear momentum; the observation is then computed from the equivalent full state
@@ -112,7 +114,8 @@ class SpaceArmEnv(tc.ArmTask):
 
     def __init__(self, arm: str = "sc_3dof", model: jaxvm.Model | None = None, dem: bool = False,
                  end_effector: str = "end_effector", dt: float = 0.05, substeps: int = 5,
-                 max_episode_steps: int = 200, integrator: str = "rkmk4", dtype=jnp.float32,
+                 max_episode_steps: int = 200, integrator: str = "rkmk4", impl: str = "auto",
+                 stages: str = "auto", dtype=jnp.float32,
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 2.0,
                  w_hold: float = 5.0, w_attitude: float = 1.0, w_effort: float = 0.01,
                  w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
@@ -133,7 +136,7 @@ class SpaceArmEnv(tc.ArmTask):
         if not model.is_revolute.all():
             raise ValueError("SpaceArm needs revolute joints (the observation uses sin/cos of q)")
         dt, substeps, max_episode_steps = tc.check_timing(dt, substeps, max_episode_steps)
-        tc.check_choice("integrator", integrator, jaxvm.INTEGRATORS)
+        integrator, impl, stages = tc.check_physics(integrator, impl, stages)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
         tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort,
                          w_failure=w_failure)
@@ -142,6 +145,7 @@ class SpaceArmEnv(tc.ArmTask):
         self.model, self.dem, self.end_effector, self.dtype = model, dem, end_effector, dtype
         self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
         self.dt, self.substeps, self.max_episode_steps, self.integrator = dt, substeps, max_episode_steps, integrator
+        self.impl, self.stages = impl, stages
         n = model.n
         self.q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
         if self.q0.shape != (n,):
@@ -212,7 +216,7 @@ class SpaceArmEnv(tc.ArmTask):
             model, tau = self.dem_model, jnp.concatenate([jnp.zeros(3, self.dtype), tau_q])
         else:
             model, tau = self._model(params), jnp.concatenate([jnp.zeros(6, self.dtype), tau_q])
-        system = jaxvm.System.make(model, integrator=self.integrator)
+        system = jaxvm.System.make(model, integrator=self.integrator, impl=self.impl, stages=self.stages)
         return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 
     def _evaluate(self, sim, params, action):

@@ -12,6 +12,7 @@ import numpy as np
 import jaxvm
 from envs.core import EnvState, FunctionalEnv, tree_all_finite
 from jaxvm import lie, mjcf
+from jaxvm.system import STAGES
 
 
 def rotation_6d(R):
@@ -263,6 +264,20 @@ def positive_vector(value, n, what):
         return np.broadcast_to(arr, (n,)).copy()
     except ValueError:
         raise ValueError(f"{what} must be one value or {n}, got shape {arr.shape}") from None
+
+
+PHYSICS_IMPLS = ("auto", "dense", "unrolled")
+"""The ``impl`` values a task accepts: those of :data:`jaxvm.system.IMPLS` that step one state (the
+envs are vmapped, so ``"batched"`` does not apply)."""
+
+
+def check_physics(integrator, impl, stages):
+    """``(integrator, impl, stages)``, the task's options of :class:`jaxvm.System` (the integrator, the
+    dynamics' implementation and how the RK4 stages are traced: the same numbers to rounding, another
+    compile time and speed; ``benchmarks/compile_envs.py`` measures them), or ValueError naming the
+    bad one."""
+    return (check_choice("integrator", integrator, jaxvm.INTEGRATORS), check_choice("impl", impl, PHYSICS_IMPLS),
+            check_choice("stages", stages, STAGES))
 
 
 def check_timing(dt, substeps, max_episode_steps):

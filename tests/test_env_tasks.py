@@ -391,6 +391,29 @@ def test_space_arm_rejects_bad_configuration():
         SpaceArmEnv(randomization={"gravity": 1.0})
 
 
+@pytest.mark.parametrize("name", ["SpaceArm", "AUVArm"])
+def test_physics_options_reach_the_system_and_keep_the_numbers(name, monkeypatch):
+    """impl and stages are passed to jaxvm.System (seen by a spy on System.make while env.step is
+    traced), give the same episode to rounding in float64, and bad values raise naming the option."""
+    import jaxvm
+    cls = {"SpaceArm": SpaceArmEnv, "AUVArm": AUVArmEnv}[name]
+    seen, make = [], jaxvm.System.make
+    monkeypatch.setattr(jaxvm.System, "make", lambda *a, **kw: seen.append(kw) or make(*a, **kw))
+    envs = [cls(dtype=jnp.float64, substeps=2, impl="dense", stages=stages) for stages in ("scan", "inline")]
+    key = jax.random.PRNGKey(3)
+    trajs = []
+    for env in envs:
+        s0 = env.reset(key, env.default_params())
+        actions = 0.5 * jax.random.uniform(jax.random.PRNGKey(4), (3, env.action_size), jnp.float64, -1, 1)
+        trajs.append(rollout(env, s0, actions)[1])
+    assert {(kw["impl"], kw["stages"]) for kw in seen} == {("dense", "scan"), ("dense", "inline")}
+    np.testing.assert_allclose(trajs[0].obs, trajs[1].obs, rtol=1e-12, atol=1e-12)
+    assert float(jnp.abs(trajs[0].obs[-1] - trajs[0].obs[0]).max()) > 1e-4
+    for option, value in (("impl", "batched"), ("stages", "unrolled"), ("integrator", "rk5")):
+        with pytest.raises(ValueError, match=f"{option} must be one of"):
+            cls(**{option: value})
+
+
 # -- AUVArm: reward terms and physics ------------------------------------------------------------
 def test_auv_arm_reward_terms_against_mujoco_kinematics():
     a = jnp.linspace(-0.8, 0.8, 12)
