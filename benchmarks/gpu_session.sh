@@ -31,7 +31,21 @@ for s in "$@"; do
                --timeout-s 90 --no-cache --out "$OUT" ;;
     compile_envs) stage compile_envs 300 python3 -m benchmarks.compile_envs --num-envs 4096 --no-cache --timeout-s 120 \
                --out "$OUT" ;;
-    ppo) stage ppo 170 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --budget-s 60 \
+    ppo_physics)  # SpaceArm's residual with two physics options (time to the first iteration against
+         # env-steps/s), then AUVArm's; the default (unrolled, inline stages) ran on 2026-12-23
+      stage ppo_space_scan 215 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 90 \
+           --eval-every-s 50 --env-kwargs '{"stages": "scan"}' --deadline-s 205 --cache /tmp/jax_cache --pack --out /tmp/ppo_scan
+      cp /tmp/ppo_scan/ppo_tasks.json "$OUT/ppo_tasks_space_scan.json"; cp /tmp/ppo_scan/policies.tgz "$OUT/policies_space.tgz"
+      stage ppo_space_dense 150 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 40 \
+           --eval-every-s 30 --env-kwargs '{"impl": "dense"}' --deadline-s 140 --cache /tmp/jax_cache --out /tmp/ppo_dense
+      cp /tmp/ppo_dense/ppo_tasks.json "$OUT/ppo_tasks_space_dense.json"
+      stage ppo_auv_scan 200 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines --budget-s 100 \
+           --eval-every-s 60 --env-kwargs '{"stages": "scan"}' --deadline-s 190 --cache /tmp/jax_cache --pack --out /tmp/ppo_auv
+      cp /tmp/ppo_auv/ppo_tasks.json "$OUT/ppo_tasks_auv_scan.json"; cp /tmp/ppo_auv/policies.tgz "$OUT/policies_auv.tgz" ;;
+    accuracy16k) stage accuracy16k 280 python3 benchmarks/accuracy.py --batch 16384 --impls dense --tag gpu16k --out "$OUT" ;;
+    envs16) stage envs16 300 python3 -m benchmarks.envs --series loop,mjx,gymnasium_functional --min-log2 10 \
+              --max-log2 16 --log2-step 2 --out "$OUT" ;;
+    ppo) stage ppo 170 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 40 \
            --deadline-s 150 --cache /tmp/jax_cache --out /tmp/ppo_out
          cp /tmp/ppo_out/ppo_tasks.json "$OUT/" 2>/dev/null ;;
     core) stage core 450 python3 benchmarks/core.py --reps 3 --min-log2 16 --max-log2 20 --log2-step 4 \

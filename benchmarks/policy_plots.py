@@ -9,9 +9,12 @@ On the same held-out scenarios (``training.evaluate.scenario_states``), over one
   ``jaxvm.hydro.inverse_dynamics`` with the arm's acceleration alone, less those at rest:
   rigid-body and added-mass coupling), mean over scenarios against time.
 
-::
+``--videos K`` also writes ``policy_<env>_<i>.mp4`` for the first K scenarios: the baseline (left)
+and the policy (right) rendered by MuJoCo (``envs.render.MujocoRenderer`` on the task's MJCF) from
+the same recorded episodes, the target drawn green, each frame held once its episode has ended. ::
 
     python -m benchmarks.policy_plots --env SpaceArm --policy benchmarks/policies/SpaceArm --episodes 16 --out DIR
+    python -m benchmarks.policy_plots --env AUVArm --policy benchmarks/policies/AUVArm --videos 2 --out DIR
 """
 
 from __future__ import annotations
@@ -55,6 +58,37 @@ def rollouts(env, policy_dir, episodes: int, seed: int):
     return out, states0
 
 
+def write_video(env, runs, states0, episode: int, path, width: int = 480, height: int = 360):
+    """Side-by-side MP4 of scenario ``episode``: each run of ``runs`` (label -> (info, actions,
+    states)) in one panel, labelled, every panel frozen from the step its episode ends."""
+    from PIL import Image, ImageDraw
+
+    from envs.render import MujocoRenderer, VideoWriter
+    from jaxvm import mjcf
+
+    renderer = MujocoRenderer(env, width, height)
+    target = np.asarray(states0.params["target"][episode])
+    first = jax.tree_util.tree_map(lambda x: np.asarray(x)[episode], env.physics_state(states0))
+    panels = []
+    for label, (info, _, phys) in runs.items():
+        ended = np.logical_or.accumulate(np.asarray(info["failure"][episode]) | np.asarray(info["nonfinite"][episode]))
+        end = int(np.argmax(ended)) if ended.any() else len(ended) - 1
+        frames = []
+        for t in range(-1, env.max_episode_steps):
+            k = min(t, end)
+            s = first if t < 0 else jax.tree_util.tree_map(lambda x, k=k: np.asarray(x)[episode, k], phys)
+            image = Image.fromarray(renderer.draw(mjcf.to_mujoco_state(env.model, s)[0], {"target": target}))
+            status = "failed" if ended.any() and t >= end else f"t = {(t + 1) * env.dt:4.1f} s"
+            ImageDraw.Draw(image).text((8, 8), f"{label}  {status}", fill=(255, 255, 255))
+            frames.append(np.asarray(image))
+        panels.append(frames)
+    renderer.close()
+    with VideoWriter(path, fps=1.0 / env.dt) as video:
+        for row in zip(*panels, strict=True):
+            video.append(np.concatenate(row, axis=1))
+    return path
+
+
 def arm_reaction(env, params, state, qdd):
     """The force (3,) on the vehicle that the arm's acceleration ``qdd`` causes with the vehicle held
     (vehicle rows of the inverse dynamics at zero base acceleration, less those at zero arm acceleration)."""
@@ -80,6 +114,7 @@ def main(argv=None):
     ap.add_argument("--policy", required=True)
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--seed", type=int, default=10_000)
+    ap.add_argument("--videos", type=int, default=0, help="side-by-side videos of the first K scenarios")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     from training.ppo import config_env
@@ -116,6 +151,8 @@ def main(argv=None):
     path = os.path.join(args.out, f"policy_{args.env}.png")
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")
+    for i in range(min(args.videos, args.episodes)):
+        print(f"wrote {write_video(env, runs, states0, i, os.path.join(args.out, f'policy_{args.env}_{i}.mp4'))}")
 
 
 if __name__ == "__main__":

@@ -164,6 +164,8 @@ def main(argv=None):
     ap.add_argument("--update-epochs", type=int, default=4)
     ap.add_argument("--iterations-per-call", type=int, default=1)
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    ap.add_argument("--env-kwargs", type=json.loads, default={}, metavar="JSON",
+                    help='merged over every preset\'s env kwargs, e.g. \'{"impl": "dense", "stages": "scan"}\'')
     ap.add_argument("--total-steps", type=int, default=200_000_000,
                     help="sets the learning-rate schedule; the runs stop on --budget-s")
     ap.add_argument("--budget-s", type=float, default=90.0, help="training seconds per run after its first call")
@@ -177,6 +179,9 @@ def main(argv=None):
     ap.add_argument("--cache", default=None, help="persistent compilation cache (default <out>/jax_cache)")
     ap.add_argument("--pack", action="store_true", help="after each run, pack <out>/policies into <out>/policies.tgz "
                     "(for a transfer that keeps no deep folders)")
+    ap.add_argument("--no-baselines", action="store_true", help="skip the baselines' evaluation (the same scenarios "
+                    "give the same rows on any device: evaluate them elsewhere with --baselines-only)")
+    ap.add_argument("--baselines-only", action="store_true", help="evaluate the baselines and train nothing")
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: 8 envs, 4 steps, 4 episodes, 1 s budget")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
@@ -205,6 +210,8 @@ def main(argv=None):
         preset = dict(PRESETS[task])
         if args.quick:
             preset["env_kwargs"] = quick_kwargs[task.replace("Residual", "")]
+        if args.env_kwargs:
+            preset["env_kwargs"] = json.dumps({**json.loads(preset.get("env_kwargs", "{}")), **args.env_kwargs})
         for n in args.num_envs:
             for seed in args.seeds:
                 prev = result["runs"][-1] if result["runs"] else {}
@@ -218,8 +225,11 @@ def main(argv=None):
                                        num_minibatches=args.num_minibatches, update_epochs=args.update_epochs,
                                        iterations_per_call=args.iterations_per_call, hidden=tuple(args.hidden),
                                        total_steps=args.total_steps, seed=seed, **preset)
-                if task not in result["baselines"]:
+                if task not in result["baselines"] and not args.no_baselines:
                     result["baselines"][task] = baseline_rows(config, args.eval_episodes, args.eval_seed)
+                    write()
+                if args.baselines_only:
+                    continue
                 record = dict(task=task, num_envs=n, seed=seed, config=config.to_json(), curve=[], best_success=-1.0,
                               wall_to_target_s=None, env_steps_to_target=None)
                 result["runs"].append(record)

@@ -99,15 +99,21 @@ class MujocoRenderer:
 
     def render(self, state) -> np.ndarray:
         """``(height, width, 3)`` uint8 image of one unbatched EnvState."""
+        markers = self.task.markers(state) if hasattr(self.task, "markers") else {}
+        return self.draw(self.task.render_qpos(state), markers)
+
+    def draw(self, qpos, markers=None) -> np.ndarray:
+        """``(height, width, 3)`` uint8 image of the MJCF at ``qpos`` (``MjData.qpos``, e.g.
+        ``jaxvm.mjcf.to_mujoco_state`` of a recorded jaxvm.State) with ``markers`` ({name: points})."""
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-        qpos = np.asarray(self.task.render_qpos(state), np.float64)
+        qpos = np.asarray(qpos, np.float64)
         if qpos.shape != (self.model.nq,):
-            raise ValueError(f"render_qpos gave shape {qpos.shape}, the MJCF has nq = {self.model.nq}")
+            raise ValueError(f"qpos has shape {qpos.shape}, the MJCF has nq = {self.model.nq}")
         self.data.qpos[:] = np.nan_to_num(qpos)
         mujoco.mj_kinematics(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self.camera)
-        markers = self.task.markers(state) if hasattr(self.task, "markers") else {}
+        markers = markers or {}
         scene = self._renderer.scene
         for point in markers.values():
             for p in np.asarray(point, np.float64).reshape(-1, 3):
