@@ -122,6 +122,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--impls", default="dense,unrolled")
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--runs", default=None, metavar="WHAT:PRECISION,...",
+                    help="only these float32 runs, e.g. mjx:highest,dense:default (default: every candidate at both)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"))
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
@@ -168,6 +170,8 @@ def main(argv=None):
         for what in candidates:
             if what == "unrolled" and precision == "highest":
                 continue  # elementwise code: no matrix product for the precision to act on
+            if args.runs is not None and f"{what}:{precision}" not in args.runs.split(","):
+                continue
             outs, compile_s = run_worker(inputs, what, checkpoints, args.dt, precision)
             name = "mjx" if what == "mjx" else f"jaxvm_{what}"
             ref_of = refs["mjx" if what == "mjx" else "jaxvm"]  # float64 run of the same program

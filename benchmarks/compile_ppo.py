@@ -133,11 +133,11 @@ def components(task: str, num_envs: int, num_steps: int) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from benchmarks.ppo_tasks import PRESETS
+    from benchmarks.ppo_tasks import preset
     from envs.wrappers import AutoReset, AutoresetMode
     from training import ppo
 
-    config = ppo.PPOConfig(env=task, **PRESETS[task], num_envs=num_envs, num_steps=num_steps,
+    config = ppo.PPOConfig(env=task, **preset(task), num_envs=num_envs, num_steps=num_steps,
                            total_steps=num_envs * num_steps)
     env = ppo.config_env(config)
     runner = ppo.init_runner(config, env)
@@ -163,7 +163,7 @@ def components(task: str, num_envs: int, num_steps: int) -> dict:
 
 
 def measure(task: str, num_envs: int, num_steps: int, iterations_per_call: int, cache_dir: str | None,
-            hlo: bool) -> dict:
+            hlo: bool, env_kwargs: dict | None = None) -> dict:
     """In this process: import, build the env, train one jitted call, then a second; see the module docstring."""
     t_start, c_start = time.perf_counter(), time.process_time()
     load_start = os.getloadavg()
@@ -174,12 +174,12 @@ def measure(task: str, num_envs: int, num_steps: int, iterations_per_call: int, 
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     events = Events()
-    from benchmarks.ppo_tasks import PRESETS
+    from benchmarks.ppo_tasks import preset
     from training import ppo
 
     row = dict(device=jax.devices()[0].device_kind, import_s=time.perf_counter() - t_start)
     batch = num_envs * num_steps
-    config = ppo.PPOConfig(env=task, **PRESETS[task], num_envs=num_envs, num_steps=num_steps,
+    config = ppo.PPOConfig(env=task, **preset(task, env_kwargs), num_envs=num_envs, num_steps=num_steps,
                            total_steps=batch * iterations_per_call, iterations_per_call=iterations_per_call)
     t = time.perf_counter()
     env = ppo.config_env(config)
@@ -214,7 +214,7 @@ def measure(task: str, num_envs: int, num_steps: int, iterations_per_call: int, 
 def run_child(task: str, a, cache_dir: str, src: str, hlo: bool) -> dict:
     cmd = [sys.executable, "-m", "benchmarks.compile_ppo", "--child", task, "--num-envs", str(a.num_envs),
            "--num-steps", str(a.num_steps), "--iterations-per-call", str(a.iterations_per_call),
-           "--cache-dir", cache_dir]
+           "--cache-dir", cache_dir, "--env-kwargs", json.dumps(a.env_kwargs)]
     if hlo:
         cmd.append("--hlo")
     paths = [src] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
@@ -244,6 +244,8 @@ def main(argv=None):
     ap.add_argument("--num-steps", type=int, default=32)
     ap.add_argument("--iterations-per-call", type=int, default=1)
     ap.add_argument("--timeout-s", type=float, default=900)
+    ap.add_argument("--env-kwargs", type=json.loads, default={}, metavar="JSON",
+                    help="merged over every preset's env kwargs, e.g. '{\"stages\": \"scan\"}'")
     ap.add_argument("--no-cache", action="store_true", help="skip the second-process (persistent cache) runs")
     ap.add_argument("--baseline-src", default=None, help="another source tree to time beside this one")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
@@ -259,7 +261,8 @@ def main(argv=None):
         if getattr(a, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(a, name)}")
     if a.child is not None:
-        print(json.dumps(measure(a.child, a.num_envs, a.num_steps, a.iterations_per_call, a.cache_dir, a.hlo)))
+        print(json.dumps(measure(a.child, a.num_envs, a.num_steps, a.iterations_per_call, a.cache_dir, a.hlo,
+                                 a.env_kwargs)))
         return None
     if a.components is not None:  # in this process, no persistent cache
         sys.path.insert(0, ROOT)
@@ -287,7 +290,7 @@ def main(argv=None):
         sys.argv[1:] if argv is None else argv), num_envs=a.num_envs, num_steps=a.num_steps,
         iterations_per_call=a.iterations_per_call, host_cpus=os.cpu_count(), python=platform.python_version(),
         load_average_at_start=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-        trees=trees, rows=[])
+        trees=trees, xla_flags=os.environ.get("XLA_FLAGS", ""), rows=[])
     os.makedirs(a.out, exist_ok=True)
     path = None
     for task in tasks:

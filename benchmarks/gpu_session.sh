@@ -15,7 +15,7 @@ if [ -d .whl ]; then
 fi
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
-  python3 -c "import jax; print('jax', jax.__version__, jax.devices())"; } > "$OUT/device.txt" 2>&1
+  python3 -c "import jax; print('jax', jax.__version__, jax.devices())"; } >> "$LOG" 2>&1  # (at most 8 files come back)
 
 stage() {  # stage NAME SECONDS COMMAND...
   local name=$1 secs=$2; shift 2
@@ -32,19 +32,34 @@ for s in "$@"; do
     compile_envs) stage compile_envs 300 python3 -m benchmarks.compile_envs --num-envs 4096 --no-cache --timeout-s 120 \
                --out "$OUT" ;;
     ppo_physics)  # SpaceArm's residual with two physics options (time to the first iteration against
-         # env-steps/s), then AUVArm's; the default (unrolled, inline stages) ran on 2026-12-23
-      stage ppo_space_scan 215 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 90 \
-           --eval-every-s 50 --env-kwargs '{"stages": "scan"}' --deadline-s 205 --cache /tmp/jax_cache --pack --out /tmp/ppo_scan
+         # env-steps/s; the default, unrolled with inline stages, ran on 2026-12-23), then AUVArm's at two
+         # station weights
+      stage ppo_space_scan 200 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines \
+           --budget-s 80 --eval-every-s 40 --env-kwargs '{"stages": "scan"}' --deadline-s 190 --cache /tmp/cache_space_scan \
+           --pack --out /tmp/ppo_scan
       cp /tmp/ppo_scan/ppo_tasks.json "$OUT/ppo_tasks_space_scan.json"; cp /tmp/ppo_scan/policies.tgz "$OUT/policies_space.tgz"
-      stage ppo_space_dense 150 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 40 \
-           --eval-every-s 30 --env-kwargs '{"impl": "dense"}' --deadline-s 140 --cache /tmp/jax_cache --out /tmp/ppo_dense
+      stage ppo_space_dense 130 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines \
+           --budget-s 30 --eval-every-s 30 --env-kwargs '{"impl": "dense"}' --deadline-s 120 --cache /tmp/cache_space_dense \
+           --out /tmp/ppo_dense
       cp /tmp/ppo_dense/ppo_tasks.json "$OUT/ppo_tasks_space_dense.json"
-      stage ppo_auv_scan 200 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines --budget-s 100 \
-           --eval-every-s 60 --env-kwargs '{"stages": "scan"}' --deadline-s 190 --cache /tmp/jax_cache --pack --out /tmp/ppo_auv
-      cp /tmp/ppo_auv/ppo_tasks.json "$OUT/ppo_tasks_auv_scan.json"; cp /tmp/ppo_auv/policies.tgz "$OUT/policies_auv.tgz" ;;
-    accuracy16k) stage accuracy16k 280 python3 benchmarks/accuracy.py --batch 16384 --impls dense --tag gpu16k --out "$OUT" ;;
-    envs16) stage envs16 300 python3 -m benchmarks.envs --series loop,mjx,gymnasium_functional --min-log2 10 \
-              --max-log2 16 --log2-step 2 --out "$OUT" ;;
+      for w in 10 40; do
+        stage ppo_auv_w$w 120 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines \
+             --budget-s 50 --eval-every-s 50 --env-kwargs "{\"stages\": \"scan\", \"w_station\": $w.0}" --deadline-s 110 \
+             --cache /tmp/cache_auv_w$w --pack --out /tmp/ppo_auv_w$w
+        cp /tmp/ppo_auv_w$w/ppo_tasks.json "$OUT/ppo_tasks_auv_w$w.json"; cp /tmp/ppo_auv_w$w/policies.tgz "$OUT/policies_auv_w$w.tgz"
+      done ;;
+    compile_variants)  # the first PPO iteration of SpaceArm's residual without XLA's GEMM autotuning
+      for kw in '{"stages": "scan"}' '{"impl": "dense"}'; do
+        XLA_FLAGS=--xla_gpu_autotune_level=0 stage "compile_ppo $kw autotune 0" 70 python3 -m benchmarks.compile_ppo \
+          --tasks SpaceArmResidual --num-envs 16384 --num-steps 16 --no-cache --timeout-s 65 --env-kwargs "$kw" \
+          --tag "gpu_$(echo "$kw" | tr -dc a-z)_autotune0" --out "$OUT"
+      done ;;
+    accuracy16k) stage accuracy16k 170 python3 benchmarks/accuracy.py --batch 16384 --impls dense \
+                   --runs mjx:highest,dense:default,dense:highest --tag gpu16k --out "$OUT" ;;
+    core_scan) stage core_scan 90 python3 benchmarks/core.py --stages scan --reps 3 --min-log2 20 --max-log2 20 --no-mjx \
+                 --no-mujoco-c --budget-s 80 --tag gpu_scan --out "$OUT" ;;
+    envs16) stage envs16 180 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
+              --out "$OUT" ;;
     ppo) stage ppo 170 python3 -m benchmarks.ppo_tasks --tasks SpaceArmResidual --num-envs 16384 --no-baselines --budget-s 40 \
            --deadline-s 150 --cache /tmp/jax_cache --out /tmp/ppo_out
          cp /tmp/ppo_out/ppo_tasks.json "$OUT/" 2>/dev/null ;;

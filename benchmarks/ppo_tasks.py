@@ -55,6 +55,14 @@ METRICS = ("success", "failed", "effort", "attitude_max", "station_error", "atti
            "goal_error", "window_error")
 
 
+def preset(task: str, env_kwargs: dict | None = None) -> dict:
+    """The PPOConfig fields of ``task``'s preset, with ``env_kwargs`` merged over its env kwargs."""
+    fields = dict(PRESETS[task])
+    if env_kwargs:
+        fields["env_kwargs"] = json.dumps({**json.loads(fields.get("env_kwargs", "{}")), **env_kwargs})
+    return fields
+
+
 def enable_cache(path):
     """Persistent XLA compilation cache in ``path`` (every compiled program, however fast)."""
     import jax
@@ -196,7 +204,8 @@ def main(argv=None):
     from training import ppo
 
     result = dict(device=jax.devices()[0].device_kind, platform=jax.devices()[0].platform, jax=jax.__version__,
-                  args={k: v for k, v in vars(args).items()}, baselines={}, runs=[])
+                  args={k: v for k, v in vars(args).items()}, xla_flags=os.environ.get("XLA_FLAGS", ""), baselines={},
+                  runs=[])
     path = os.path.join(args.out, "ppo_tasks.json")
 
     def write():
@@ -207,11 +216,8 @@ def main(argv=None):
     quick_kwargs = dict(SpaceArm='{"max_episode_steps": 8}', AUVArm='{"max_episode_steps": 8}',
                         ShipArm='{"w_shaping": 0.0, "episode_time": 0.8, "window": 0.2}')
     for task in args.tasks:
-        preset = dict(PRESETS[task])
-        if args.quick:
-            preset["env_kwargs"] = quick_kwargs[task.replace("Residual", "")]
-        if args.env_kwargs:
-            preset["env_kwargs"] = json.dumps({**json.loads(preset.get("env_kwargs", "{}")), **args.env_kwargs})
+        fields = preset(task, {**(json.loads(quick_kwargs[task.replace("Residual", "")]) if args.quick else {}),
+                               **args.env_kwargs})
         for n in args.num_envs:
             for seed in args.seeds:
                 prev = result["runs"][-1] if result["runs"] else {}
@@ -224,7 +230,7 @@ def main(argv=None):
                 config = ppo.PPOConfig(env=task, num_envs=n, num_steps=args.num_steps,
                                        num_minibatches=args.num_minibatches, update_epochs=args.update_epochs,
                                        iterations_per_call=args.iterations_per_call, hidden=tuple(args.hidden),
-                                       total_steps=args.total_steps, seed=seed, **preset)
+                                       total_steps=args.total_steps, seed=seed, **fields)
                 if task not in result["baselines"] and not args.no_baselines:
                     result["baselines"][task] = baseline_rows(config, args.eval_episodes, args.eval_seed)
                     write()
