@@ -54,7 +54,12 @@ for s in "$@"; do
           --tasks SpaceArmResidual --num-envs 16384 --num-steps 16 --no-cache --timeout-s 65 --env-kwargs "$kw" \
           --tag "gpu_$(echo "$kw" | tr -dc a-z)_autotune0" --out "$OUT"
       done ;;
-    accuracy16k) stage accuracy16k 170 python3 benchmarks/accuracy.py --batch 16384 --impls dense \
+    ppo_auv40) stage ppo_auv40 270 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines \
+             --budget-s 60 --eval-every-s 30 --env-kwargs '{"stages": "scan", "w_station": 40.0}' --deadline-s 260 \
+             --cache /tmp/cache_auv40 --pack --out /tmp/ppo_auv40
+        cp /tmp/ppo_auv40/ppo_tasks.json "$OUT/ppo_tasks_auv_w40.json"; cp /tmp/ppo_auv40/policies.tgz "$OUT/policies_auv_w40.tgz" ;;
+    # the parent (float64 reference) and each float32 worker share the GPU: no preallocation
+    accuracy16k) XLA_PYTHON_CLIENT_PREALLOCATE=false stage accuracy16k 160 python3 benchmarks/accuracy.py --batch 16384 --impls dense \
                    --runs mjx:highest,dense:default,dense:highest --tag gpu16k --out "$OUT" ;;
     core_scan) stage core_scan 90 python3 benchmarks/core.py --stages scan --reps 3 --min-log2 20 --max-log2 20 --no-mjx \
                  --no-mujoco-c --budget-s 80 --tag gpu_scan --out "$OUT" ;;

@@ -5,8 +5,8 @@ Dynamics: ``jaxvm.presets.marine.bluerov2_alpha5()`` (default: BlueROV2 Heavy wi
 and a 4-DoF Alpha-5-like arm) or ``rexrov_arm6()``, with the full marine model of
 ``jaxvm.hydro`` (added mass on every body, C_A, linear and quadratic damping on the velocity
 relative to the current, eq. 2.43, weight and buoyancy), integrated with RKMK4 in ``substeps``
-substeps per control step (``impl`` and ``stages``: as for SpaceArm, :class:`jaxvm.System`'s
-options); the current is constant over an episode.
+substeps per control step (``impl`` and ``stages``: :class:`jaxvm.System`'s options, ``stages``
+``"scan"`` by default as for SpaceArm); the current is constant over an episode.
 
 Action (``8 + n`` for the BlueROV2): ``[thruster commands (k), joint torques (n)]`` in [-1, 1];
 a thruster command ``a`` gives the thrust ``a * upper`` for ``a >= 0`` and ``a * |lower|`` for
@@ -95,7 +95,7 @@ class AUVArmEnv(tc.ArmTask):
     def __init__(self, system: str = "bluerov2_alpha5", model: jaxvm.Model | None = None,
                  hydro: hydro_lib.Hydro | None = None, end_effector: str = "end_effector", dt: float = 0.05,
                  substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4", impl: str = "auto",
-                 stages: str = "auto", dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
+                 stages: str = "scan", dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
                  hold_radius: float = 0.03,
                  w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
                  w_effort: float = 0.01, w_failure: float = 200.0, max_station_error: float = 1.0,

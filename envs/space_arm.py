@@ -5,7 +5,10 @@ Dynamics: the full SE(3) model of ``jaxvm.presets.sc_3dof()`` (default) or ``sat
 with zero base wrench (free-floating: the spatial momentum, zero at reset, is conserved, eq. 2.79),
 integrated with RKMK4 in ``substeps`` substeps per control step. ``impl`` and ``stages`` pick the
 dynamics' implementation and how the RK4 stages are traced (:class:`jaxvm.System`; the same
-numbers to rounding, another compile time and speed). ``dem=True`` integrates the
+numbers to rounding, another compile time and speed). ``stages`` is ``"scan"`` by default, also on
+a GPU, where ``jaxvm.System`` would trace the four stages inline: for PPO at 16,384 envs on an H200
+it compiled the training chunk in 30 s instead of 83 s, at 7 % fewer env steps/s (6.4e6 against
+6.9e6; docs/measurements/tasks.md). ``dem=True`` integrates the
 Dynamically Equivalent Manipulator instead (``jaxvm.dem``: an SO(3)-based fixed manipulator at the
 system centre of mass, eqs. 2.82, 6.36-6.42), which gives the same joint and attitude motion for
 zero linear momentum; the observation is then computed from the equivalent full state
@@ -115,7 +118,7 @@ class SpaceArmEnv(tc.ArmTask):
     def __init__(self, arm: str = "sc_3dof", model: jaxvm.Model | None = None, dem: bool = False,
                  end_effector: str = "end_effector", dt: float = 0.05, substeps: int = 5,
                  max_episode_steps: int = 200, integrator: str = "rkmk4", impl: str = "auto",
-                 stages: str = "auto", dtype=jnp.float32,
+                 stages: str = "scan", dtype=jnp.float32,
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 2.0,
                  w_hold: float = 5.0, w_attitude: float = 1.0, w_effort: float = 0.01,
                  w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
