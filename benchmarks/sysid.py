@@ -47,18 +47,7 @@ import numpy as np  # noqa: E402
 
 import jaxvm  # noqa: E402
 from jaxvm.presets import marine  # noqa: E402
-from jaxvm.sysid import inertial, record, shooting  # noqa: E402
-
-
-def body_scales(pi):
-    """Per parameter: the body's m, m rho, m rho^2 (module docstring)."""
-    out = []
-    for b in range(len(pi) // 10):
-        m = pi[10 * b]
-        I = np.asarray(inertial.inertia_from_parameters(pi[10 * b:10 * b + 10]))[3:, 3:]
-        rho = np.sqrt(np.trace(I) / (2 * m))
-        out += [m] + [m * rho] * 3 + [m * rho * rho] * 6
-    return np.asarray(out)
+from jaxvm.sysid import design, inertial, record, shooting  # noqa: E402
 
 
 def pinocchio_base_parameters(model, rec, window, stride, beta):
@@ -105,7 +94,7 @@ def rigid_study(noises, lengths, width, grid, window, stride, seeds, out, quick,
     full = record.simulate_mujoco(model, max(lengths), sample_dt=0.001, seed=0, **EXPERIMENTS[experiment])
     sim_s = time.perf_counter() - t0
     pi_true = np.asarray(inertial.model_parameters(model))
-    scale = body_scales(pi_true)
+    scale = design.error_scales(pi_true)
     # the base parameters, once: pivoted QR of the default experiment's noiseless record's filtered
     # regression, so that every fit of every experiment is compared on the same combinations
     # (pivoting on a noisy regression, another window or another record can choose other, equally

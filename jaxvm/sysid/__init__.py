@@ -13,6 +13,6 @@ Not imported by ``import jaxvm`` (it needs optax): ``from jaxvm import sysid``. 
 is ``python -m jaxvm.sysid`` (:mod:`jaxvm.sysid.__main__`).
 """
 
-from jaxvm.sysid import fitted, inertial, record, shooting
+from jaxvm.sysid import design, fitted, inertial, record, shooting
 
-__all__ = ["fitted", "inertial", "record", "shooting"]
+__all__ = ["design", "fitted", "inertial", "record", "shooting"]

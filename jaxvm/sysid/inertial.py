@@ -101,24 +101,29 @@ def regressor(model: Model, state: State, vdot, *, impl: str = "auto"):
     return jax.jacfwd(tau)(pi0)
 
 
-def momentum_regressors(model: Model, state: State, *, impl: str = "auto"):
-    """(Y_P, Y_b), each (m + n, 10 (n + 1)), of the momentum form of eq. 2.14, which needs no
-    acceleration: with the generalised momentum ``P = M(q) v = Y_P pi`` (eq. 2.13) and
-    ``b = C(q, v) v + g - Mdot v = Y_b pi``, ``tau = dP/dt + b``.
+def momentum_and_bias(model: Model, state: State, *, impl: str = "auto"):
+    """(P, b), each (m + n,), of the momentum form of eq. 2.14 at ``model``'s parameters: the
+    generalised momentum ``P = M(q) v`` (eq. 2.13) and ``b = C(q, v) v + g - Mdot v``, so that
+    ``tau = dP/dt + b``, which needs no acceleration.
 
     ``Mdot v`` is the derivative of ``M(q) v`` along the joint rates ``qdot = v[m:]`` (M depends
     on the joint angles only, eq. 2.13) and ``C v + g`` is :func:`jaxvm.inverse_dynamics` at
-    zero acceleration, so ``Y_P vdot + Y_P' qdot v + Y_b = regressor``: the same dynamics, by the
-    same code. jit/vmap over states.
+    zero acceleration. jit/vmap over states.
     """
-    def parts(pi):
-        mod = with_parameters(model, pi)
-        P, Mdot_v = jax.jvp(lambda q: dynamics.mass_matrix(mod, q, impl=impl) @ state.v, (state.q,),
-                            (state.v[model.m:],))
-        b = dynamics.inverse_dynamics(mod, state, jnp.zeros_like(state.v), impl=impl) - Mdot_v
-        return P, b
+    P, Mdot_v = jax.jvp(lambda q: dynamics.mass_matrix(model, q, impl=impl) @ state.v, (state.q,),
+                        (state.v[model.m:],))
+    b = dynamics.inverse_dynamics(model, state, jnp.zeros_like(state.v), impl=impl) - Mdot_v
+    return P, b
 
-    return jax.jacfwd(parts)(model_parameters(model))
+
+def momentum_regressors(model: Model, state: State, *, impl: str = "auto"):
+    """(Y_P, Y_b), each (m + n, 10 (n + 1)), with ``Y_P pi = P`` and ``Y_b pi = b`` of
+    :func:`momentum_and_bias` for every parameter vector pi: the Jacobians in pi of that linear
+    map, so ``Y_P vdot + Y_P' qdot v + Y_b = regressor``: the same dynamics, by the same code.
+    jit/vmap over states.
+    """
+    return jax.jacfwd(lambda pi: momentum_and_bias(with_parameters(model, pi), state, impl=impl))(
+        model_parameters(model))
 
 
 CHUNK = 1024
@@ -130,6 +135,12 @@ def stacked_momentum_regressors(model: Model, states: State, *, impl: str = "aut
     """:func:`momentum_regressors` of a batch of samples, each (N, m + n, 10 (n + 1)), jitted once
     per model structure and batch shape."""
     return jax.vmap(lambda s: momentum_regressors(model, s, impl=impl))(states)
+
+
+@functools.partial(jax.jit, static_argnames=("impl",))
+def stacked_momentum_and_bias(model: Model, states: State, *, impl: str = "auto"):
+    """:func:`momentum_and_bias` of a batch of samples, each (N, m + n)."""
+    return jax.vmap(lambda s: momentum_and_bias(model, s, impl=impl))(states)
 
 
 def filtered_regression(model: Model, record, width: int, grid: int = 1, *, impl: str = "auto"):
@@ -151,22 +162,37 @@ def filtered_regression(model: Model, record, width: int, grid: int = 1, *, impl
     the ends), and ``phi b`` by the trapezoidal rule. Windows overlap by half. Returns
     Y (windows, m + n, 10 (n + 1)) and F (windows, m + n).
     """
+    return _filtered(stacked_momentum_regressors, model, record, width, grid, impl, "filtered_regression")
+
+
+def filtered_model_forces(model: Model, record, width: int, grid: int = 1, *, impl: str = "auto"):
+    """(G, F): the two sides of :func:`filtered_regression` at ``model``'s parameters,
+    ``G_k = int (-phi' P + phi b) dt`` (:func:`momentum_and_bias`, no Jacobian in the parameters)
+    and ``F_k = int phi tau dt``, each (windows, m + n); ``G = Y pi`` with pi the parameters of
+    ``model``, at a fiftieth of the cost of Y. ``F - G`` is the residual of the regression at
+    these parameters (its noise, when they are the true ones)."""
+    return _filtered(stacked_momentum_and_bias, model, record, width, grid, impl, "filtered_model_forces")
+
+
+def _filtered(stacked, model, record, width, grid, impl, where):
+    """The Hann-window integrals of :func:`filtered_regression` of ``stacked(model, states)``
+    = (momentum part, bias part) at the nodes (the regressors or their values at the parameters)."""
     if not (isinstance(grid, int) and grid >= 1 and isinstance(width, int) and width >= 2 * grid
             and width % (2 * grid) == 0):
-        raise ValueError(f"filtered_regression: width must be a positive multiple of 2 grid = {2 * grid!r} "
+        raise ValueError(f"{where}: width must be a positive multiple of 2 grid = {2 * grid!r} "
                          f"(grid >= 1), got width = {width!r}, grid = {grid!r}")
     N = len(record)
     half = width // 2
     K = (N - 1 - width) // half + 1
     if N - 1 < width:
-        raise ValueError(f"filtered_regression: the record ({N} samples) is shorter than width = {width}")
+        raise ValueError(f"{where}: the record ({N} samples) is shorter than width = {width}")
     dt = record.dt
     W = width * dt
     nodes = np.arange(0, (K - 1) * half + width + 1, grid)
     # in chunks of one shape (one compile; the memory of a chunk, not of the record)
     chunk = min(CHUNK, len(nodes))
     padded = np.concatenate([nodes, np.full(-len(nodes) % chunk, nodes[-1])])
-    parts = [stacked_momentum_regressors(model, jax.tree.map(lambda x, c=c: x[c], record.states()), impl=impl)
+    parts = [stacked(model, jax.tree.map(lambda x, c=c: x[c], record.states()), impl=impl)
              for c in padded.reshape(-1, chunk)]
     YP, Yb = (np.concatenate([np.asarray(p[i]) for p in parts])[:len(nodes)] for i in (0, 1))
     s = np.arange(width // grid + 1) * grid * dt  # node times in a window
@@ -175,7 +201,7 @@ def filtered_regression(model: Model, record, width: int, grid: int = 1, *, impl
     starts = np.arange(K) * (half // grid)
     take = starts[:, None] + np.arange(width // grid + 1)[None]
     dP = YP[take[:, 1:]] - YP[take[:, :-1]]
-    Y = np.einsum("j,kjap->kap", w_dP, dP) + np.einsum("j,kjap->kap", w_b, Yb[take])
+    Y = np.einsum("j,kj...->k...", w_dP, dP) + np.einsum("j,kj...->k...", w_b, Yb[take])
     Hs = lambda x: x / 2 - W / (4 * np.pi) * np.sin(2 * np.pi * x / W)  # antiderivative of phi
     edges = np.arange(width + 1) * dt
     w_tau = Hs(edges[1:]) - Hs(edges[:-1])
