@@ -1,5 +1,6 @@
 """jaxvm.sysid: the regressor against the RNEA and Pinocchio, the parametrisations, the shooting
-loss' gradient, recovery on small noiseless problems, the fitted-parameter files and the CLI."""
+loss' gradient, recovery on small noiseless problems, the predicted errors of an experiment, the
+fitted-parameter files and the CLI."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 import jaxvm
 from jaxvm.presets import marine
 from jaxvm.sysid import __main__ as cli
-from jaxvm.sysid import fitted, inertial, record, shooting
+from jaxvm.sysid import design, fitted, inertial, record, shooting
 from tests import helpers
 
 
@@ -289,3 +290,35 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
           "no body named 'hull'")
     fails(["fit-hydro", "--preset", "bluerov2_heavy", "--record", str(bad), "--quantities", "lift", "--out", out],
           "--quantities: ['lift']")
+
+
+def test_predicted_errors_match_the_estimator_on_the_same_noise():
+    """design.predicted_errors (first order in the noise, no regressor on the noisy record) gives
+    the errors of inertial.identify's estimate on the same add_noise draws: on a 1 s MuJoCo C record
+    at 0.1 % noise (first order holds; docs/sysid.md compares them at 1 % on 10 and 30 s), within
+    5 % of the largest error, with either weighting. And
+    error_scales is the body's m, m rho, m rho^2 (3.2 cm, 2.6e-4 kg m^2 for the first arm link)."""
+    model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
+    rec = record.simulate_mujoco(model, 1.0, sample_dt=0.001, seed=1)
+    pi = np.asarray(inertial.model_parameters(model))
+    scale = design.error_scales(pi)
+    np.testing.assert_allclose(scale[10:20], [0.25] + [0.25 * np.sqrt(1.0333e-3)] * 3 + [0.25 * 1.0333e-3] * 6,
+                               rtol=1e-4)
+    Y, F = inertial.filtered_regression(model, rec, 100, 2)
+    np.testing.assert_allclose(inertial.filtered_model_forces(model, rec, 100, 2)[0], Y @ pi, rtol=1e-12,
+                               atol=1e-12 * np.abs(F).max())
+    for weighting in inertial.WEIGHTINGS:
+        p = design.predicted_errors(model, rec, 1e-3, 2, seed=3, width=100, grid=2, weighting=weighting)
+        rng = np.random.default_rng(3)
+        for d in range(2):
+            full = inertial.fit_regression(model, *inertial.filtered_regression(
+                model, record.add_noise(rec, 1e-3, rng), 100, 2), weighting)
+            err = p.beta @ (full.pi - pi)
+            assert np.max(np.abs(err) / p.scale) > 1e-3  # the noise moves the estimate
+            np.testing.assert_array_less(np.abs(err - p.errors[d]) / p.scale,
+                                         0.05 * np.max(np.abs(err) / p.scale))
+        assert p.worst() == np.max(np.sqrt(np.mean(p.errors ** 2, 0)) / p.scale)
+    with pytest.raises(ValueError, match="weighting must be one of"):
+        design.predicted_errors(model, rec, 0.01, weighting="equal", width=100, grid=2)
+    with pytest.raises(ValueError, match="pi must be a 1-D array"):
+        design.error_scales(pi[:15])

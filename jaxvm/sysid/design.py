@@ -51,6 +51,10 @@ def error_scales(pi) -> np.ndarray:
     return np.asarray(out)
 
 
+GLS_ITERATIONS = 3
+"""Refits of the covariance weighting, as :func:`jaxvm.sysid.inertial.generalised_least_squares`' default."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Prediction:
     """Predicted base-parameter errors of one experiment.
@@ -83,9 +87,10 @@ def predicted_errors(model: Model, rec: record.Record, level: float, draws: int 
     (:func:`jaxvm.sysid.record.add_noise` at ``level``, ``numpy.random.default_rng(seed)``), to
     first order in the noise (module docstring). ``model`` holds the true parameters.
 
-    ``weighting="rms"``: each coordinate scaled by the RMS of its noisy forces;
-    ``"covariance"``: each window whitened by the inverse covariance of the residual at the true
-    parameters (the limit of the estimator's feasible generalised least squares). ``beta``,
+    ``weighting``: the estimator's steps on the linearised problem: ``"rms"``, each coordinate
+    scaled by the RMS of its noisy forces; ``"covariance"``, then ``GLS_ITERATIONS``
+    refits, each window whitened by the inverse covariance of the previous fit's residual
+    (:func:`jaxvm.sysid.inertial.generalised_least_squares`). ``beta``,
     ``independent``: the base parameters to judge (default: those of the noiseless regression).
     ``regression``: the noiseless ``(Y, F)``, if already computed.
     """
@@ -108,12 +113,13 @@ def predicted_errors(model: Model, rec: record.Record, level: float, draws: int 
         noisy = record.add_noise(rec, level, rng)
         G, F = inertial.filtered_model_forces(model, noisy, width, grid)
         r = F - G
-        if weighting == "rms":
-            T = np.diag(1.0 / np.sqrt(np.mean(F ** 2, 0)))
-        else:
-            T = inertial.residual_whitening(r)
-        A = np.einsum("ab,kbp->kap", T, Y).reshape(-1, Y.shape[-1])
-        delta, *_ = np.linalg.lstsq(A, (r @ T.T).reshape(-1), rcond=1e-10)
+        # the estimator's weighting steps (inertial.fit_regression), on the linearised problem
+        T, delta = np.diag(1.0 / np.sqrt(np.mean(F ** 2, 0))), np.zeros(Y.shape[-1])
+        for step in range(1 + (GLS_ITERATIONS if weighting == "covariance" else 0)):
+            if step:
+                T = inertial.residual_whitening(r - Y @ delta)
+            A = np.einsum("ab,kbp->kap", T, Y).reshape(-1, Y.shape[-1])
+            delta, *_ = np.linalg.lstsq(A, (r @ T.T).reshape(-1), rcond=1e-10)
         errors.append(beta @ delta)
     truth = beta @ pi
     scale = np.maximum(np.abs(truth), error_scales(pi)[np.asarray(independent)])
