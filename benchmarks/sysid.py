@@ -83,6 +83,11 @@ EXPERIMENTS = {
     "default": {},
     # the yaw joint driven 3 x harder than the others (multisine accelerations of order 9 rad/s^2)
     "yaw": {"joint_amplitude": [9.0, 3.0, 3.0, 3.0]},
+    # the coordinate search of benchmarks/sysid_design.py under the limits of docs/sysid.md: the base's
+    # roll and pitch moments driven 2 x harder, its forces and yaw moment and the joints' multisines cut
+    # to a third or less (the knobs force 1, roll_pitch 6, yaw_moment 1, yaw_joint 0.3, joints 1)
+    "roll_pitch": {"amplitude": [1.0, 1.0, 1.0, 6.0, 6.0, 1.0, 0.3, 1.0, 1.0, 1.0],
+                   "f_max": [1.5] * 10, "joint_bandwidth": [0.5] * 4},
 }
 """Rigid-body excitation experiments: keyword arguments of :func:`jaxvm.sysid.record.simulate_mujoco`."""
 

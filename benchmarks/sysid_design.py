@@ -23,6 +23,8 @@ import argparse
 import json
 import os
 import platform
+import shlex
+import sys
 import time
 
 import jax
@@ -79,6 +81,60 @@ def evaluate(model, knobs, seconds, draws, reference, width=200):
     return out, (idx, beta)
 
 
+def benchmark_draws(model, knobs, seconds, seeds, reference, width=200):
+    """The predicted errors on the noise draws of :mod:`benchmarks.sysid`'s rigid rows
+    (``add_noise(rec, 0.01, default_rng(100 + seed))``), per seed and weighting: the count within
+    2 % and the largest errors of the nonzero and the zero base parameters, as its table reports
+    them, for a comparison with the real estimator's rows."""
+    rec = record.simulate_mujoco(model, seconds, sample_dt=0.001, seed=0, **experiment(knobs))
+    regression = inertial.filtered_regression(model, rec, width)
+    idx, beta = reference
+    rows = []
+    for seed in range(seeds):
+        for weighting in inertial.WEIGHTINGS:
+            p = design.predicted_errors(model, rec, 0.01, 1, seed=100 + seed, width=width, weighting=weighting,
+                                        beta=beta, independent=idx, regression=regression)
+            err = np.abs(p.errors[0]) / p.scale
+            nonzero = np.abs(p.truth) > 1e-9 * p.scale
+            rows.append(dict(seed=seed, weighting=weighting, n_within_2pct=int((err <= 0.02).sum()),
+                             max_err_nonzero=float(err[nonzero].max()), max_err_zero=float(err[~nonzero].max())))
+            print(f"predicted {seconds:g} s seed {seed} {weighting}: {rows[-1]['n_within_2pct']}/{len(err)} within 2 %,"
+                  f" nonzero {rows[-1]['max_err_nonzero']:.4f}, zero {rows[-1]['max_err_zero']:.4f}", flush=True)
+    return dict(knobs={**DEFAULT, **knobs}, seconds=seconds, motion=motion(rec, model.m), rows=rows)
+
+
+def markdown(runs) -> str:
+    """One table of the candidates of several search runs (their JSON files' contents) and of
+    their predictions on the benchmark's draws."""
+    short = dict(force="F", roll_pitch="RP", yaw_moment="Y", yaw_joint="q1", joints="q2-4", f_rot="f", yaw_bw="bw")
+    lines = ["| run | knobs (" + ", ".join(f"{v} = {k}" for k, v in short.items()) + ") | predicted RMS error, worst "
+             "base parameter, covariance / rms weighting | x sqrt(T / 30 s), covariance | max vehicle speed (m/s) | "
+             "max vehicle rate (rad/s) | max joint rates (rad/s) | max joint angles (rad) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for i, run in enumerate(runs):
+        for c in run.get("candidates", []):
+            m = c["motion"]
+            knobs = ", ".join(f"{short[k]} {v:g}" for k, v in c["knobs"].items() if DEFAULT[k] != v) or "default"
+            cov, rms = c["covariance"], c["rms"]
+            lines.append(f"| {i + 1} | {knobs} | {100 * cov['worst']:.1f} % / {100 * rms['worst']:.1f} % "
+                         f"| {100 * cov['worst_at_30s']:.1f} % | {m['max_speed']:.2f} | {m['max_rate']:.2f} | "
+                         + ", ".join(f"{x:.1f}" for x in m["max_abs_qdot"]) + " | "
+                         + ", ".join(f"{x:.2f}" for x in m["max_abs_q"]) + " |")
+    draws = [b for run in runs for b in run.get("benchmark_draws", [])]
+    if draws:
+        lines += ["", "| knobs | record | seed | weighting | predicted within 2 % | predicted max error, nonzero | "
+                  "predicted max error, zero ones |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for b in draws:
+            knobs = ", ".join(f"{short[k]} {v:g}" for k, v in b["knobs"].items() if DEFAULT[k] != v) or "default"
+            for r in b["rows"]:
+                lines.append(f"| {knobs} | {b['seconds']:g} s | {r['seed']} | {r['weighting']} | "
+                             f"{r['n_within_2pct']}/38 | {100 * r['max_err_nonzero']:.2f} % | "
+                             f"{100 * r['max_err_zero']:.1f} % |")
+    lines += ["", "Made by: " + "; ".join(f"`{run['command']}` (load {run['load_average_at_start'][0]:.1f})"
+                                       for run in runs) + f"; machine {runs[0].get('machine', '?')} (2-core CPU)."]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True)
@@ -89,20 +145,49 @@ def main(argv=None):
     p.add_argument("--grid", type=json.loads, default=None,
                    help='JSON {knob: [values]} to search (default: a grid around the default experiment)')
     p.add_argument("--start", type=json.loads, default={}, help="JSON {knob: value}: the starting point")
+    p.add_argument("--limits", type=json.loads, default={},
+                   help='JSON {"max_rate": rad/s, "max_speed": m/s, "max_qdot": rad/s}: a candidate whose record '
+                        "exceeds one is evaluated but not taken")
+    p.add_argument("--benchmark-draws", type=json.loads, default=None,
+                   help="JSON list of knob dicts: only predict each on the benchmark's noise draws (seeds 0-2)")
+    p.add_argument("--table", nargs="*", default=None, help="JSON files of runs: write their table to --out and stop")
     a = p.parse_args(argv)
+    if a.table is not None:
+        runs = []
+        for name in a.table:
+            with open(name) as f:
+                runs.append(json.load(f))
+        with open(a.out, "w") as f:
+            f.write(markdown(runs))
+        return
     grid = a.grid or dict(roll_pitch=[1.0, 6.0, 9.0], yaw_joint=[1.0, 9.0], yaw_moment=[1.0, 6.0],
                           force=[1.0, 6.0], joints=[1.0, 6.0], f_rot=[3.0], yaw_bw=[0.2, 1.5])
     model, _ = marine.bluerov2_alpha5(dtype=jnp.float64)
     os.makedirs(a.out, exist_ok=True)
     path = os.path.join(a.out, f"sysid_design_{a.tag}.json")
-    out = dict(command="python -m benchmarks.sysid_design " + " ".join(argv if argv is not None else os.sys.argv[1:]),
+    out = dict(command="python -m benchmarks.sysid_design " + shlex.join(argv if argv is not None else sys.argv[1:]),
                machine=platform.processor() or platform.machine(), load_average_at_start=os.getloadavg(),
                objective="min over the two weightings of the largest predicted RMS error (error scale)",
                candidates=[])
     # the base parameters of the default experiment's noiseless record, as in benchmarks/sysid.py
     ref_rec = record.simulate_mujoco(model, a.seconds, sample_dt=0.001, seed=0)
     reference = inertial.base_parameters(inertial.filtered_regression(model, ref_rec, 200)[0])
-    score = lambda c: min(c["rms"]["worst"], c["covariance"]["worst"])
+    if a.benchmark_draws is not None:
+        out["benchmark_draws"] = []
+        for knobs in a.benchmark_draws:
+            out["benchmark_draws"].append(benchmark_draws(model, knobs, a.seconds, 3, reference))
+            with open(path, "w") as f:
+                json.dump(out, f, indent=1)
+        return
+
+    def within(c):
+        m = c["motion"]
+        lim = {k: a.limits.get(k, np.inf) for k in ("max_rate", "max_speed", "max_qdot")}
+        return (m["max_rate"] <= lim["max_rate"] and m["max_speed"] <= lim["max_speed"]
+                and max(m["max_abs_qdot"]) <= lim["max_qdot"])
+
+    def score(c):
+        return min(c["rms"]["worst"], c["covariance"]["worst"]) if within(c) else np.inf
     best = dict(a.start)
     seen = {}
 
@@ -128,7 +213,7 @@ def main(argv=None):
                 c = run({**best, knob: v})
                 if score(c) < score(current):
                     best, current = {**best, knob: v}, c
-        out["best"] = dict(knobs={**DEFAULT, **best}, score=score(current))
+        out["best"] = dict(knobs={**DEFAULT, **best}, score=score(current), limits=a.limits)
         with open(path, "w") as f:
             json.dump(out, f, indent=1)
     print("best", json.dumps({**DEFAULT, **best}), score(current))
