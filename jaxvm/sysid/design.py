@@ -51,10 +51,6 @@ def error_scales(pi) -> np.ndarray:
     return np.asarray(out)
 
 
-GLS_ITERATIONS = 3
-"""Refits of the covariance weighting, as :func:`jaxvm.sysid.inertial.generalised_least_squares`' default."""
-
-
 @dataclasses.dataclass(frozen=True)
 class Prediction:
     """Predicted base-parameter errors of one experiment.
@@ -88,7 +84,7 @@ def predicted_errors(model: Model, rec: record.Record, level: float, draws: int 
     first order in the noise (module docstring). ``model`` holds the true parameters.
 
     ``weighting``: the estimator's steps on the linearised problem: ``"rms"``, each coordinate
-    scaled by the RMS of its noisy forces; ``"covariance"``, then ``GLS_ITERATIONS``
+    scaled by the RMS of its noisy forces; ``"covariance"``, then ``inertial.GLS_ITERATIONS``
     refits, each window whitened by the inverse covariance of the previous fit's residual
     (:func:`jaxvm.sysid.inertial.generalised_least_squares`). ``beta``,
     ``independent``: the base parameters to judge (default: those of the noiseless regression).
@@ -115,7 +111,7 @@ def predicted_errors(model: Model, rec: record.Record, level: float, draws: int 
         r = F - G
         # the estimator's weighting steps (inertial.fit_regression), on the linearised problem
         T, delta = np.diag(1.0 / np.sqrt(np.mean(F ** 2, 0))), np.zeros(Y.shape[-1])
-        for step in range(1 + (GLS_ITERATIONS if weighting == "covariance" else 0)):
+        for step in range(1 + (inertial.GLS_ITERATIONS if weighting == "covariance" else 0)):
             if step:
                 T = inertial.residual_whitening(r - Y @ delta)
             A = np.einsum("ab,kbp->kap", T, Y).reshape(-1, Y.shape[-1])

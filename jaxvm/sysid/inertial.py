@@ -379,7 +379,11 @@ def residual_whitening(residual, floor=None):
     return L.T / s[None, :]
 
 
-def generalised_least_squares(Y, tau, prior=None, iterations: int = 3):
+GLS_ITERATIONS = 3
+"""Refits of :func:`generalised_least_squares` (and so of ``weighting="covariance"``)."""
+
+
+def generalised_least_squares(Y, tau, prior=None, iterations: int = GLS_ITERATIONS):
     """Feasible generalised least squares of ``Y pi = tau`` (Y (N, nv, P), tau (N, nv)): an RMS-scaled
     :func:`least_squares` fit, then ``iterations`` refits, each weighted by the inverse covariance
     of the previous fit's residual across the generalised coordinates (:func:`residual_whitening`).
