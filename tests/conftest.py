@@ -16,8 +16,12 @@ import shutil
 import tempfile
 
 # validation programs are small and compiled once: LLVM's expensive passes cost compile time
-# (about 15 % of the suite's CPU time) and buy nothing measurable here; subprocesses inherit the flags
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+# (about 15 % of the suite's CPU time) and buy nothing measurable here, and XLA:CPU's MLIR fusion
+# emitters compile the many small fusions of the dense dynamics about twice as slowly as the
+# classic elemental emitters (a cf4 step: 11.3-12.1 s of compile CPU time with them, 6.0-6.7 s
+# without); subprocesses inherit the flags
+FAST_COMPILE = ("--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true "
+                "--xla_cpu_use_fusion_emitters=false")
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE).strip()
 

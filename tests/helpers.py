@@ -79,6 +79,8 @@ def mj_forward(mj, qpos, qvel):
     return d, M
 
 
-DEFAULT_COMPILE = {"xla_backend_optimization_level": 3, "xla_llvm_disable_expensive_passes": False}
-"""``jax.jit(..., compiler_options=DEFAULT_COMPILE)``: XLA's default optimisation, for a test that
-measures float32 rounding over many steps (tests/conftest.py lowers the level for the suite)."""
+DEFAULT_COMPILE = {"xla_backend_optimization_level": 3, "xla_llvm_disable_expensive_passes": False,
+                   "xla_cpu_use_fusion_emitters": True}
+"""``jax.jit(..., compiler_options=DEFAULT_COMPILE)``: XLA's default optimisation and emitters, for a
+test that measures float32 rounding over many steps (tests/conftest.py lowers the level and turns
+the fusion emitters off for the suite)."""

@@ -154,6 +154,7 @@ def test_reaction_null_space_leaves_the_attitude_fixed():
     def base_rate(R, p, q):
         return space.base_twist_from_momentum(model, R, p, q, rates(q), jnp.zeros(6))
 
+    rates, base_rate = jax.jit(rates), jax.jit(base_rate)  # 500 eager evaluations cost a minute
     R, p, q = state.R, state.p, state.q
     R0 = R
     dt = 1e-2
