@@ -13,6 +13,10 @@ from jaxvm import control, forced, planning, waves
 
 Q0, Q1 = jnp.array([-1.0, 0.0]), jnp.array([1.0, np.pi / 2])
 D = 1e-4 * jnp.ones(2)
+# the AR fit and prediction, each one compiled program: run eagerly they are a few hundred one-op compiles
+predict_base = jax.jit(planning.predict_base, static_argnames=("n_history", "order"))
+prediction_error_std = jax.jit(planning.prediction_error_std,
+                               static_argnames=("dt", "n_steps", "record_s", "n_history", "order", "n_samples"))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -171,7 +175,7 @@ def test_cost_gradients_against_finite_differences(arm):
     has a kink wherever an edge crosses a grid time."""
     motion, times = _scenario(jax.random.PRNGKey(4))
     times = times[::2]
-    pred = planning.predict_base(motion, times, 0.0, 6.0, None, n_history=100, order=8)
+    pred = predict_base(motion, times, 0.0, 6.0, None, n_history=100, order=8)
 
     def cost(x):
         t0, t1 = x[:2], x[2:]
@@ -203,8 +207,8 @@ def test_algorithm_ordering_small_scenario(arm):
     evaluate = jax.jit(lambda t0, t1: planning.evaluate(arm, true, *planning.seed_path(Q0, Q1, t0, t1).sample(times),
                                                         D)["cost"])
     base = evaluate(jnp.zeros(2), jnp.full(2, 6.0))
-    err_std = planning.prediction_error_std(motion, 0.1, 61, record_s=40.0, n_history=100, order=8, n_samples=8)
-    pred = planning.predict_base(motion, times, 0.0, 6.0, err_std, n_history=100, order=8)
+    err_std = prediction_error_std(motion, 0.1, 61, record_s=40.0, n_history=100, order=8, n_samples=8)
+    pred = predict_base(motion, times, 0.0, 6.0, err_std, n_history=100, order=8)
     p0, p1, _ = planning.optimise_windows(arm, pred.base, Q0, Q1, D, key, **opts)
     kappa = 1e3  # large enough that the variance term moves this plan (eq. 4.25; the seed used 10)
     v0, v1, _ = planning.optimise_windows(arm, pred.base, Q0, Q1, D, key, pred.std, kappa,
