@@ -8,6 +8,8 @@ vmap, episode, auto-reset) and Brax's PPO trainer, unchanged. A cheap SpaceArm c
 
 from __future__ import annotations
 
+import functools
+
 import brax.envs
 import jax
 import jax.numpy as jnp
@@ -36,7 +38,10 @@ def test_brax_env_is_the_task_and_runs_in_brax_wrappers():
     keys = jax.random.split(jax.random.PRNGKey(0), B)  # Brax's raw uint32 keys
     actions = jax.random.uniform(jax.random.PRNGKey(1), (4, B, env.action_size), jnp.float32, -1.5, 1.5)
 
-    @jax.jit
+    # XLA's default fusion emitters for this program (tests/conftest.py turns them off for the suite):
+    # the last check wants the wrapped step inside the scan to give the face's float32 reward bit for
+    # bit, and the classic emitters fuse the two copies differently (1 ulp apart)
+    @functools.partial(jax.jit, compiler_options={"xla_cpu_use_fusion_emitters": True})
     def run(keys, actions):
         b0, t0 = jax.vmap(env.reset)(keys), jax.vmap(task.reset)(keys)
         b1, t1 = jax.vmap(env.step)(b0, actions[0]), jax.vmap(task.step)(t0, actions[0])
