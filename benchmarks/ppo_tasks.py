@@ -45,10 +45,10 @@ PRESETS = {
     "SpaceArm": dict(reward_scale=0.05, init_log_std=-0.5),
     "AUVArm": dict(reward_scale=0.05, init_log_std=-0.5),
     "ShipArm": dict(env_kwargs='{"w_shaping": 0.0}', init_log_std=-1.0, learning_rate=1e-3),
-    # the CPU runs of docs/measurements/tasks.md (issue 22): SpaceArm's default reward weights since
-    # then (distance 2, hold 5, attitude 1), AUVArm with the hold bonus and distance weight raised to 5
+    # the CPU runs of docs/measurements/tasks.md (issue 22), on the tasks' default reward weights since
+    # then: SpaceArm distance 2, hold 5, attitude 1; AUVArm station 20, attitude 50, distance 5, hold 5
     "SpaceArmResidual": dict(reward_scale=0.02, init_log_std=-1.0),
-    "AUVArmResidual": dict(env_kwargs='{"w_hold": 5.0, "w_distance": 5.0}', reward_scale=0.02, init_log_std=-1.0),
+    "AUVArmResidual": dict(reward_scale=0.02, init_log_std=-1.0),
     "ShipArmResidual": dict(env_kwargs='{"w_shaping": 0.0}', init_log_std=-1.0, learning_rate=1e-3),
 }
 METRICS = ("success", "failed", "effort", "attitude_max", "station_error", "attitude_error", "reach_error",

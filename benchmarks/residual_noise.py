@@ -4,9 +4,13 @@ For the task's reference baseline plus Gaussian residual noise of each given std
 residual action, i.e. ``clip(baseline(s) + scale * sigma * n)``, n ~ N(0, I) per step), on the
 held-out scenarios of ``training.evaluate``: success, failure (and its cause), the undiscounted
 return and the sum of each reward term (``info["reward_<name>"]``) up to the end of the episode. The
-row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ::
+row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ``--policy DIR`` adds the row
+``policy``: a trained residual policy (``training.ppo`` checkpoint, deterministic) acting in the same
+env, so its per-term sums are under the weights of ``--env-kwargs`` (the observation does not depend
+on them), not necessarily those it was trained with: what a change of weights would have paid it. ::
 
     python -m benchmarks.residual_noise --env SpaceArmResidual --sigmas 0 0.135 0.37 --episodes 128 --seed 0
+    python -m benchmarks.residual_noise --env AUVArmResidual --sigmas 0 --policy benchmarks/policies/AUVArm
 """
 
 from __future__ import annotations
@@ -42,12 +46,27 @@ def rollout_fn(res_env):
 
 
 def noisy_rollout(res_env, states0, sigma: float):
-    """Per-episode arrays: success, failed, return, per-term sums, attitude max, final distance."""
-    task = res_env.env
-    system = ev.task_name(task)
+    """Per-episode arrays (:func:`episode_sums`) of the baseline plus noise of std ``sigma``."""
     info, actions, term = jax.device_get(rollout_fn(res_env)(states0, jnp.asarray(sigma, jnp.float32)))
+    return episode_sums(res_env, states0, info, actions, term)
+
+
+def policy_rollout(res_env, states0, policy):
+    """Per-episode arrays (:func:`episode_sums`) of ``policy(obs) -> residual action`` in ``res_env``."""
+    if not hasattr(res_env, "augment"):
+        raise ValueError(f"res_env must be a residual env (envs.residual), got {type(res_env).__name__}")
+    info, actions, term = jax.device_get(jax.jit(ev.episodes_fn(res_env, lambda s, k: policy(s.obs)))(
+        jax.vmap(res_env.augment)(states0)))
+    return episode_sums(res_env, states0, info, actions, term)
+
+
+def episode_sums(res_env, states0, info, actions, term):
+    """Per-episode arrays: the task's metrics (``training.evaluate.episode_metrics``), the
+    undiscounted return, each reward term's sum up to and including the first termination, and the
+    episode length."""
+    task = res_env.env
     actions, term = np.asarray(actions), np.asarray(term)
-    m = ev.episode_metrics(system, task, states0, info, actions, term)
+    m = ev.episode_metrics(ev.task_name(task), task, states0, info, actions, term)
     # steps up to and including the first termination
     ended_before = np.concatenate([np.zeros_like(term[:, :1]), np.cumsum(term, 1)[:, :-1] > 0], 1)
     alive = ~ended_before
@@ -69,6 +88,8 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wide", action="store_true")
+    ap.add_argument("--policy", default=None, help="a residual policy's checkpoint directory (training.ppo "
+                    "--out): the row 'policy', acting in --env with --env-kwargs")
     ap.add_argument("--out", default=None, help="JSON file for the table")
     args = ap.parse_args(argv)
     res_env = envs.make_functional(args.env, **json.loads(args.env_kwargs))
@@ -78,6 +99,15 @@ def main(argv=None):
         r = noisy_rollout(res_env, states0, sigma)
         rows[f"{sigma:g}"] = {k: float(np.mean(v)) for k, v in r.items()}
         print(f"sigma {sigma:g}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[f"{sigma:g}"].items()), flush=True)
+    if args.policy:
+        from training.ppo import load_config, load_policy
+
+        cfg = load_config(args.policy)
+        if cfg.env != args.env:
+            raise ValueError(f"--policy {args.policy} was trained on {cfg.env}, not --env {args.env}")
+        r = policy_rollout(res_env, states0, load_policy(args.policy))
+        rows["policy"] = {k: float(np.mean(v)) for k, v in r.items()}
+        print("policy: " + ", ".join(f"{k} {v:.4g}" for k, v in rows["policy"].items()), flush=True)
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, "w") as f:
@@ -88,7 +118,8 @@ def main(argv=None):
                            machine=f"{platform.node()} {jax.devices()[0].device_kind}, load {os.getloadavg()}",
                            env=args.env, env_kwargs=args.env_kwargs, reward_weights=weights,
                            scale=res_env.scale.tolist(),
-                           episodes=args.episodes, seed=args.seed, wide=args.wide, rows=rows), f, indent=1)
+                           episodes=args.episodes, seed=args.seed, wide=args.wide, policy=args.policy,
+                           rows=rows), f, indent=1)
     return rows
 
 

@@ -26,13 +26,35 @@ terminating one may exceed them; the Gymnasium faces clip it into the box); none
 the twist, the target and end-effector errors and the current estimate (set by reset options).
 
 Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
-``station = -w_station * |p - p_station|`` (m); ``attitude = -w_attitude * |log(R)|^2`` (rad^2);
-``distance = -w_distance * d`` with ``d = |p_ee - target|``; ``hold = w_hold * [d < hold_radius]``;
+``station = -w_station * |p - p_station|`` (m; ``w_station`` 20, was 1);
+``attitude = -w_attitude * |log(R)|^2`` (rad^2; ``w_attitude`` 50, was 1);
+``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m; ``w_distance`` 5, was 1);
+``hold = w_hold * [d < hold_radius]`` (``w_hold`` 5, was 1);
 ``effort = -w_effort * mean(a^2)`` over all commands; ``failure = -w_failure`` on the step that
-fails (below). Why: the other terms but ``hold`` are costs, so without it ending the episode early
-paid: PPO learned to drift off station within a few steps (0 % success). The default 200 is above
-the cost of any running episode (zero action: -118 before it drifts off, PD station keeping +42 on
-the training scenarios), so failing never pays. Termination: a non-finite state
+fails (below). Why the failure term: the other terms but ``hold`` are costs, so without it ending
+the episode early paid: PPO learned to drift off station within a few steps (0 % success; weights
+of that time: all 1). The default 200 is above the discounted cost (PPO's gamma 0.99) of every
+episode of PD station keeping on the 128 held-out scenarios of ``training.evaluate`` (the worst:
+-153, mean -6; undiscounted the worst is -336, an episode whose end effector stays 17 cm off in
+a 0.46 m/s current), so failing does not pay.
+Why hold and distance 5 (issue 22): with all weights 1 PD station keeping succeeds in 24 % of the
+held-out scenarios (reach error 6.5 cm, hold +40 per episode against distance -15 and station -3.6,
+``python -m benchmarks.residual_noise --env AUVArmResidual``), too little bonus for a residual
+policy to learn the reach; with hold and distance 5 a PPO residual on it reached 98.4 % success (1.2 cm).
+Why station 20 and attitude 50 (issue 22): that policy reached by moving the vehicle (mean
+station error 6.1 cm against PD's 1.8 cm) and kept its initial tilt (0.089 against 0.009 rad).
+With ``w_station`` 1 below ``w_distance`` 5, moving the vehicle 1 cm to bring the end effector 1 cm
+closer paid 4 per m even inside the hold radius (where it cut the final distance from about 3 to
+1.2 cm), and its drift cost -12 per episode against a return of +890 (``residual_noise --policy``).
+With ``w_station`` 20 > ``w_distance`` the same move costs 3 times what it earns, a station error
+of 1.5 cm costs 0.3 per step (6 times the last cm of distance, 0.05), and that policy's drift
+costs -241 per episode against the -72 of PD station keeping; the hold bonus (5 per step) still pays
+for any drift up to 25 cm where the arm alone cannot reach. The attitude term is quadratic, so its
+slope vanishes at level: a tilt ``theta`` swings the end effector by about ``r theta`` (arm lever
+``r`` about 0.5 m), which the distance term pays ``w_distance r`` per rad for; with ``w_attitude`` 50
+the optimum of ``w_distance r theta - w_attitude theta^2`` is 0.025 rad (1.25 at weight 1), and
+the initial tilt the policy kept costs -92 per episode (-1.8 at weight 1).
+Termination: a non-finite state
 (``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
 ``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above
 ``max_joint_speed`` rad/s. Truncation at ``max_episode_steps``. ``info`` also reports
@@ -96,7 +118,7 @@ class AUVArmEnv(tc.ArmTask):
                  substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4",
                  dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
                  hold_radius: float = 0.03,
-                 w_station: float = 1.0, w_attitude: float = 1.0, w_distance: float = 1.0, w_hold: float = 1.0,
+                 w_station: float = 20.0, w_attitude: float = 50.0, w_distance: float = 5.0, w_hold: float = 5.0,
                  w_effort: float = 0.01, w_failure: float = 200.0, max_station_error: float = 1.0,
                  max_attitude_error: float = 1.0, max_joint_speed: float = 10.0, randomization=None):
         if (model is None) != (hydro is None):
