@@ -35,8 +35,8 @@ fails (below). Why the failure term: the other terms but ``hold`` are costs, so 
 the episode early paid: PPO learned to drift off station within a few steps (0 % success; weights
 of that time: all 1). The default 200 is above the discounted cost (PPO's gamma 0.99) of every
 episode of PD station keeping on the 128 held-out scenarios of ``training.evaluate`` (the worst:
--153, mean -6; undiscounted the worst is -336, an episode whose end effector stays 17 cm off in
-a 0.46 m/s current), so failing does not pay.
+-153, mean -5; undiscounted the worst is -336, an episode whose end effector stays 17 cm off in
+a 0.5 m/s current), so failing does not pay.
 Why hold and distance 5 (issue 22): with all weights 1 PD station keeping succeeds in 24 % of the
 held-out scenarios (reach error 6.5 cm, hold +40 per episode against distance -15 and station -3.6,
 ``python -m benchmarks.residual_noise --env AUVArmResidual``), too little bonus for a residual
@@ -46,14 +46,15 @@ station error 6.1 cm against PD's 1.8 cm) and kept its initial tilt (0.089 again
 With ``w_station`` 1 below ``w_distance`` 5, moving the vehicle 1 cm to bring the end effector 1 cm
 closer paid 4 per m even inside the hold radius (where it cut the final distance from about 3 to
 1.2 cm), and its drift cost -12 per episode against a return of +890 (``residual_noise --policy``).
-With ``w_station`` 20 > ``w_distance`` the same move costs 3 times what it earns, a station error
+With ``w_station`` 20 > ``w_distance`` the same move costs 4 times what it earns, a station error
 of 1.5 cm costs 0.3 per step (6 times the last cm of distance, 0.05), and that policy's drift
 costs -241 per episode against the -72 of PD station keeping; the hold bonus (5 per step) still pays
 for any drift up to 25 cm where the arm alone cannot reach. The attitude term is quadratic, so its
-slope vanishes at level: a tilt ``theta`` swings the end effector by about ``r theta`` (arm lever
-``r`` about 0.5 m), which the distance term pays ``w_distance r`` per rad for; with ``w_attitude`` 50
-the optimum of ``w_distance r theta - w_attitude theta^2`` is 0.025 rad (1.25 at weight 1), and
-the initial tilt the policy kept costs -92 per episode (-1.8 at weight 1).
+slope vanishes at level: a tilt ``theta`` swings the end effector by about ``r theta`` (lever
+``r`` = 0.61 m from the vehicle's origin to the end effector at q0), which the distance term pays
+``w_distance r`` per rad for; with ``w_attitude`` 50 the optimum of ``w_distance r theta -
+w_attitude theta^2`` is 0.03 rad (1.5 rad at weight 1), and the initial tilt the policy kept costs
+-92 per episode (-1.8 at weight 1).
 Termination: a non-finite state
 (``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
 ``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above

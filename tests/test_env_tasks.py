@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import jaxvm
 from envs.auv_arm import AUVArmEnv, AUVArmSim
 from envs.core import EnvState
 from envs.ship_arm import ShipArmEnv, ShipArmSim
@@ -410,6 +411,28 @@ def test_auv_arm_reward_terms_against_mujoco_kinematics():
     c = np.asarray(s.params["current"] + s.params["current_bias"], float)
     np.testing.assert_allclose(s.obs[-12:], np.concatenate([Rm.T @ (target - p), Rm.T @ (d.site("end_effector").xpos
                                - target), -Rm.T @ p, Rm.T @ c]), atol=1e-5)
+
+
+def test_auv_arm_default_weights_make_moving_the_vehicle_to_reach_a_loss():
+    """The default weights (envs.auv_arm docstring, issue 22): the same episode started with the
+    vehicle 1 cm off station towards the target (arm and all, so the end effector starts 1 cm
+    closer) pays less, station plus distance after one step, than started on station; with the
+    weights of the first AUVArm PPO run (station 1, distance 5) it paid more."""
+    env, reset, step = make("auv")
+    params = env.default_params()
+    s = jaxvm.State.make(env.model, q=params["q0"])
+    p_ee = jaxvm.end_effector_pose(env.model, s, env.end_effector)[1]
+    towards = (params["target"] - p_ee) / jnp.linalg.norm(params["target"] - p_ee)
+    zero = np.zeros(env.action_size)
+    on, off = (step(reset(jax.random.PRNGKey(0), dict(params, base_offset=shift)), zero)
+               for shift in (jnp.zeros(3), 0.01 * towards))
+    d_station = float(off.info["station_error"] - on.info["station_error"])
+    d_distance = float(on.info["distance"] - off.info["distance"])
+    assert 0.008 < d_station < 0.012 and 0.008 < d_distance < 0.012  # the offset, little changed in a step
+    assert float(on.info["reward_hold"]) == float(off.info["reward_hold"]) == 0.0  # both outside the hold radius
+    gain = lambda s: float(s.info["reward_station"] + s.info["reward_distance"])  # noqa: E731
+    assert gain(on) > gain(off)
+    assert 1.0 * d_station < 5.0 * d_distance  # the old weights
 
 
 def test_auv_arm_thruster_mapping_against_the_thruster_geometry():

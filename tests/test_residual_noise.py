@@ -17,7 +17,8 @@ KW = dict(max_episode_steps=4, substeps=1, integrator="euler")  # cheap to compi
 def test_zero_noise_is_the_baseline_and_the_return_is_the_env_reward(unoptimized_xla):
     """sigma 0: the task's baseline stepped by hand on the same scenarios gives the same final
     distance and effort, and the env's own rewards summed up to the episode's end give the return
-    (and the sum of the per-term sums); sigma > 0 changes the actions."""
+    (and the sum of the per-term sums); sigma > 0 changes the actions; a policy rollout of the zero
+    residual gives every sum of sigma 0."""
     res = envs.make_functional("SpaceArmResidual", **KW)
     task = res.env
     _, states0 = evaluate.scenario_states(task, 2, 1)
@@ -37,6 +38,10 @@ def test_zero_noise_is_the_baseline_and_the_return_is_the_env_reward(unoptimized
         np.testing.assert_allclose(terms, total, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(zero["reach_error"][i], float(s.info["distance"]), rtol=1e-5, atol=1e-7)
         np.testing.assert_allclose(zero["effort"][i], effort, rtol=1e-5, atol=1e-7)
+    policy = residual_noise.policy_rollout(res, states0, lambda obs: jnp.zeros(res.action_size, obs.dtype))
+    assert set(policy) == set(zero)
+    for k in zero:
+        np.testing.assert_allclose(policy[k], zero[k], rtol=1e-6, atol=1e-7, err_msg=k)
     noisy = residual_noise.noisy_rollout(res, states0, 0.5)
     assert not np.allclose(noisy["effort"], zero["effort"])
     assert np.all(np.isfinite(noisy["return"]))
