@@ -4,10 +4,13 @@ For the task's reference baseline plus Gaussian residual noise of each given std
 residual action, i.e. ``clip(baseline(s) + scale * sigma * n)``, n ~ N(0, I) per step), on the
 held-out scenarios of ``training.evaluate``: success, failure (and its cause), the undiscounted
 return and the sum of each reward term (``info["reward_<name>"]``) up to the end of the episode. The
-row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ``--policy DIR`` adds the row
-``policy``: a trained residual policy (``training.ppo`` checkpoint, deterministic) acting in the same
-env, so its per-term sums are under the weights of ``--env-kwargs`` (the observation does not depend
-on them), not necessarily those it was trained with: what a change of weights would have paid it. ::
+row ``sigma = exp(init_log_std)`` is what the first PPO rollouts see. ``--policy DIR [DIR ...]``
+adds the row ``policy`` (several: ``policy DIR`` each): a trained residual policy (``training.ppo``
+checkpoint, deterministic) acting in the same env, so its per-term sums are under the weights of
+``--env-kwargs`` (the observation does not depend on them), not necessarily those it was trained
+with: what a change of weights would have paid it; with sigma 0 among the stds also ``lost`` and
+``won``, the fractions of scenarios where the baseline succeeds and the policy does not, and the
+reverse. ::
 
     python -m benchmarks.residual_noise --env SpaceArmResidual --sigmas 0 0.135 0.37 --episodes 128 --seed 0
     python -m benchmarks.residual_noise --env AUVArmResidual --sigmas 0 --policy benchmarks/policies/AUVArm
@@ -28,6 +31,9 @@ import numpy as np
 
 import envs
 from training import evaluate as ev
+
+LIMITS = ("attitude_error", "station_error")
+"""The ``info`` metrics whose task limit (``env.max_<metric>``) :func:`episode_sums` names as a failure's cause."""
 
 
 @functools.lru_cache(maxsize=8)
@@ -62,8 +68,10 @@ def policy_rollout(res_env, states0, policy):
 
 def episode_sums(res_env, states0, info, actions, term):
     """Per-episode arrays: the task's metrics (``training.evaluate.episode_metrics``), the
-    undiscounted return, each reward term's sum up to and including the first termination, and the
-    episode length."""
+    undiscounted return, each reward term's sum up to and including the first termination, the
+    episode length and the failure's cause: ``failed_<metric>`` where ``info[<metric>]`` exceeded the
+    task's limit ``max_<metric>`` (:data:`LIMITS`: attitude, station) on the failing step,
+    ``failed_other`` for any other (a joint rate above ``max_joint_speed``, a non-finite state)."""
     task = res_env.env
     actions, term = np.asarray(actions), np.asarray(term)
     m = ev.episode_metrics(ev.task_name(task), task, states0, info, actions, term)
@@ -76,6 +84,15 @@ def episode_sums(res_env, states0, info, actions, term):
     for k in terms:
         out[k] = (np.asarray(info[k]) * alive).sum(1)
     out["episode_length"] = alive.sum(1).astype(float)
+    failed = term.any(1)
+    first = np.argmax(term, 1)
+    other = failed.copy()
+    for metric in LIMITS:
+        if metric in info and hasattr(task, f"max_{metric}"):
+            at_end = np.take_along_axis(np.asarray(info[metric]), first[:, None], 1)[:, 0]
+            cause = failed & (at_end > getattr(task, f"max_{metric}"))
+            out[f"failed_{metric}"], other = cause.astype(float), other & ~cause
+    out["failed_other"] = other.astype(float)
     return out
 
 
@@ -88,26 +105,32 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wide", action="store_true")
-    ap.add_argument("--policy", default=None, help="a residual policy's checkpoint directory (training.ppo "
-                    "--out): the row 'policy', acting in --env with --env-kwargs")
+    ap.add_argument("--policy", nargs="+", default=None, help="residual policies' checkpoint directories "
+                    "(training.ppo --out): the row 'policy' (several: 'policy DIR'), acting in --env with --env-kwargs")
     ap.add_argument("--out", default=None, help="JSON file for the table")
     args = ap.parse_args(argv)
     res_env = envs.make_functional(args.env, **json.loads(args.env_kwargs))
     _, states0 = ev.scenario_states(res_env.env, args.episodes, args.seed, args.wide)
-    rows = {}
+    rows, base = {}, None
     for sigma in args.sigmas:
         r = noisy_rollout(res_env, states0, sigma)
+        if sigma == 0:
+            base = {"success": r["success"].astype(bool)}
         rows[f"{sigma:g}"] = {k: float(np.mean(v)) for k, v in r.items()}
         print(f"sigma {sigma:g}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[f"{sigma:g}"].items()), flush=True)
-    if args.policy:
+    for path in args.policy or ():
         from training.ppo import load_config, load_policy
 
-        cfg = load_config(args.policy)
+        cfg = load_config(path)
         if cfg.env != args.env:
-            raise ValueError(f"--policy {args.policy} was trained on {cfg.env}, not --env {args.env}")
-        r = policy_rollout(res_env, states0, load_policy(args.policy))
-        rows["policy"] = {k: float(np.mean(v)) for k, v in r.items()}
-        print("policy: " + ", ".join(f"{k} {v:.4g}" for k, v in rows["policy"].items()), flush=True)
+            raise ValueError(f"--policy {path} was trained on {cfg.env}, not --env {args.env}")
+        r = policy_rollout(res_env, states0, load_policy(path))
+        name = "policy" if len(args.policy) == 1 else f"policy {path}"
+        rows[name] = {k: float(np.mean(v)) for k, v in r.items()}
+        if base is not None:  # per scenario against the baseline (sigma 0)
+            rows[name]["lost"] = float(np.mean(base["success"] & ~r["success"].astype(bool)))
+            rows[name]["won"] = float(np.mean(~base["success"] & r["success"].astype(bool)))
+        print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[name].items()), flush=True)
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, "w") as f:

@@ -44,4 +44,6 @@ def test_zero_noise_is_the_baseline_and_the_return_is_the_env_reward(unoptimized
         np.testing.assert_allclose(policy[k], zero[k], rtol=1e-6, atol=1e-7, err_msg=k)
     noisy = residual_noise.noisy_rollout(res, states0, 0.5)
     assert not np.allclose(noisy["effort"], zero["effort"])
+    for r in (zero, noisy):  # every failure has one cause
+        np.testing.assert_array_equal(r["failed_attitude_error"] + r["failed_other"], r["failed"])
     assert np.all(np.isfinite(noisy["return"]))
