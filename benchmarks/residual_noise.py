@@ -10,7 +10,7 @@ checkpoint, deterministic) acting in the same env, so its per-term sums are unde
 ``--env-kwargs`` (the observation does not depend on them), not necessarily those it was trained
 with: what a change of weights would have paid it; with sigma 0 among the stds also ``lost`` and
 ``won``, the fractions of scenarios where the baseline succeeds and the policy does not, and the
-reverse. ::
+reverse, and ``lost_failed``, those of ``lost`` where the policy fails. ::
 
     python -m benchmarks.residual_noise --env SpaceArmResidual --sigmas 0 0.135 0.37 --episodes 128 --seed 0
     python -m benchmarks.residual_noise --env AUVArmResidual --sigmas 0 --policy benchmarks/policies/AUVArm
@@ -130,6 +130,7 @@ def main(argv=None):
         if base is not None:  # per scenario against the baseline (sigma 0)
             rows[name]["lost"] = float(np.mean(base["success"] & ~r["success"].astype(bool)))
             rows[name]["won"] = float(np.mean(~base["success"] & r["success"].astype(bool)))
+            rows[name]["lost_failed"] = float(np.mean(base["success"] & r["failed"].astype(bool)))
         print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[name].items()), flush=True)
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
