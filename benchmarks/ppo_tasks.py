@@ -55,6 +55,14 @@ METRICS = ("success", "failed", "effort", "attitude_max", "station_error", "atti
            "goal_error", "window_error")
 
 
+def preset(task: str, env_kwargs: dict | None = None) -> dict:
+    """The PPOConfig fields of ``task``'s preset, with ``env_kwargs`` merged over its env kwargs."""
+    fields = dict(PRESETS[task])
+    if env_kwargs:
+        fields["env_kwargs"] = json.dumps({**json.loads(fields.get("env_kwargs", "{}")), **env_kwargs})
+    return fields
+
+
 def enable_cache(path):
     """Persistent XLA compilation cache in ``path`` (every compiled program, however fast)."""
     import jax
@@ -164,6 +172,8 @@ def main(argv=None):
     ap.add_argument("--update-epochs", type=int, default=4)
     ap.add_argument("--iterations-per-call", type=int, default=1)
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    ap.add_argument("--env-kwargs", type=json.loads, default={}, metavar="JSON",
+                    help='merged over every preset\'s env kwargs, e.g. \'{"impl": "dense", "stages": "scan"}\'')
     ap.add_argument("--total-steps", type=int, default=200_000_000,
                     help="sets the learning-rate schedule; the runs stop on --budget-s")
     ap.add_argument("--budget-s", type=float, default=90.0, help="training seconds per run after its first call")
@@ -177,6 +187,9 @@ def main(argv=None):
     ap.add_argument("--cache", default=None, help="persistent compilation cache (default <out>/jax_cache)")
     ap.add_argument("--pack", action="store_true", help="after each run, pack <out>/policies into <out>/policies.tgz "
                     "(for a transfer that keeps no deep folders)")
+    ap.add_argument("--no-baselines", action="store_true", help="skip the baselines' evaluation (the same scenarios "
+                    "give the same rows on any device: evaluate them elsewhere with --baselines-only)")
+    ap.add_argument("--baselines-only", action="store_true", help="evaluate the baselines and train nothing")
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: 8 envs, 4 steps, 4 episodes, 1 s budget")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
@@ -191,7 +204,8 @@ def main(argv=None):
     from training import ppo
 
     result = dict(device=jax.devices()[0].device_kind, platform=jax.devices()[0].platform, jax=jax.__version__,
-                  args={k: v for k, v in vars(args).items()}, baselines={}, runs=[])
+                  args={k: v for k, v in vars(args).items()}, xla_flags=os.environ.get("XLA_FLAGS", ""), baselines={},
+                  runs=[])
     path = os.path.join(args.out, "ppo_tasks.json")
 
     def write():
@@ -202,9 +216,8 @@ def main(argv=None):
     quick_kwargs = dict(SpaceArm='{"max_episode_steps": 8}', AUVArm='{"max_episode_steps": 8}',
                         ShipArm='{"w_shaping": 0.0, "episode_time": 0.8, "window": 0.2}')
     for task in args.tasks:
-        preset = dict(PRESETS[task])
-        if args.quick:
-            preset["env_kwargs"] = quick_kwargs[task.replace("Residual", "")]
+        fields = preset(task, {**(json.loads(quick_kwargs[task.replace("Residual", "")]) if args.quick else {}),
+                               **args.env_kwargs})
         for n in args.num_envs:
             for seed in args.seeds:
                 prev = result["runs"][-1] if result["runs"] else {}
@@ -217,9 +230,12 @@ def main(argv=None):
                 config = ppo.PPOConfig(env=task, num_envs=n, num_steps=args.num_steps,
                                        num_minibatches=args.num_minibatches, update_epochs=args.update_epochs,
                                        iterations_per_call=args.iterations_per_call, hidden=tuple(args.hidden),
-                                       total_steps=args.total_steps, seed=seed, **preset)
-                if task not in result["baselines"]:
+                                       total_steps=args.total_steps, seed=seed, **fields)
+                if task not in result["baselines"] and not args.no_baselines:
                     result["baselines"][task] = baseline_rows(config, args.eval_episodes, args.eval_seed)
+                    write()
+                if args.baselines_only:
+                    continue
                 record = dict(task=task, num_envs=n, seed=seed, config=config.to_json(), curve=[], best_success=-1.0,
                               wall_to_target_s=None, env_steps_to_target=None)
                 result["runs"].append(record)
