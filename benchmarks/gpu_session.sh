@@ -54,8 +54,9 @@ for s in "$@"; do
           --tasks SpaceArmResidual --num-envs 16384 --num-steps 16 --no-cache --timeout-s 65 --env-kwargs "$kw" \
           --tag "gpu_$(echo "$kw" | tr -dc a-z)_autotune0" --out "$OUT"
       done ;;
-    ppo_auv40) stage ppo_auv40 270 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines \
-             --budget-s 60 --eval-every-s 30 --env-kwargs '{"stages": "scan", "w_station": 40.0}' --deadline-s 260 \
+    ppo_auv40)  # the weights of benchmarks/policies/AUVArm (station 40, attitude 1, hold and distance 5)
+      stage ppo_auv40 270 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines \
+             --budget-s 60 --eval-every-s 30 --env-kwargs '{"stages": "scan", "w_station": 40.0, "w_attitude": 1.0}' --deadline-s 260 \
              --cache /tmp/cache_auv40 --pack --out /tmp/ppo_auv40
         cp /tmp/ppo_auv40/ppo_tasks.json "$OUT/ppo_tasks_auv_w40.json"; cp /tmp/ppo_auv40/policies.tgz "$OUT/policies_auv_w40.tgz" ;;
     # the parent (float64 reference) and each float32 worker share the GPU: no preallocation

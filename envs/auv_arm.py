@@ -55,7 +55,10 @@ slope vanishes at level: a tilt ``theta`` swings the end effector by about ``r t
 ``r`` = 0.61 m from the vehicle's origin to the end effector at q0), which the distance term pays
 ``w_distance r`` per rad for; with ``w_attitude`` 50 the optimum of ``w_distance r theta -
 w_attitude theta^2`` is 0.03 rad (1.5 rad at weight 1), and the initial tilt the policy kept costs
--92 per episode (-1.8 at weight 1).
+-92 per episode (-1.8 at weight 1). Measured (docs/measurements/tasks.md, 128 held-out scenarios):
+a residual trained with these weights on the CPU (6 M env steps) keeps station within 2.5 cm at
+99.2 % success; one trained at 16,384 envs on an H200 with station 40 and attitude 1 (3.1e8 env
+steps) within 1.2 cm at 100 % success, but tilts 0.078 rad.
 Termination: a non-finite state
 (``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
 ``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above
