@@ -213,11 +213,11 @@ def main(argv=None):
             json.dump(result, f, indent=1)
         os.replace(path + ".tmp", path)
 
-    quick_kwargs = dict(SpaceArm='{"max_episode_steps": 8}', AUVArm='{"max_episode_steps": 8}',
-                        ShipArm='{"w_shaping": 0.0, "episode_time": 0.8, "window": 0.2}')
+    quick_kwargs = dict(SpaceArm={"max_episode_steps": 8}, AUVArm={"max_episode_steps": 8},
+                        ShipArm={"w_shaping": 0.0, "episode_time": 0.8, "window": 0.2})
     for task in args.tasks:
-        fields = preset(task, {**(json.loads(quick_kwargs[task.replace("Residual", "")]) if args.quick else {}),
-                               **args.env_kwargs})
+        quick = quick_kwargs[task.removesuffix("Residual")] if args.quick else {}
+        fields = preset(task, {**quick, **args.env_kwargs})
         for n in args.num_envs:
             for seed in args.seeds:
                 prev = result["runs"][-1] if result["runs"] else {}
