@@ -54,6 +54,15 @@ for s in "$@"; do
           --tasks SpaceArmResidual --num-envs 16384 --num-steps 16 --no-cache --timeout-s 65 --env-kwargs "$kw" \
           --tag "gpu_$(echo "$kw" | tr -dc a-z)_autotune0" --out "$OUT"
       done ;;
+    ppo_seeds_space|ppo_seeds_auv)  # three seeds at 16,384 envs, one cache: seeds 1 and 2 start from the
+         # persistent cache that seed 0 filled (the warm time to the first iteration); the learning
+         # rate anneals over --total-steps, about the budget times the rate measured on the H200
+      if [ "$s" = ppo_seeds_space ]; then task=SpaceArmResidual kw='{}'; else
+        task=AUVArmResidual kw='{"w_station": 40.0, "w_attitude": 1.0}'; fi
+      stage "$s" 570 python3 -m benchmarks.ppo_tasks --tasks $task --num-envs 16384 --seeds 0 1 2 --no-baselines \
+           --budget-s 60 --total-steps 400000000 --eval-every-s 30 --env-kwargs "$kw" --deadline-s 560 \
+           --cache /tmp/cache_$s --pack --out /tmp/$s
+      cp /tmp/$s/ppo_tasks.json "$OUT/ppo_tasks_$s.json"; cp /tmp/$s/policies.tgz "$OUT/policies_$s.tgz" ;;
     ppo_auv40)  # the weights of benchmarks/policies/AUVArm (station 40, attitude 1, hold and distance 5)
       stage ppo_auv40 270 python3 -m benchmarks.ppo_tasks --tasks AUVArmResidual --num-envs 16384 --no-baselines \
              --budget-s 60 --eval-every-s 30 --env-kwargs '{"stages": "scan", "w_station": 40.0, "w_attitude": 1.0}' --deadline-s 260 \
