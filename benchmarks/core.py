@@ -501,6 +501,7 @@ def main(argv=None):
         mesh = jax.sharding.Mesh(np.asarray(jax.devices()), ("batch",))
         host_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     result["host_devices"] = 1 if host_sharding is None else jax.device_count()
+    result["xla_flags"] = os.environ.get("XLA_FLAGS", "")  # e.g. the CPU's emitters (docs/measurements/benchmarks.md)
 
     order = sorted(batches, reverse=True)
     workers = args.compile_workers if args.compile_workers is not None else (12 if gpu else 0)
