@@ -50,12 +50,18 @@ STAGES = {TRACE_EVENT: "trace_s", LOWER_EVENT: "lower_s", COMPILE_EVENT: "compil
 
 
 def program_of(fun_name: str) -> str:
-    """The part of a training start a compile event belongs to: ``init``, ``chunk`` or ``other``."""
+    """The part of a training start a compile event belongs to: ``init``, ``chunk``, ``evaluator``
+    (``training.evaluate.PolicyEvaluator``'s rollout), ``scenarios`` (its ``vmap(env.reset)`` of the
+    held-out scenarios) or ``other`` (the env's eager set-up and any other small program)."""
     name = fun_name.removeprefix("jit(").removesuffix(")")
     if "init_runner" in name:
         return "init"
     if name in ("<lambda>", "chunk", "run_chunk") or "chunk" in name:
         return "chunk"
+    if name == "policy_evaluation":
+        return "evaluator"
+    if name == "reset":
+        return "scenarios"
     return "other"
 
 

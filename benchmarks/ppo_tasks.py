@@ -4,11 +4,22 @@ Each run trains ``training.ppo`` (one jitted call per ``--iterations-per-call`` 
 ``lax.scan`` over iterations, each the ``lax.scan`` rollout of ``num_envs`` envs with the PPO update
 inside, ``training.ppo.make_chunk``) for ``--budget-s`` seconds after its first call, evaluating the
 deterministic policy every ``--eval-every-s`` seconds on ``--eval-episodes`` held-out seeded
-scenarios (``training.evaluate.make_policy_evaluator``: compiled once, its time kept apart from the
-training's). It records:
+scenarios (``training.evaluate.PolicyEvaluator``: one program for the training and the wide
+distribution, compiled once in a second thread, its time kept apart from the training's). It records:
 
 - ``first_call_s``: setup plus the first jitted training call (compilation included), the time to
-  the first iteration; ``compile_s``: the compilation alone (``jit(...).lower().compile()``);
+  the first iteration, and where it went: ``env_s`` (building the env, ``env_compiles`` XLA
+  programs: its eager set-up), ``start_s`` (``training.ppo.Programs.start``: ``init`` and the
+  chunk traced, lowered and compiled, ``init``'s compile beside the chunk's tracing), ``first_exec_s``
+  (the first call itself); ``compile_s``: the chunk's tracing, lowering and compile alone (JAX's
+  compile events); ``programs``: per program (``env`` set-up and other small programs as
+  ``other``, ``init``, ``chunk``, ``scenarios``, ``evaluator``) the seconds of tracing, lowering
+  and XLA compile and the number of XLA compiles (``benchmarks.compile_ppo.Events``);
+  ``eval_compile_s``: drawing the evaluation scenarios and compiling the evaluator (one program
+  for both distributions, ``training.evaluate.PolicyEvaluator``) in a second thread, beside the
+  training's compile on an accelerator and beside the first call on the CPU; ``eval_wait_s``: what
+  of it the first evaluation still waited for (counted in ``eval_s``); per process ``import_s``
+  and ``backend_s`` (the backend's start);
 - ``env_steps_per_s``: env steps of the whole loop (rollout plus update) per second after the first call;
 - ``curve``: (wall_s, env_steps, success, return) at every evaluation, wall-clock from the run's start
   with compiles included and evaluations excluded; ``wall_to_target_s``: the first evaluation with
@@ -35,6 +46,7 @@ task-free trainer as a PPOConfig (env id, env kwargs, hyper-parameters). ::
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import os
 import tarfile
@@ -97,27 +109,54 @@ def baseline_rows(config, episodes: int, seed: int) -> dict:
     return out
 
 
-def train_run(config, args, record: dict, write) -> None:
-    """One budgeted run; fills ``record`` (see the module docstring) and calls ``write()`` after each evaluation."""
+def train_run(config, args, record: dict, write, events) -> None:
+    """One budgeted run; fills ``record`` (see the module docstring) and calls ``write()`` after each
+    evaluation. ``events``: a ``benchmarks.compile_ppo.Events`` recorder of JAX's compile events."""
     import jax
 
     from training import evaluate as ev
     from training import ppo
 
+    mark = len(events.rows)
     t0 = time.perf_counter()
     env = ppo.config_env(config)
-    runner = ppo.init_runner(config, env)
-    t_c = time.perf_counter()
-    chunk = jax.jit(ppo.make_chunk(config, env, config.iterations_per_call)).lower(runner).compile()
-    record["compile_s"] = time.perf_counter() - t_c
-    evaluators = {label: ev.make_policy_evaluator(config, args.eval_episodes, args.eval_seed, wide)
-                  for label, wide in (("train", False), ("wide", True))}
+    record["env_s"] = time.perf_counter() - t0
+    record["env_compiles"] = sum(v["compiles"] for v in events.summary(mark).values())
+    evaluator = ev.PolicyEvaluator(config, args.eval_episodes, args.eval_seed, ("train", "wide"))
+    progs = ppo.programs(config, env)
+    # the evaluator's scenarios and program compile in a second thread, off the training's critical
+    # path: on an accelerator beside the training programs' compile (XLA compiles release the GIL),
+    # on the CPU while the first chunk runs (one XLA CPU compile at a time: training.ppo.Programs.start)
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+
+    def prepare(params, obs_stats):
+        t = time.perf_counter()
+        evaluator.compile(params, obs_stats)
+        return time.perf_counter() - t
+
+    beside = jax.default_backend() != "cpu"
+    if beside:
+        shapes = jax.eval_shape(progs.init)
+        prepared = pool.submit(prepare, shapes.params, shapes.obs_stats)
+    t = time.perf_counter()
+    runner = progs.start(config.iterations_per_call)  # init's compile beside the chunk's tracing
+    record["start_s"] = time.perf_counter() - t
+    chunk = progs.chunk(config.iterations_per_call)
+    if not beside:
+        prepared = pool.submit(prepare, runner.params, runner.obs_stats)
     eval_s = 0.0  # evaluation time, kept out of the training wall-clock
 
     def evaluate(label):
         nonlocal eval_s
         t = time.perf_counter()
-        metrics = evaluators[label](runner.params, runner.obs_stats)
+        if "eval_compile_s" not in record:
+            record["eval_compile_s"] = prepared.result()
+            record["eval_wait_s"] = time.perf_counter() - t
+            pool.shutdown()
+            record["programs"] = events.summary(mark)  # compile events of the env, init, chunk and evaluator
+            chunk_events = record["programs"].get("chunk", {})
+            record["compile_s"] = sum(chunk_events.get(k, 0.0) for k in ("trace_s", "lower_s", "compile_s"))
+        metrics = evaluator(runner.params, runner.obs_stats, label)
         eval_s += time.perf_counter() - t
         return metrics
 
@@ -133,6 +172,7 @@ def train_run(config, args, record: dict, write) -> None:
         wall = now - t0 - eval_s
         if calls == 1:
             record["first_call_s"] = wall
+            record["first_exec_s"] = now - t_call  # the first call itself (dispatch and run)
         else:
             steady_s += now - t_call
         done = wall - record["first_call_s"] >= args.budget_s
@@ -201,11 +241,16 @@ def main(argv=None):
     enable_cache(args.cache or os.path.join(args.out, "jax_cache"))
     import jax
 
+    from benchmarks.compile_ppo import Events
     from training import ppo
 
-    result = dict(device=jax.devices()[0].device_kind, platform=jax.devices()[0].platform, jax=jax.__version__,
-                  args={k: v for k, v in vars(args).items()}, xla_flags=os.environ.get("XLA_FLAGS", ""), baselines={},
-                  runs=[])
+    import_s = time.perf_counter() - t_start
+    devices = jax.devices()  # the backend's start
+    events = Events()
+    result = dict(device=devices[0].device_kind, platform=devices[0].platform, jax=jax.__version__,
+                  args={k: v for k, v in vars(args).items()}, xla_flags=os.environ.get("XLA_FLAGS", ""),
+                  load_average=os.getloadavg(), import_s=import_s, backend_s=time.perf_counter() - t_start - import_s,
+                  baselines={}, runs=[])
     path = os.path.join(args.out, "ppo_tasks.json")
 
     def write():
@@ -239,13 +284,14 @@ def main(argv=None):
                 record = dict(task=task, num_envs=n, seed=seed, config=config.to_json(), curve=[], best_success=-1.0,
                               wall_to_target_s=None, env_steps_to_target=None)
                 result["runs"].append(record)
-                train_run(config, args, record, write)
+                train_run(config, args, record, write, events)
                 f = record["final"]
                 print(f"{task} {n} envs seed {seed}: first call {record['first_call_s']:.1f} s (compile "
                       f"{record['compile_s']:.1f} s), {record['env_steps_per_s'] or 0:.3g} env-steps/s, "
                       f"success {f['train']['success']['mean']:.3f} (wide {f['wide']['success']['mean']:.3f}) "
                       f"after {record['env_steps']} env steps, {record['wall_s']:.1f} s", flush=True)
     result["total_s"] = time.perf_counter() - t_start
+    result["load_average_end"] = os.getloadavg()
     write()
     print(f"wrote {path}")
     return result

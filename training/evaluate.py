@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import functools
 import json
 import os
 
@@ -85,29 +86,78 @@ def scenario_states(env, episodes: int, seed: int, wide: bool = False):
     return trajopt.scenarios(env, episodes, seed)
 
 
+DISTRIBUTIONS = {"train": False, "wide": True}
+"""The scenario distributions of :class:`PolicyEvaluator`: name -> ``wide`` of :func:`scenario_states`."""
+
+
+class PolicyEvaluator:
+    """``evaluator(params, obs_stats, distribution="train") -> {metric: per-episode array}``: the
+    deterministic PPO policy of ``config`` (``training.ppo.PPOConfig``) on ``episodes`` held-out
+    scenarios of its task for each of ``distributions`` (:data:`DISTRIBUTIONS`: "train", the
+    training draws; "wide", :data:`WIDE`; :func:`scenario_states`); a residual policy acts through
+    its wrapper, as in training. The scenario states are an argument of one jitted rollout (every
+    distribution has the same shapes), so all distributions share one program: :meth:`compile`
+    (from the parameters' shapes, e.g. in a thread beside the trainer's compile) draws the
+    scenarios (a reset program per distribution: its half-widths are constants of ``env.reset``)
+    and compiles the rollout once; a call before it compiles on first use."""
+
+    def __init__(self, config, episodes: int = 128, seed: int = 10_000, distributions=tuple(DISTRIBUTIONS),
+                 tol: float = 0.05):
+        from training.ppo import config_env, policy_action
+
+        unknown = sorted(set(distributions) - set(DISTRIBUTIONS))
+        if unknown or not distributions:
+            raise ValueError(f"distributions must be some of {sorted(DISTRIBUTIONS)}, got {distributions!r}")
+        self.config, self.episodes, self.seed, self.tol = config, int(episodes), int(seed), tol
+        self.distributions = tuple(distributions)
+        self.policy_env = policy_env = config_env(config)
+        self.env = getattr(policy_env, "env", policy_env)
+        self.system = task_name(self.env)
+        self.states0, self.pstates0 = {}, {}
+        self.compiled = None
+
+        def policy_evaluation(params, obs_stats, pstates0):
+            act = lambda s, k: policy_action(config, policy_env.action_size, params, obs_stats, s.obs)  # noqa: E731
+            return episodes_fn(policy_env, act)(pstates0)
+
+        self.rollout = jax.jit(policy_evaluation)
+
+    def scenarios(self) -> None:
+        """Draw every distribution's scenarios (once)."""
+        for name in self.distributions:
+            if name not in self.states0:
+                _, states0 = scenario_states(self.env, self.episodes, self.seed, DISTRIBUTIONS[name])
+                self.states0[name] = states0
+                self.pstates0[name] = (states0 if self.policy_env is self.env
+                                       else jax.vmap(self.policy_env.augment)(states0))
+
+    def lower(self, params, obs_stats):
+        """The rollout lowered for parameters and statistics of these shapes (arrays or ``jax.ShapeDtypeStruct``)."""
+        self.scenarios()
+        return self.rollout.lower(params, obs_stats, self.pstates0[self.distributions[0]])
+
+    def compile(self, params, obs_stats):
+        """Draw the scenarios and compile the rollout (AOT) for parameters of these shapes; returns self."""
+        self.compiled = self.lower(params, obs_stats).compile()
+        return self
+
+    def __call__(self, params, obs_stats, distribution: str = "train") -> dict:
+        if distribution not in self.distributions:
+            raise ValueError(f"distribution must be one of {self.distributions}, got {distribution!r}")
+        self.scenarios()
+        run = self.compiled or self.rollout
+        info, actions, term = jax.device_get(run(params, obs_stats, self.pstates0[distribution]))
+        return episode_metrics(self.system, self.env, self.states0[distribution], info, np.asarray(actions),
+                               np.asarray(term), tol=self.tol)
+
+
 def make_policy_evaluator(config, episodes: int = 128, seed: int = 10_000, wide: bool = False, tol: float = 0.05):
     """``evaluate(params, obs_stats) -> {metric: per-episode array}`` of the deterministic PPO policy
-    of ``config`` (``training.ppo.PPOConfig``) on ``episodes`` held-out scenarios of its task
-    (:func:`scenario_states`; a residual policy acts through its wrapper, as in training). The
-    rollout is compiled once, so a trainer can call it on every new set of parameters."""
-    from training.ppo import config_env, policy_action
-
-    policy_env = config_env(config)
-    env = getattr(policy_env, "env", policy_env)
-    system = task_name(env)
-    _, states0 = scenario_states(env, episodes, seed, wide)
-    pstates0 = states0 if policy_env is env else jax.vmap(policy_env.augment)(states0)
-
-    @jax.jit
-    def rollout(params, obs_stats):
-        act = lambda s, k: policy_action(config, policy_env.action_size, params, obs_stats, s.obs)  # noqa: E731
-        return episodes_fn(policy_env, act)(pstates0)
-
-    def evaluate_policy(params, obs_stats):
-        info, actions, term = jax.device_get(rollout(params, obs_stats))
-        return episode_metrics(system, env, states0, info, np.asarray(actions), np.asarray(term), tol=tol)
-
-    return evaluate_policy
+    of ``config`` on ``episodes`` held-out scenarios of one distribution (:class:`PolicyEvaluator`,
+    ``wide``: :data:`WIDE`). The rollout is compiled once, so a trainer can call it on every new
+    set of parameters; :class:`PolicyEvaluator` evaluates both distributions with one program."""
+    name = "wide" if wide else "train"
+    return functools.partial(PolicyEvaluator(config, episodes, seed, (name,), tol), distribution=name)
 
 
 def episodes_fn(env, act, steps=None):
