@@ -181,7 +181,7 @@ class AUVArmEnv(tc.ArmTask):
         self.n_thrusters = k
         self.action_size = k + n
         self.observation_size = 24 + 3 * n
-        self.check_params(self.default_params())
+        tc.check_default_params(self)
 
     def param_ranges(self) -> dict:
         """The allowed parameter values: the start within the station and attitude limits (per axis),

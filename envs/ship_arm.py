@@ -155,7 +155,7 @@ class ShipArmEnv(tc.ArmTask):
                                 relative=("torque_limit", "payload_scale", "roll_amplitude", "roll_frequency"))
         self.action_size = n
         self.observation_size = tc.joint_feature_size(model) + 2 * n + 1 + 21 + 6 * self.horizon
-        self.check_params(self.default_params())
+        tc.check_default_params(self)
 
     def param_ranges(self) -> dict:
         """The allowed parameter values: the carriage (a prismatic first joint) within ``rail_limit``,

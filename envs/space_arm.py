@@ -163,7 +163,7 @@ class SpaceArmEnv(tc.ArmTask):
         self._set_randomization(defaults, randomization, relative=("torque_limit", "base_inertia_scale"))
         self.action_size = n
         self.observation_size = 21 + 3 * n
-        self.check_params(self.default_params())
+        tc.check_default_params(self)
 
     def param_ranges(self) -> dict:
         """The allowed parameter values: initial joint rates within ``max_joint_speed``, positive torque

@@ -333,6 +333,16 @@ def check_params(task, params, randomize: bool = True) -> None:
                                  f"range {rng}; narrow the randomization or reset with randomize=False")
 
 
+def check_default_params(task) -> None:
+    """``task.check_params(task.default_params())`` at construction, with the nominal parameters
+    computed by one jitted program: one XLA compile instead of one per eager operation (SpaceArm's
+    ``default_params`` alone is 108 of the 137 small programs its construction compiled). Only the
+    check sees these values, never the task: the entries it computes (the targets, from the model's
+    kinematics) are only checked for being finite, which rounding cannot change, and the others are
+    casts of the constructor's numbers, the same either way."""
+    task.check_params(jax.jit(task.default_params)())
+
+
 class ArmTask(FunctionalEnv):
     """Shared parts of the arm tasks: randomisation table, MuJoCo rendering hooks, reach terms.
 

@@ -5,8 +5,9 @@ Each count is taken in a fresh interpreter (a subprocess) with an empty persiste
 cache, from JAX's own compile events (``jax.monitoring``, ``benchmarks.compile_ppo.Events``):
 
 - building a task (``envs.make_functional``, first in its process): its eager set-up, one small
-  XLA program per distinct operation (the preset model, the nominal parameters, AUVArm's torque
-  limits from the mass matrix and the static load);
+  XLA program per distinct operation (the preset model; AUVArm's torque limits from the mass
+  matrix and the static load) and one jitted program of the nominal parameters for their check
+  (``envs.tasks_common.check_default_params``; before it, SpaceArm's 108 eager programs);
 - ``training.ppo.train`` for one jitted call: ``init`` and the chunk, nothing else;
 - ``benchmarks.ppo_tasks`` up to its first evaluation: the same two, one evaluator program for
   both scenario distributions (``training.evaluate.PolicyEvaluator``) and a reset program per
@@ -25,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CHEAP = {"substeps": 1, "integrator": "euler", "max_episode_steps": 4}  # small programs; construction unchanged
 
 # the pinned counts (update them with the change that moves them, and say why in its commit)
-ENV_COMPILES = {"SpaceArmResidual": 137, "AUVArmResidual": 249}
+ENV_COMPILES = {"SpaceArmResidual": 29, "AUVArmResidual": 233}
 
 COUNT = r"""
 import json, sys
