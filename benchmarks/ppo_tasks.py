@@ -125,32 +125,34 @@ def train_run(config, args, record: dict, write, events) -> None:
     evaluator = ev.PolicyEvaluator(config, args.eval_episodes, args.eval_seed, ("train", "wide"))
     progs = ppo.programs(config, env)
     # the evaluator's scenarios and program compile in a second thread, off the training's critical
-    # path: on an accelerator beside the training programs' compile (XLA compiles release the GIL),
-    # on the CPU while the first chunk runs (one XLA CPU compile at a time: training.ppo.Programs.start)
+    # path: on an accelerator once the chunk is lowered, beside its XLA compile (which releases the
+    # GIL; the evaluator's tracing would otherwise share the GIL with the chunk's), on the CPU while
+    # the first chunk runs (one XLA CPU compile at a time: training.ppo.Programs.start)
     pool = concurrent.futures.ThreadPoolExecutor(1)
+    prepared = []
 
-    def prepare(params, obs_stats):
-        t = time.perf_counter()
-        evaluator.compile(params, obs_stats)
-        return time.perf_counter() - t
+    def prepare(info):
+        def run():
+            t = time.perf_counter()
+            evaluator.compile(info.params, info.obs_stats)
+            return time.perf_counter() - t
+
+        prepared.append(pool.submit(run))
 
     beside = jax.default_backend() != "cpu"
-    if beside:
-        shapes = jax.eval_shape(progs.init)
-        prepared = pool.submit(prepare, shapes.params, shapes.obs_stats)
     t = time.perf_counter()
-    runner = progs.start(config.iterations_per_call)  # init's compile beside the chunk's tracing
+    runner = progs.start(config.iterations_per_call, prepare if beside else None)  # init beside the chunk's tracing
     record["start_s"] = time.perf_counter() - t
     chunk = progs.chunk(config.iterations_per_call)
     if not beside:
-        prepared = pool.submit(prepare, runner.params, runner.obs_stats)
+        prepare(runner)
     eval_s = 0.0  # evaluation time, kept out of the training wall-clock
 
     def evaluate(label):
         nonlocal eval_s
         t = time.perf_counter()
         if "eval_compile_s" not in record:
-            record["eval_compile_s"] = prepared.result()
+            record["eval_compile_s"] = prepared[0].result()
             record["eval_wait_s"] = time.perf_counter() - t
             pool.shutdown()
             record["programs"] = events.summary(mark)  # compile events of the env, init, chunk and evaluator

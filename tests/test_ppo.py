@@ -220,6 +220,27 @@ def test_a_second_training_call_compiles_nothing_and_repeats_the_first():
         {k: v for k, v in r.items() if k not in timing} for r in history2]
 
 
+def test_start_hands_the_runner_shapes_to_a_program_compiled_beside_the_chunk():
+    """``Programs.start(n, lowered)`` calls ``lowered`` once the chunk is lowered, before its compile,
+    with the runner's shapes (how ``benchmarks.ppo_tasks`` starts its evaluator's compile beside
+    the chunk's on an accelerator): a program compiled ahead of time from them runs on the runner
+    that ``start`` returns, with the numbers of the same program jitted on it; a second start
+    (nothing left to compile) hands over the same shapes."""
+    config = dataclasses.replace(CONFIG, total_steps=CONFIG.batch_size, iterations_per_call=1)
+    progs = ppo.Programs(config, ENV, JIT_OPTIONS)
+    seen = []
+    runner = progs.start(1, seen.append)
+    progs.start(1, seen.append)
+    real = jax.eval_shape(lambda: runner)
+    assert len(seen) == 2 and all(jax.tree_util.tree_structure(s) == jax.tree_util.tree_structure(real) for s in seen)
+    for s in seen:
+        assert [(x.shape, x.dtype) for x in jax.tree_util.tree_leaves(s)] == [
+            (x.shape, x.dtype) for x in jax.tree_util.tree_leaves(real)]
+    compiled = evaluate_ppo.lower(seen[0].params, seen[0].obs_stats, EVAL_KEY).compile()
+    assert float(compiled(runner.params, runner.obs_stats, EVAL_KEY)) == float(
+        evaluate_ppo(runner.params, runner.obs_stats, EVAL_KEY))
+
+
 def test_wall_clock_budget_stops_after_the_call_that_spends_it(tmp_path):
     """``max_wall_s=0`` stops after the first jitted call (10 of 20 iterations), checkpointed there."""
     messages = []
@@ -462,6 +483,25 @@ def test_torque_residual_on_space_and_auv_and_the_held_out_evaluation(tmp_path, 
     runner = ppo.init_runner(cfg, ppo.config_env(cfg), JIT_OPTIONS)
     zero = jax.tree_util.tree_map(jnp.zeros_like, runner.params)  # mean 0: the baseline itself
     m = evaluate.make_policy_evaluator(cfg, episodes=3, seed=5)(zero, runner.obs_stats)
+    # both distributions through one program, compiled once from the parameters' shapes
+    both = evaluate.PolicyEvaluator(cfg, episodes=3, seed=5)
+    shapes = jax.eval_shape(lambda: (runner.params, runner.obs_stats))
+    compiles = []
+    listener = lambda event, duration, **kw: compiles.append(kw.get("fun_name")) if (  # noqa: E731
+        event == "/jax/core/compile/backend_compile_duration") else None
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        both.compile(*shapes)
+        train, wide = both(zero, runner.obs_stats, "train"), both(zero, runner.obs_stats, "wide")
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert compiles.count("jit(policy_evaluation)") == 1, compiles
+    wide_alone = evaluate.make_policy_evaluator(cfg, episodes=3, seed=5, wide=True)(zero, runner.obs_stats)
+    for k in m:
+        np.testing.assert_array_equal(train[k], m[k], err_msg=k)
+        np.testing.assert_array_equal(wide[k], wide_alone[k], err_msg=k)
+    with pytest.raises(ValueError, match="distributions"):
+        evaluate.PolicyEvaluator(cfg, distributions=("test",))
     _, states0 = evaluate.scenario_states(space, 3, 5)
     ref = evaluate.episode_metrics("SpaceArm", space, states0, *evaluate.run_episodes(
         space, states0, lambda st, k: baselines.space_arm_policy(space)(st)))

@@ -226,21 +226,29 @@ class Programs:
             self.chunks[n] = jax.jit(make_chunk(self.config, self.env, n), compiler_options=self.compiler_options)
         return self.chunks[n]
 
-    def start(self, n: int) -> RunnerState:
+    def start(self, n: int, lowered=None) -> RunnerState:
         """A fresh runner (as :func:`init_runner`), with ``chunk(n)`` compiled for it: XLA compiles
         ``init`` in a second thread (the compile releases the GIL) while the chunk is traced and
         lowered; on an accelerator the chunk's compile runs beside it too, on the CPU it waits (two
-        concurrent XLA CPU compiles hung once on a 2-core machine, docs/measurements/history.md)."""
+        concurrent XLA CPU compiles hung once on a 2-core machine, docs/measurements/history.md).
+        ``lowered(runner_info)``, when given, is called once the chunk is lowered, before its XLA
+        compile, with the runner's shapes (``jax.ShapeDtypeStruct`` leaves): a caller can start
+        another program there (e.g. an evaluator, ``training.evaluate.PolicyEvaluator.compile``, in
+        its own thread), so that its Python tracing does not hold the GIL while the chunk is traced."""
         if n not in self.started:
-            lowered = self.init.lower()
+            init = self.init.lower()
             with concurrent.futures.ThreadPoolExecutor(1) as pool:
-                init_compiled = pool.submit(lowered.compile)
-                chunk = self.chunk(n).lower(lowered.out_info)
+                init_compiled = pool.submit(init.compile)
+                chunk = self.chunk(n).lower(init.out_info)
+                if lowered is not None:
+                    lowered(init.out_info)
                 if jax.default_backend() == "cpu":
                     init_compiled.result()
                 chunk.compile()
                 init_compiled.result()
             self.started.add(n)
+        elif lowered is not None:
+            lowered(jax.eval_shape(self.init))
         return self.init()  # the executable compiled above (jax's cache of jit(...).lower().compile())
 
 
