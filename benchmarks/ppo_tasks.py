@@ -46,7 +46,7 @@ PRESETS = {
     "AUVArm": dict(reward_scale=0.05, init_log_std=-0.5),
     "ShipArm": dict(env_kwargs='{"w_shaping": 0.0}', init_log_std=-1.0, learning_rate=1e-3),
     # the CPU runs of docs/measurements/tasks.md (issue 22), on the tasks' default reward weights since
-    # then: SpaceArm distance 2, hold 5, attitude 1; AUVArm station 20, attitude 50, distance 5, hold 5
+    # then: SpaceArm distance 2, hold 5, attitude 1; AUVArm station 40, attitude 1, distance 5, hold 5
     "SpaceArmResidual": dict(reward_scale=0.02, init_log_std=-1.0),
     "AUVArmResidual": dict(reward_scale=0.02, init_log_std=-1.0),
     "ShipArmResidual": dict(env_kwargs='{"w_shaping": 0.0}', init_log_std=-1.0, learning_rate=1e-3),

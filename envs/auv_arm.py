@@ -27,8 +27,8 @@ terminating one may exceed them; the Gymnasium faces clip it into the box); none
 the twist, the target and end-effector errors and the current estimate (set by reset options).
 
 Reward per step (the sum of these terms, each in ``info["reward_<name>"]``):
-``station = -w_station * |p - p_station|`` (m; ``w_station`` 20, was 1);
-``attitude = -w_attitude * |log(R)|^2`` (rad^2; ``w_attitude`` 50, was 1);
+``station = -w_station * |p - p_station|`` (m; ``w_station`` 40, was 1);
+``attitude = -w_attitude * |log(R)|^2`` (rad^2; ``w_attitude`` 1);
 ``distance = -w_distance * d`` with ``d = |p_ee - target|`` (m; ``w_distance`` 5, was 1);
 ``hold = w_hold * [d < hold_radius]`` (``w_hold`` 5, was 1);
 ``effort = -w_effort * mean(a^2)`` over all commands; ``failure = -w_failure`` on the step that
@@ -42,23 +42,17 @@ Why hold and distance 5 (issue 22): with all weights 1 PD station keeping succee
 held-out scenarios (reach error 6.5 cm, hold +40 per episode against distance -15 and station -3.6,
 ``python -m benchmarks.residual_noise --env AUVArmResidual``), too little bonus for a residual
 policy to learn the reach; with hold and distance 5 a PPO residual on it reached 98.4 % success (1.2 cm).
-Why station 20 and attitude 50 (issue 22): that policy reached by moving the vehicle (mean
-station error 6.1 cm against PD's 1.8 cm) and kept its initial tilt (0.089 against 0.009 rad).
-With ``w_station`` 1 below ``w_distance`` 5, moving the vehicle 1 cm to bring the end effector 1 cm
-closer paid 4 per m even inside the hold radius (where it cut the final distance from about 3 to
-1.2 cm), and its drift cost -12 per episode against a return of +890 (``residual_noise --policy``).
-With ``w_station`` 20 > ``w_distance`` the same move costs 4 times what it earns, a station error
-of 1.5 cm costs 0.3 per step (6 times the last cm of distance, 0.05), and that policy's drift
-costs -241 per episode against the -72 of PD station keeping; the hold bonus (5 per step) still pays
-for any drift up to 25 cm where the arm alone cannot reach. The attitude term is quadratic, so its
-slope vanishes at level: a tilt ``theta`` swings the end effector by about ``r theta`` (lever
-``r`` = 0.61 m from the vehicle's origin to the end effector at q0), which the distance term pays
-``w_distance r`` per rad for; with ``w_attitude`` 50 the optimum of ``w_distance r theta -
-w_attitude theta^2`` is 0.03 rad (1.5 rad at weight 1), and the initial tilt the policy kept costs
--92 per episode (-1.8 at weight 1). Measured (docs/measurements/tasks.md, 128 held-out scenarios):
-a residual trained with these weights on the CPU (6 M env steps) keeps station within 2.5 cm at
-99.2 % success; one trained at 16,384 envs on an H200 with station 40 and attitude 1 (3.1e8 env
-steps) within 1.2 cm at 100 % success, but tilts 0.078 rad.
+Why station 40 (issue 22): that policy reached by moving the vehicle (mean station error 6.1 cm
+against PD's 1.8 cm). With ``w_station`` 1 below ``w_distance`` 5, moving the vehicle 1 cm to bring
+the end effector 1 cm closer paid 4 per m even inside the hold radius (where it cut the final
+distance from about 3 to 1.2 cm), and its drift cost -12 per episode against a return of +890
+(``residual_noise --policy``). With ``w_station`` above ``w_distance`` the same move costs more
+than it earns; the hold bonus (5 per step) still pays for a drift of up to ``5 / w_station`` m
+(12 cm at 40) where the arm alone cannot reach. Measured on the 128 held-out scenarios
+(docs/measurements/tasks.md): a residual trained at 16,384 envs on an H200 with station 40 and
+attitude 1 (3.1e8 env steps) keeps station within 1.21 cm (PD 1.81) at 100 % success, reach error
+1.28 cm (PD 6.45), with a 0.078 rad tilt; one trained on the CPU with station 20 and attitude 50
+(6 M env steps) kept a smaller tilt but a station error of 2.49 cm, above PD's, at 99.2 %.
 Termination: a non-finite state
 (``info["nonfinite"]``) or task failure (``info["failure"]``): station error above
 ``max_station_error`` m, attitude error above ``max_attitude_error`` rad or a joint rate above
@@ -123,7 +117,7 @@ class AUVArmEnv(tc.ArmTask):
                  substeps: int = 5, max_episode_steps: int = 200, integrator: str = "rkmk4", impl: str = "auto",
                  stages: str = "scan", dtype=jnp.float32, q0=None, joint_accel: float = 5.0, hold_margin: float = 2.0,
                  hold_radius: float = 0.03,
-                 w_station: float = 20.0, w_attitude: float = 50.0, w_distance: float = 5.0, w_hold: float = 5.0,
+                 w_station: float = 40.0, w_attitude: float = 1.0, w_distance: float = 5.0, w_hold: float = 5.0,
                  w_effort: float = 0.01, w_failure: float = 200.0, max_station_error: float = 1.0,
                  max_attitude_error: float = 1.0, max_joint_speed: float = 10.0, randomization=None):
         if (model is None) != (hydro is None):
