@@ -59,8 +59,8 @@ for s in "$@"; do
          # rate anneals over --total-steps, about the budget times the rate measured on the H200
       if [ "$s" = ppo_seeds_space ]; then task=SpaceArmResidual kw='{}'; else
         task=AUVArmResidual kw='{}'; fi
-      stage "$s" 570 python3 -m benchmarks.ppo_tasks --tasks $task --num-envs 16384 --seeds 0 1 2 --no-baselines \
-           --budget-s 60 --total-steps 400000000 --eval-every-s 30 --env-kwargs "$kw" --deadline-s 560 \
+      stage "$s" ${SEEDS_DEADLINE_S:-570} python3 -m benchmarks.ppo_tasks --tasks $task --num-envs 16384 --seeds 0 1 2 --no-baselines \
+           --budget-s 60 --total-steps 400000000 --eval-every-s 60 --env-kwargs "$kw" --deadline-s $((${SEEDS_DEADLINE_S:-570} - 10)) \
            --cache /tmp/cache_$s --pack --out /tmp/$s
       cp /tmp/$s/ppo_tasks.json "$OUT/ppo_tasks_$s.json"; cp /tmp/$s/policies.tgz "$OUT/policies_$s.tgz" ;;
     ppo_auv40)  # the weights of benchmarks/policies/AUVArm (station 40, attitude 1, hold and distance 5)
@@ -72,8 +72,9 @@ for s in "$@"; do
     accuracy16k) XLA_PYTHON_CLIENT_PREALLOCATE=false stage accuracy16k 160 python3 benchmarks/accuracy.py --batch 16384 --impls dense \
                    --runs mjx:highest,dense:default,dense:highest --tag gpu16k --out "$OUT" ;;
     core_perf)  # issue 23's throughput rows: FD, RK4 (scan), the batched (batch-innermost) RK4 and MJX, one run
-      stage core_perf 400 python3 benchmarks/core.py --reps 3 --min-log2 16 --max-log2 20 --log2-step 4 --batched on \
-            --stages scan --mujoco-c-max-log2 -1 --budget-s 380 --tag gpu_perf --out "$OUT" ;;
+      stage core_perf ${CORE_DEADLINE_S:-400} python3 benchmarks/core.py --reps 3 --min-log2 ${CORE_MIN_LOG2:-16} --max-log2 20 \
+            --log2-step 4 --batched on --stages scan --mujoco-c-max-log2 -1 --budget-s $((${CORE_DEADLINE_S:-400} - 20)) \
+            --tag gpu_perf --out "$OUT" ;;
     core_scan) stage core_scan 90 python3 benchmarks/core.py --stages scan --reps 3 --min-log2 20 --max-log2 20 --no-mjx \
                  --no-mujoco-c --budget-s 80 --tag gpu_scan --out "$OUT" ;;
     envs16) stage envs16 180 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
