@@ -154,6 +154,31 @@ def compile_timed(lowered):
     return compiled, time.perf_counter() - t
 
 
+class _CompileNow:
+    """The :func:`compile_pool` of no threads: ``submit`` runs the call at once in this thread."""
+
+    def submit(self, fn, *args):
+        f = concurrent.futures.Future()
+        f.set_result(fn(*args))
+        return f
+
+    def shutdown(self, **_):
+        pass
+
+
+def compile_pool(workers: int):
+    """An executor for :func:`compile_timed` calls: ``workers`` threads, or (0) none, each call run at
+    once where it is submitted (two concurrent XLA CPU compiles hung once on a 2-vCPU machine)."""
+    if workers < 0:
+        raise ValueError(f"compile workers must be >= 0, got {workers}")
+    return concurrent.futures.ThreadPoolExecutor(workers) if workers > 0 else _CompileNow()
+
+
+def default_compile_workers(gpu: bool) -> int:
+    """Compile threads of the benchmarks: 12 on a GPU machine (16 cores), none on the CPU."""
+    return 12 if gpu else 0
+
+
 # -- the three workloads ---------------------------------------------------------------------------
 def fd_fn(fd):
     return jax.vmap(fd, in_axes=(None, 0, 0))
@@ -504,18 +529,8 @@ def main(argv=None):
     result["xla_flags"] = os.environ.get("XLA_FLAGS", "")  # e.g. the CPU's emitters (docs/measurements/benchmarks.md)
 
     order = sorted(batches, reverse=True)
-    workers = args.compile_workers if args.compile_workers is not None else (12 if gpu else 0)
-
-    class _Now:  # workers == 0: compile at once in the main thread, no threads
-        def submit(self, fn, *a):
-            f = concurrent.futures.Future()
-            f.set_result(fn(*a))
-            return f
-
-        def shutdown(self, **_):
-            pass
-
-    pool = concurrent.futures.ThreadPoolExecutor(workers) if workers > 0 else _Now()
+    workers = args.compile_workers if args.compile_workers is not None else default_compile_workers(gpu)
+    pool = compile_pool(workers)
     futures = {}
     lower_s = 0.0
     for B in order:

@@ -201,8 +201,9 @@ def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compa
     return result
 
 
-def main(argv=None):
-    from training.ppo.cli import add_config_args, bounded, config_from_args
+def make_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m training.compare``: the PPOConfig flags and the comparison's."""
+    from training.ppo.cli import add_config_args, bounded
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
@@ -212,6 +213,13 @@ def main(argv=None):
     parser.add_argument("--num-logs", type=bounded(int, 2), default=20, help="Brax: logged points over the run")
     parser.add_argument("--no-baselines", action="store_true", help="skip the baselines' rows")
     parser.set_defaults(out="runs/compare", eval_episodes=128)
+    return parser
+
+
+def main(argv=None):
+    from training.ppo.cli import config_from_args
+
+    parser = make_parser()
     args = parser.parse_args(argv)
     for flag, default in (("resume", False), ("video", False), ("max_wall_s", None), ("checkpoint_every", 0)):
         if getattr(args, flag) != default:
