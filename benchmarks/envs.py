@@ -32,13 +32,14 @@ Compile time is excluded from ``loop`` and ``mjx`` (reported as ``*_compile_s``,
 concurrent compiles' contention in it) and from the Gymnasium-utility series (they warm up with one
 reset and one step, as Gymnasium's benchmark does: ``*_warmup_s``); the resets that
 ``FunctionalJaxVectorEnv`` compiles while it runs are in its time. ``*_wall_s`` is the time from
-the start to each result.
+the start to each result; ``cache_hits`` counts the programs loaded from a persistent compilation
+cache (``JAX_COMPILATION_CACHE_DIR``), whose ``*_compile_s`` are then load times.
 
     python -m benchmarks.envs --quick --out /tmp/envs_bench          # CPU smoke (3 CPU-minutes, mostly compiles)
     python -m benchmarks.envs --out benchmarks/results               # GPU: num_envs 1 .. 2^16
     python -m benchmarks.envs --series loop,mjx --log2-step 2 --out DIR   # a subset, every other size
     python -m benchmarks.envs --series loop,mjx,gymnasium_functional --sizes 65536 16384 4096 1024 256 \
-        --functional-max-envs 1024 --steps 10 --duration 3 --budget-s 140 --out $OUT   # GPU stage envs_sweep
+        --functional-max-envs 1024 --steps 10 --duration 3 --budget-s 115 --out $OUT   # GPU stage envs_sweep
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from gymnasium.experimental.functional import FuncEnv
 from gymnasium.utils.performance import benchmark_vector_step
 
 import envs
+from benchmarks.compile_ppo import Events
 from benchmarks.core import compile_pool, compile_timed, default_compile_workers, mjx_data, mjx_setup, time_compiled
 from envs.gym_env import task_spaces
 from envs.vector_env import JaxvmVectorEnv
@@ -204,10 +206,11 @@ class MJXPhysics:
 def submit(pool, fn, *args):
     """``jit(fn)`` lowered in this thread at ``args`` (arrays or ``jax.ShapeDtypeStruct``), its XLA
     compile handed to ``pool`` (``benchmarks.core.compile_pool``): ``(future of (executable,
-    compile s), lower s)``."""
+    compile s), lower s, the outputs' shapes)``."""
     t = time.perf_counter()
     lowered = jax.jit(fn).lower(*args)
-    return pool.submit(compile_timed, lowered), time.perf_counter() - t
+    lower_s = time.perf_counter() - t
+    return pool.submit(compile_timed, lowered), lower_s, lowered.out_info
 
 
 def size_inputs(wrapper: AutoReset, n: int, parts, synchronized: bool = False, physics: MJXPhysics | None = None):
@@ -277,9 +280,8 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
     programs, rows, notes = {}, {n: dict(num_envs=n) for n in sizes}, dict(lower_s={})
 
     def submit_size(n):
-        make = size_inputs(wrapper, n, series, synchronized, physics)
-        shapes = jax.eval_shape(make, key)
-        programs[("inputs", n)] = submit(pool, make, key)
+        programs[("inputs", n)] = submit(pool, size_inputs(wrapper, n, series, synchronized, physics), key)
+        shapes = programs[("inputs", n)][2]
         if "loop" in shapes:
             programs[("loop", n)] = submit(pool, scan_loop(wrapper, steps), shapes["loop"], key)
         if "mjx" in shapes:
@@ -287,8 +289,7 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
         notes["lower_s"][str(n)] = sum(v[1] for k, v in programs.items() if k[1] == n)
 
     def compiled(name, n):
-        future, _ = programs.pop((name, n))
-        return future.result()
+        return programs.pop((name, n))[0].result()
 
     def out_of_time(what):
         if budget_s is not None and time.perf_counter() - t0 > budget_s:
@@ -436,11 +437,13 @@ def main(argv=None):
     tag = args.tag or (f"envs_{args.task}_{dev.platform}" + ("_quick" if args.quick else "")
                        + ("_sync" if args.synchronized else "") + subset)
     command = "python -m benchmarks.envs " + " ".join(sys.argv[1:] if argv is None else argv)
+    events = Events()  # programs loaded from a persistent compilation cache (JAX_COMPILATION_CACHE_DIR)
 
     def write(rows, notes):  # after every series: a run cut off by a time limit keeps what it measured
         result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(), command=command,
                       jax=jax.__version__, mujoco=_mujoco_version(), steps_per_call=steps, series=series,
                       synchronized=args.synchronized, reset_chunk=args.reset_chunk, compile_workers=workers,
+                      cache_dir=jax.config.jax_compilation_cache_dir, cache_hits=events.cache_hits,
                       load_average=os.getloadavg(), rows=rows, wall_s=time.time() - t0, **notes)
         with open(os.path.join(args.out, tag + ".json") + ".tmp", "w") as f:
             json.dump(result, f, indent=1)

@@ -85,23 +85,23 @@ for s in "$@"; do
             --mujoco-c-max-log2 -1 --budget-s 420 --tag gpu --out "$OUT" ;;
     envs) stage envs 450 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
             --out "$OUT" ;;
-    # issue 22's three GPU rows still unrun, in the order of their value; each bounded by its own
-    # --budget-s inside the stage's deadline. Estimated on an H200 from the CPU smoke runs and the
-    # H200 compiles (PPO chunk 30-45 s, MJX step ~40 s; docs/measurements/benchmarks.md, "GPU stages of
-    # issue 22"): ppo_scale ~200 s, envs_sweep ~140 s, brax_compare ~220 s, ~560 s of deadlines 660 s.
-    # ppo_scale and envs_sweep time MJX with the same 10 steps a call, so envs_sweep loads its MJX
-    # programs from the persistent cache that ppo_scale filled.
+    # issue 22's three GPU rows still unrun, in the order of their value: `ppo_scale envs_sweep
+    # brax_compare` fit one 600 s device call (deadlines 225 + 135 + 185 s, plus about 25 s of wheels,
+    # nvidia-smi and jax start). Each stage's --budget-s starts no new row past it, and its JSON is
+    # rewritten after every row. Estimates for an H200 (docs/measurements/benchmarks.md, "GPU stages
+    # of issue 22"): ppo_scale ~180 s, envs_sweep ~100 s, brax_compare ~170 s. envs_sweep times MJX
+    # with ppo_scale's 10 steps a call, so run after it it loads those MJX programs from the cache.
     ppo_scale)  # (c) PPO whole-loop env-steps/s against num_envs for the three tasks, MJX's physics beside it
-      stage ppo_scale 250 python3 -m benchmarks.ppo_scale --num-envs 4096 16384 65536 --calls 3 --mjx-steps 10 \
-            --budget-s 225 --tag gpu --out "$OUT" ;;
+      stage ppo_scale 225 python3 -m benchmarks.ppo_scale --num-envs 4096 16384 65536 --calls 3 --mjx-steps 10 \
+            --budget-s 205 --tag gpu --out "$OUT" ;;
     envs_sweep)  # (a) the env sweep to 2^16 envs: our loop, MJX, Gymnasium's FunctionalJaxVectorEnv
-      stage envs_sweep 170 python3 -m benchmarks.envs --series loop,mjx,gymnasium_functional \
+      stage envs_sweep 135 python3 -m benchmarks.envs --series loop,mjx,gymnasium_functional \
             --sizes 65536 16384 4096 1024 256 --functional-max-envs 1024 --steps 10 --reps 3 --duration 3 \
-            --budget-s 150 --tag envs_SpaceArm_gpu_sweep --out "$OUT" ;;
-    brax_compare)  # (b) Brax's PPO against ours on AUVArmResidual: same env, env steps and network (comparison.json/png)
-      stage brax_compare 240 python3 -m training.compare --trainers ours brax --env AUVArmResidual \
+            --budget-s 115 --tag envs_SpaceArm_gpu_sweep --out "$OUT" ;;
+    brax_compare)  # (b) Brax's PPO against ours on AUVArmResidual: same env, env steps (4.2e7) and network
+      stage brax_compare 185 python3 -m training.compare --trainers ours brax --env AUVArmResidual \
             --reward-scale 0.02 --init-log-std -1.0 --num-envs 16384 --num-steps 16 --num-minibatches 8 \
-            --update-epochs 4 --total-steps 104857600 --anneal-lr false --num-logs 9 --eval-episodes 128 \
+            --update-epochs 4 --total-steps 41943040 --anneal-lr false --num-logs 9 --eval-episodes 128 \
             --no-baselines --overwrite --out /tmp/brax_compare
       cp /tmp/brax_compare/comparison.json /tmp/brax_compare/comparison.png "$OUT/" 2>/dev/null ;;
     *) echo "unknown stage $s"; exit 2 ;;

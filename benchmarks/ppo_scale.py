@@ -25,7 +25,7 @@ as they are traced, all before the first row.
 (``JAX_COMPILATION_CACHE_DIR``) instead of compiled. No row starts after ``--budget-s``; the JSON
 ``ppo_scale_<tag>.json`` is rewritten after every row. ::
 
-    python -m benchmarks.ppo_scale --num-envs 4096 16384 65536 --budget-s 220 --out $OUT    # GPU stage ppo_scale
+    python -m benchmarks.ppo_scale --num-envs 4096 16384 65536 --budget-s 205 --out $OUT    # GPU stage ppo_scale
     python -m benchmarks.ppo_scale --quick --out /tmp/ppo_scale                              # CPU smoke: tiny sizes
 """
 
@@ -92,9 +92,8 @@ def run(args, write=lambda result: None) -> dict:
     key = jax.random.PRNGKey(0)
 
     def submit_mjx(n):
-        make = size_inputs(AutoReset(space), n, ("mjx",), physics=physics)
-        programs[("mjx_inputs", n)] = submit(pool, make, key)
-        programs[("mjx", n)] = submit(pool, physics.loop(args.mjx_steps), *jax.eval_shape(make, key)["mjx"], key)
+        programs[("mjx_inputs", n)] = submit(pool, size_inputs(AutoReset(space), n, ("mjx",), physics=physics), key)
+        programs[("mjx", n)] = submit(pool, physics.loop(args.mjx_steps), *programs[("mjx_inputs", n)][2]["mjx"], key)
 
     envs_s, configs = {}, {}
     for task in args.tasks:
@@ -115,8 +114,8 @@ def run(args, write=lambda result: None) -> dict:
             lowered_init = p.init.lower()
             lowered = p.chunk(config.iterations_per_call).lower(lowered_init.out_info)
             lower_s = time.perf_counter() - t
-            programs[("init", task, n)] = (pool.submit(compile_timed, lowered_init), 0.0)
-            programs[("chunk", task, n)] = (pool.submit(compile_timed, lowered), lower_s)
+            programs[("init", task, n)] = (pool.submit(compile_timed, lowered_init), 0.0, None)
+            programs[("chunk", task, n)] = (pool.submit(compile_timed, lowered), lower_s, None)
     result.update(env_s=envs_s, lower_s_total=sum(v[1] for v in programs.values()),
                   traced_s=time.perf_counter() - t0)
     print(f"traced and lowered {len(programs)} programs in {result['traced_s']:.1f} s (compile workers: {workers})",
@@ -149,7 +148,7 @@ def run(args, write=lambda result: None) -> dict:
             write(result)
         hits = events.cache_hits
         init, init_compile_s = programs.pop(("init", task, n))[0].result()
-        chunk_future, lower_s = programs.pop(("chunk", task, n))
+        chunk_future, lower_s, _ = programs.pop(("chunk", task, n))
         chunk, compile_s = chunk_future.result()
         t = time.perf_counter()
         runner = jax.block_until_ready(init())
