@@ -26,7 +26,7 @@ is rewritten after each series, so a run cut off by a time limit keeps what it m
 series starts past ``--budget-s``. Each series compiles its own program per size (about 30-45 s on
 a GPU, 20-60 s on the 2-core CPU): on a GPU (``--compile-workers``, default 12 there) every size's
 programs are traced first and compiled concurrently in threads, and the Gymnasium envs warm up in
-one more thread while the physics pair is timed; on the CPU each size compiles in turn.
+up to 4 more threads while the physics pair is timed; on the CPU each size compiles in turn.
 
 Compile time is excluded from ``loop`` and ``mjx`` (reported as ``*_compile_s``, with the
 concurrent compiles' contention in it) and from the Gymnasium-utility series (they warm up with one
@@ -265,8 +265,8 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
     The physics pair comes first: every size's ``loop`` and ``mjx`` are timed before any Gymnasium
     series. With ``compile_workers`` > 0 every size's programs (inputs, loop, mjx) are traced up front
     and compiled concurrently in that many threads (``*_compile_s`` then includes their contention),
-    and the Gymnasium series' envs warm up (their lazy compiles) in one more thread while the physics
-    pair is timed; with 0 each size is traced, compiled and timed in turn in this thread. No series
+    and the Gymnasium series' envs warm up (their lazy compiles) in up to 4 more threads while the
+    physics pair is timed; with 0 each size is traced, compiled and timed in turn in this thread. No series
     starts after ``budget_s`` seconds (``notes["stopped_early"]`` names the first skipped).
     ``gymnasium_functional`` runs up to ``functional_max_envs`` envs: its autoreset compiles a reset
     for every distinct number of ended envs, which grows with the batch."""
@@ -308,7 +308,7 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
             submit_size(n)
         print(f"traced and lowered {len(programs)} programs in {sum(notes['lower_s'].values()):.1f} s; "
               f"compiling in {compile_workers} threads", flush=True)
-        warmer = concurrent.futures.ThreadPoolExecutor(1)
+        warmer = concurrent.futures.ThreadPoolExecutor(max(1, min(len(gym_sizes), 4)))
         for name, n in gym_sizes:
             warmed[(name, n)] = warmer.submit(warm_env, name, task, n)
         warmer.shutdown(wait=False)

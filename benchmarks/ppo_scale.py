@@ -12,7 +12,10 @@ iterations per size. Per (task, num_envs) the JSON holds
 - ``first_call_s``: ``lower_s + max(compile_s, init_compile_s) + init_run_s + first_execution_s``,
   the time to the first iteration of a lone run (``Programs.start`` compiles the two side by side)
   after the env is built (``env_s``, once per task);
-- ``env_steps_per_s``: ``num_envs * num_steps * iterations_per_call`` over the median call;
+- ``env_steps_per_s``: ``num_envs * num_steps * iterations_per_call`` over the median call, timed
+  as soon as the row's programs are compiled, while later rows' programs may still compile; and
+  ``env_steps_per_s_quiet``, the same calls again after every row (with nothing compiling), where
+  the budget leaves time for it (``mjx_steps_per_s_quiet`` likewise);
 - ``mjx_steps_per_s``: MJX's physics-only env-steps/s at the same num_envs in the same run
   (``benchmarks.envs``'s ``mjx`` series: SpaceArm's physics, ``--mjx-steps`` control steps a call,
   RK4 at its substep), also in ``mjx`` per num_envs.
@@ -82,6 +85,7 @@ def run(args, write=lambda result: None) -> dict:
                   cache_dir=jax.config.jax_compilation_cache_dir, load_average_at_start=os.getloadavg(),
                   args={k: v for k, v in vars(args).items() if k != "argv"}, mjx={}, rows=[])
     programs, mjx_inputs = {}, {}
+    live = {}  # compiled programs and their inputs, kept for the second timing
 
     def quick(task):
         return QUICK_ENV_KWARGS[task.removesuffix("Residual")] if args.quick else {}
@@ -132,7 +136,8 @@ def run(args, write=lambda result: None) -> dict:
         make, inputs_compile_s = programs.pop(("mjx_inputs", n))[0].result()
         fn, compile_s = programs.pop(("mjx", n))[0].result()
         d, target = make(key)["mjx"]
-        sec, times, _ = time_compiled(fn, [(d, target, jax.random.PRNGKey(1))], args.reps, args.min_rep_s)
+        live[("mjx", n)] = (fn, (d, target, jax.random.PRNGKey(1)))
+        sec, times, _ = time_compiled(fn, [live[("mjx", n)][1]], args.reps, args.min_rep_s)
         mjx_inputs[n] = dict(num_envs=n, steps_per_call=args.mjx_steps, steps_per_s=n * args.mjx_steps / sec,
                              compile_s=compile_s, inputs_compile_s=inputs_compile_s, times=times,
                              wall_s=time.perf_counter() - t0)
@@ -169,8 +174,24 @@ def run(args, write=lambda result: None) -> dict:
         print(f"{task} {n} envs: {row['env_steps_per_s'] or 0:.3g} env-steps/s{mjx}; first call "
               f"{row['first_call_s']:.1f} s (lower {lower_s:.1f}, compile {compile_s:.1f}, init compile "
               f"{init_compile_s:.1f}), at {row['wall_s']:.0f} s", flush=True)
-        del runner, chunk, init
+        live[(task, n)] = (chunk, runner, row)
     pool.shutdown(wait=False, cancel_futures=True)
+    # the rows above were timed while later programs compiled (on a GPU their autotuning runs kernels
+    # too): time them again with nothing else running, where the budget leaves time
+    for k, v in live.items():
+        if out_of_time("the second timing"):
+            break
+        if k[0] == "mjx":
+            sec, times, _ = time_compiled(v[0], [v[1]], args.reps, args.min_rep_s)
+            result["mjx"][str(k[1])].update(steps_per_s_quiet=k[1] * args.mjx_steps / sec, times_quiet=times)
+        else:
+            chunk, runner, row = v
+            _, _, times = timed_calls(chunk, runner, args.calls)
+            row.update(call_times_quiet_s=times,
+                       env_steps_per_s_quiet=row["env_steps_per_call"] / statistics.median(times))
+    for row in result["rows"]:
+        row["mjx_steps_per_s_quiet"] = result["mjx"].get(str(row["num_envs"]), {}).get("steps_per_s_quiet")
+    live.clear()
     result.update(total_s=time.perf_counter() - t0, load_average_at_end=os.getloadavg(),
                   cache_hits=events.cache_hits)
     write(result)

@@ -70,6 +70,8 @@ def test_ppo_scale_rows_have_the_first_call_the_rate_and_mjx_beside_them(tmp_pat
     (row,) = result["rows"]
     assert (row["task"], row["num_envs"], row["env_steps_per_call"]) == ("ShipArmResidual", 8, 8 * 4)
     assert len(row["call_times_s"]) == 2 and row["env_steps_per_s"] > 0
+    assert len(row["call_times_quiet_s"]) == 2 and row["env_steps_per_s_quiet"] > 0  # timed again after the rows
+    assert row["mjx_steps_per_s_quiet"] == result["mjx"]["8"]["steps_per_s_quiet"] > 0
     parts = row["lower_s"] + max(row["compile_s"], row["init_compile_s"]) + row["init_run_s"] + row["first_execution_s"]
     assert row["first_call_s"] == pytest.approx(parts) and row["compile_s"] > 0
     assert row["mjx_steps_per_s"] == result["mjx"]["8"]["steps_per_s"] > 0

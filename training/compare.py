@@ -10,8 +10,8 @@ baselines on those scenarios.
 ``DIR/comparison.json`` is rewritten after every logged point and every finished trainer (the device,
 the config, per trainer its learning curve, wall-clock, env-steps/s and evaluation);
 ``DIR/comparison.png`` plots the training-episode return against env steps and against wall-clock
-(compiles included) for every trainer. A directory that already holds a comparison needs
-``--overwrite``. ::
+(compiles included) for every trainer, redrawn after each trainer's training and evaluation. A
+directory that already holds a comparison needs ``--overwrite``. ::
 
     python -m training.compare --trainers ours brax --env ShipArm --num-envs 4096 --num-steps 32 \\
         --num-minibatches 4 --total-steps 20000000 --anneal-lr false --out runs/compare_ship
@@ -186,6 +186,7 @@ def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compa
             policy, curve, summary = train_sb3(config, os.path.join(out, "sb3"), log=log)
         entry.update(summary, curve=curve, status="trained")
         write()
+        plot(result, os.path.join(out, "comparison.png"))  # the curves, before the evaluation's compiles
         log(f"--- evaluating {name} on {episodes} seeded scenarios ---")
         entry["evaluation"] = scenario_evaluation(config, policy, episodes, eval_seed)
         entry["status"] = "finished"
