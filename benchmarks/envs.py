@@ -335,7 +335,8 @@ def run(task_name, task_kwargs, sizes, steps, reps, min_rep_s, duration, series,
         del inputs
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
                        if not k.endswith("_times")), flush=True)
-    concurrent.futures.wait(list(warmed.values()))  # no warm-up beside the Gymnasium series' timings
+    if warmed and not out_of_time("the Gymnasium series"):
+        concurrent.futures.wait(list(warmed.values()))  # no warm-up beside the Gymnasium series' timings
     for name, n in gym_sizes:
         if out_of_time(f"{name} at {n} envs"):
             break
