@@ -444,7 +444,7 @@ def main(argv=None):
         result = dict(task=args.task, task_kwargs=task_kwargs, device=device, host=platform.node(), command=command,
                       jax=jax.__version__, mujoco=_mujoco_version(), steps_per_call=steps, series=series,
                       synchronized=args.synchronized, reset_chunk=args.reset_chunk, compile_workers=workers,
-                      cache_dir=jax.config.jax_compilation_cache_dir, cache_hits=events.cache_hits,
+                      cache_dir=getattr(jax.config, "jax_compilation_cache_dir", None), cache_hits=events.cache_hits,
                       load_average=os.getloadavg(), rows=rows, wall_s=time.time() - t0, **notes)
         with open(os.path.join(args.out, tag + ".json") + ".tmp", "w") as f:
             json.dump(result, f, indent=1)

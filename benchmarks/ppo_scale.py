@@ -82,7 +82,8 @@ def run(args, write=lambda result: None) -> dict:
     result = dict(benchmark="ppo_scale", command="python -m benchmarks.ppo_scale " + " ".join(args.argv),
                   device=jax.devices()[0].device_kind, platform=jax.devices()[0].platform, jax=jax.__version__,
                   compile_workers=workers, xla_flags=os.environ.get("XLA_FLAGS", ""),
-                  cache_dir=jax.config.jax_compilation_cache_dir, load_average_at_start=os.getloadavg(),
+                  cache_dir=getattr(jax.config, "jax_compilation_cache_dir", None),
+                  load_average_at_start=os.getloadavg(),
                   args={k: v for k, v in vars(args).items() if k != "argv"}, mjx={}, rows=[])
     programs, mjx_inputs = {}, {}
     live = {}  # compiled programs and their inputs, kept for the second timing
