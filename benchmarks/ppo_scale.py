@@ -117,10 +117,11 @@ def run(args, write=lambda result: None) -> dict:
             t = time.perf_counter()
             p = ppo.Programs(config, env)
             lowered_init = p.init.lower()
+            init_lower_s = time.perf_counter() - t
+            programs[("init", task, n)] = (pool.submit(compile_timed, lowered_init), init_lower_s, None)
+            t = time.perf_counter()
             lowered = p.chunk(config.iterations_per_call).lower(lowered_init.out_info)
-            lower_s = time.perf_counter() - t
-            programs[("init", task, n)] = (pool.submit(compile_timed, lowered_init), 0.0, None)
-            programs[("chunk", task, n)] = (pool.submit(compile_timed, lowered), lower_s, None)
+            programs[("chunk", task, n)] = (pool.submit(compile_timed, lowered), time.perf_counter() - t, None)
     result.update(env_s=envs_s, lower_s_total=sum(v[1] for v in programs.values()),
                   traced_s=time.perf_counter() - t0)
     print(f"traced and lowered {len(programs)} programs in {result['traced_s']:.1f} s (compile workers: {workers})",
@@ -153,9 +154,10 @@ def run(args, write=lambda result: None) -> dict:
             mjx_row(n)
             write(result)
         hits = events.cache_hits
-        init, init_compile_s = programs.pop(("init", task, n))[0].result()
-        chunk_future, lower_s, _ = programs.pop(("chunk", task, n))
-        chunk, compile_s = chunk_future.result()
+        init_future, init_lower_s, _ = programs.pop(("init", task, n))
+        chunk_future, chunk_lower_s, _ = programs.pop(("chunk", task, n))
+        (init, init_compile_s), (chunk, compile_s) = init_future.result(), chunk_future.result()
+        lower_s = init_lower_s + chunk_lower_s
         t = time.perf_counter()
         runner = jax.block_until_ready(init())
         init_run_s = time.perf_counter() - t
