@@ -10,8 +10,8 @@ baselines on those scenarios.
 ``DIR/comparison.json`` is rewritten after every logged point and every finished trainer (the device,
 the config, per trainer its learning curve, wall-clock, env-steps/s and evaluation);
 ``DIR/comparison.png`` plots the training-episode return against env steps and against wall-clock
-(compiles included) for every trainer. A directory that already holds a comparison needs
-``--overwrite``. ::
+(compiles included) for every trainer, redrawn after each trainer's training and evaluation. A
+directory that already holds a comparison needs ``--overwrite``. ::
 
     python -m training.compare --trainers ours brax --env ShipArm --num-envs 4096 --num-steps 32 \\
         --num-minibatches 4 --total-steps 20000000 --anneal-lr false --out runs/compare_ship
@@ -186,6 +186,7 @@ def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compa
             policy, curve, summary = train_sb3(config, os.path.join(out, "sb3"), log=log)
         entry.update(summary, curve=curve, status="trained")
         write()
+        plot(result, os.path.join(out, "comparison.png"))  # the curves, before the evaluation's compiles
         log(f"--- evaluating {name} on {episodes} seeded scenarios ---")
         entry["evaluation"] = scenario_evaluation(config, policy, episodes, eval_seed)
         entry["status"] = "finished"
@@ -201,8 +202,9 @@ def compare(config: PPOConfig, trainers=("ours", "brax"), out: str = "runs/compa
     return result
 
 
-def main(argv=None):
-    from training.ppo.cli import add_config_args, bounded, config_from_args
+def make_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m training.compare``: the PPOConfig flags and the comparison's."""
+    from training.ppo.cli import add_config_args, bounded
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
@@ -212,6 +214,13 @@ def main(argv=None):
     parser.add_argument("--num-logs", type=bounded(int, 2), default=20, help="Brax: logged points over the run")
     parser.add_argument("--no-baselines", action="store_true", help="skip the baselines' rows")
     parser.set_defaults(out="runs/compare", eval_episodes=128)
+    return parser
+
+
+def main(argv=None):
+    from training.ppo.cli import config_from_args
+
+    parser = make_parser()
     args = parser.parse_args(argv)
     for flag, default in (("resume", False), ("video", False), ("max_wall_s", None), ("checkpoint_every", 0)):
         if getattr(args, flag) != default:
