@@ -220,6 +220,27 @@ def test_a_second_training_call_compiles_nothing_and_repeats_the_first():
         {k: v for k, v in r.items() if k not in timing} for r in history2]
 
 
+def test_the_wall_clock_of_a_run_counts_its_compile():
+    """The rows' ``wall_s`` start before ``Programs.start`` compiles ``init`` and the chunk (a
+    comparison of trainers on wall-clock, ``training.compare``, counts every trainer's compile): the
+    first row's is at least the longest of those compiles. A fresh env and an odd network size keep
+    both programs out of the in-process and persistent caches."""
+    config = dataclasses.replace(CONFIG, total_steps=2 * CONFIG.batch_size, iterations_per_call=2, hidden=(7,))
+    compiles = {}
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles[kwargs.get("fun_name")] = duration
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        _, history = ppo.train(config, PointMass(), progress=False, log=lambda *_: None)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert {"jit(_init_runner)", "jit(chunk)"} <= set(compiles), compiles
+    assert history[0]["wall_s"] >= max(compiles["jit(_init_runner)"], compiles["jit(chunk)"])
+
+
 def test_wall_clock_budget_stops_after_the_call_that_spends_it(tmp_path):
     """``max_wall_s=0`` stops after the first jitted call (10 of 20 iterations), checkpointed there."""
     messages = []

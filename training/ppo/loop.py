@@ -167,7 +167,9 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     (``Programs.start``). ``max_wall_s`` stops after the first jitted call that ends past that many
     seconds of this call (a wall-clock budget; the learning-rate schedule still follows
     ``config.total_steps``). ``catch_signals``: SIGINT/SIGTERM checkpoint and raise
-    :class:`TrainingInterrupted`. A diverged run raises :class:`TrainingDiverged`.
+    :class:`TrainingInterrupted`. A diverged run raises :class:`TrainingDiverged`. The rows'
+    ``wall_s`` (and the checkpoints') count from before the programs' compile (plus a resumed run's
+    saved wall-clock), so the first row's includes the compile, wherever it happens.
     """
     if int(checkpoint_every) < 0 or not float(checkpoint_minutes) >= 0:
         raise ValueError(f"checkpoint_every and checkpoint_minutes must be >= 0, got {checkpoint_every}, "
@@ -180,6 +182,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
     ckpt_dir = None if out is None else prepare_run_dir(out, resume, overwrite)
     record = check_resume(ckpt_dir, config, env) if resume and ckpt_dir is not None else None
     left = config.num_iterations - (int(record["step"]) if record is not None else 0)  # step: iteration saved
+    t0 = time.perf_counter()  # the run's wall-clock starts before its programs compile (Programs.start)
     if runner is None and chunk_fn is None:  # the programs of (config, env), compiled once per process
         progs = programs(config, env)
         runner = progs.start(min(config.iterations_per_call, left)) if left > 0 else progs.init()
@@ -210,8 +213,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
         if not append:
             writer.writeheader()
     bar = progress_lib.bar(todo * config.batch_size, progress)
-    t0 = time.perf_counter()
-    last_save = t0
+    last_save = time.perf_counter()
     t_first = None
     done = 0
 
@@ -236,7 +238,7 @@ def train(config: PPOConfig, env=None, out=None, resume: bool = False, overwrite
                 metrics = jax.device_get(metrics)  # the only host transfer: once per chunk
                 now = time.perf_counter()
                 if t_first is None:
-                    t_first = now - t_call  # includes compilation
+                    t_first = now - t0  # includes compilation (in Programs.start or in this call)
                 rows = []
                 for i in range(n):
                     row = {k: float(v[i]) for k, v in metrics.items()}
