@@ -58,9 +58,9 @@ for s in "$@"; do
          # persistent cache that seed 0 filled (the warm time to the first iteration); the learning
          # rate anneals over --total-steps, about the budget times the rate measured on the H200
       if [ "$s" = ppo_seeds_space ]; then task=SpaceArmResidual kw='{}'; else
-        task=AUVArmResidual kw='{"w_station": 40.0, "w_attitude": 1.0}'; fi
-      stage "$s" 570 python3 -m benchmarks.ppo_tasks --tasks $task --num-envs 16384 --seeds 0 1 2 --no-baselines \
-           --budget-s 60 --total-steps 400000000 --eval-every-s 30 --env-kwargs "$kw" --deadline-s 560 \
+        task=AUVArmResidual kw='{}'; fi
+      stage "$s" ${SEEDS_DEADLINE_S:-570} python3 -m benchmarks.ppo_tasks --tasks $task --num-envs 16384 --seeds 0 1 2 --no-baselines \
+           --budget-s 60 --total-steps 400000000 --eval-every-s 60 --env-kwargs "$kw" --deadline-s $((${SEEDS_DEADLINE_S:-570} - 10)) \
            --cache /tmp/cache_$s --pack --out /tmp/$s
       cp /tmp/$s/ppo_tasks.json "$OUT/ppo_tasks_$s.json"; cp /tmp/$s/policies.tgz "$OUT/policies_$s.tgz" ;;
     ppo_auv40)  # the weights of benchmarks/policies/AUVArm (station 40, attitude 1, hold and distance 5)
@@ -71,6 +71,10 @@ for s in "$@"; do
     # the parent (float64 reference) and each float32 worker share the GPU: no preallocation
     accuracy16k) XLA_PYTHON_CLIENT_PREALLOCATE=false stage accuracy16k 160 python3 benchmarks/accuracy.py --batch 16384 --impls dense \
                    --runs mjx:highest,dense:default,dense:highest --tag gpu16k --out "$OUT" ;;
+    core_perf)  # issue 23's throughput rows: FD, RK4 (scan), the batched (batch-innermost) RK4 and MJX, one run
+      stage core_perf ${CORE_DEADLINE_S:-400} python3 benchmarks/core.py --reps 3 --min-log2 ${CORE_MIN_LOG2:-16} --max-log2 20 \
+            --log2-step 4 --batched on --stages scan --mujoco-c-max-log2 -1 --budget-s $((${CORE_DEADLINE_S:-400} - 20)) \
+            --tag gpu_perf --out "$OUT" ;;
     core_scan) stage core_scan 90 python3 benchmarks/core.py --stages scan --reps 3 --min-log2 20 --max-log2 20 --no-mjx \
                  --no-mujoco-c --budget-s 80 --tag gpu_scan --out "$OUT" ;;
     envs16) stage envs16 180 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
@@ -82,6 +86,25 @@ for s in "$@"; do
             --mujoco-c-max-log2 -1 --budget-s 420 --tag gpu --out "$OUT" ;;
     envs) stage envs 450 python3 -m benchmarks.envs --series loop,mjx --min-log2 12 --max-log2 16 --log2-step 2 \
             --out "$OUT" ;;
+    # issue 22's three GPU rows still unrun, in the order of their value: `ppo_scale envs_sweep
+    # brax_compare` fit one 600 s device call (deadlines 225 + 135 + 185 s, plus about 25 s of wheels,
+    # nvidia-smi and jax start). Each stage's --budget-s starts no new row past it, and its JSON is
+    # rewritten after every row. Estimates for an H200 (docs/measurements/benchmarks.md, "GPU stages
+    # of issue 22"): ppo_scale ~180 s, envs_sweep ~100 s, brax_compare ~170 s. envs_sweep times MJX
+    # with ppo_scale's 10 steps a call, so run after it it loads those MJX programs from the cache.
+    ppo_scale)  # (c) PPO whole-loop env-steps/s against num_envs for the three tasks, MJX's physics beside it
+      stage ppo_scale 225 python3 -m benchmarks.ppo_scale --num-envs 4096 16384 65536 --calls 3 --mjx-steps 10 \
+            --budget-s 205 --tag gpu --out "$OUT" ;;
+    envs_sweep)  # (a) the env sweep to 2^16 envs: our loop, MJX, Gymnasium's FunctionalJaxVectorEnv
+      stage envs_sweep 135 python3 -m benchmarks.envs --series loop,mjx,gymnasium_functional \
+            --sizes 65536 16384 4096 1024 256 --functional-max-envs 1024 --steps 10 --reps 3 --duration 3 \
+            --budget-s 115 --tag envs_SpaceArm_gpu_sweep --out "$OUT" ;;
+    brax_compare)  # (b) Brax's PPO against ours on AUVArmResidual: same env, env steps (4.2e7) and network
+      stage brax_compare 185 python3 -m training.compare --trainers ours brax --env AUVArmResidual \
+            --reward-scale 0.02 --init-log-std -1.0 --num-envs 16384 --num-steps 16 --num-minibatches 8 \
+            --update-epochs 4 --total-steps 41943040 --anneal-lr false --num-logs 9 --eval-episodes 128 \
+            --no-baselines --overwrite --out /tmp/brax_compare
+      cp /tmp/brax_compare/comparison.json /tmp/brax_compare/comparison.png "$OUT/" 2>/dev/null ;;
     *) echo "unknown stage $s"; exit 2 ;;
   esac
 done
