@@ -122,7 +122,8 @@ class SpaceArmEnv(tc.ArmTask):
                  q0=None, torque_limit=None, hold_radius: float = 0.05, w_distance: float = 2.0,
                  w_hold: float = 5.0, w_attitude: float = 1.0, w_effort: float = 0.01,
                  w_failure: float = 200.0, max_attitude_error: float = 0.5, max_joint_speed: float = 10.0,
-                 randomization=None):
+                 w_near: float = 0.0, near_radius: float = 0.2, w_barrier: float = 0.0, barrier_start: float = 0.35,
+                 w_final: float = 0.0, randomization=None):
         tc.check_dtype(dtype)
         dem = tc.check_bool("dem", dem)
         if model is None:
@@ -142,8 +143,11 @@ class SpaceArmEnv(tc.ArmTask):
         integrator, impl, stages = tc.check_physics(integrator, impl, stages)
         hold_radius = tc.check_number("hold_radius", hold_radius, tc.POSITIVE)
         tc.check_weights(w_distance=w_distance, w_hold=w_hold, w_attitude=w_attitude, w_effort=w_effort,
-                         w_failure=w_failure)
+                         w_failure=w_failure, w_near=w_near, w_barrier=w_barrier, w_final=w_final)
         max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
+        near_radius = tc.check_number("near_radius", near_radius, tc.POSITIVE)
+        barrier_start = tc.check_number("barrier_start", barrier_start,
+                                        tc.Range(0.0, max_attitude_error, high_open=True))
         max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         self.model, self.dem, self.end_effector, self.dtype = model, dem, end_effector, dtype
         self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
@@ -157,6 +161,8 @@ class SpaceArmEnv(tc.ArmTask):
         self.hold_radius, self.w_distance, self.w_hold = hold_radius, w_distance, w_hold
         self.w_attitude, self.w_effort, self.w_failure = w_attitude, w_effort, w_failure
         self.max_attitude_error, self.max_joint_speed = max_attitude_error, max_joint_speed
+        self.w_near, self.near_radius, self.w_final = w_near, near_radius, w_final
+        self.w_barrier, self.barrier_start = w_barrier, barrier_start
         defaults = dict(q0=0.3, qdot0=0.05, base_rotvec=0.2, target=0.3, torque_limit=0.2)
         if not self.dem:
             defaults["base_inertia_scale"] = 0.2
@@ -222,7 +228,7 @@ class SpaceArmEnv(tc.ArmTask):
         system = jaxvm.System.make(model, integrator=self.integrator, impl=self.impl, stages=self.stages)
         return tc.substeps(lambda x: jaxvm.step(system, x, tau, h), s, self.substeps)
 
-    def _evaluate(self, sim, params, action):
+    def _evaluate(self, sim, params, action, last=False):
         full = self._full_state(sim)
         model = self._model(params)
         R, p = full.R, full.p
@@ -235,8 +241,13 @@ class SpaceArmEnv(tc.ArmTask):
         obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
                                R.T @ (params["target"] - p), R.T @ err, att])
         failure = (att2 > self.max_attitude_error**2) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
+        att = jnp.sqrt(att2 + jnp.finfo(att2.dtype).tiny)
+        over = jnp.maximum(att - self.barrier_start, 0.0) / (self.max_attitude_error - self.barrier_start)
         terms = dict(self.reach_terms(dist, action), attitude=-self.w_attitude * att2,
-                     failure=self.failure_term(failure))
+                     failure=self.failure_term(failure),
+                     near=self.w_near * jnp.maximum(1.0 - dist / self.near_radius, 0.0),
+                     barrier=-self.w_barrier * over**2,
+                     final=-self.w_final * dist * jnp.asarray(last, dist.dtype))
         metrics = dict(distance=dist, attitude_error=jnp.sqrt(att2))
         return obs, terms, metrics, failure
 
@@ -259,4 +270,5 @@ class SpaceArmEnv(tc.ArmTask):
         params = state.params
         physics = self._physics_step(params, state.sim.physics, params["torque_limit"] * a)
         sim = dataclasses.replace(state.sim, physics=physics)
-        return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, a), bad, self.max_episode_steps)
+        last = state.steps + 1 >= self.max_episode_steps  # the step that truncates a running episode
+        return tc.finish_step(state, sim, lambda s: self._evaluate(s, params, a, last), bad, self.max_episode_steps)
