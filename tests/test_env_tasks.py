@@ -311,6 +311,35 @@ def test_space_arm_reward_terms_against_mujoco_kinematics():
     np.testing.assert_allclose(s.obs[-6:-3], Rm.T @ (d.site("end_effector").xpos - target), atol=1e-5)
 
 
+def test_space_arm_near_barrier_and_final_terms():
+    """The optional terms of envs.space_arm: the cone bonus ``w_near max(0, 1 - d / near_radius)``,
+    the attitude barrier ``-w_barrier (max(0, |att| - barrier_start) / (max_attitude_error -
+    barrier_start))^2`` and the final-distance cost ``-w_final d`` on the truncating step only."""
+    env = SpaceArmEnv(dtype=jnp.float64, integrator="euler", substeps=1, max_episode_steps=4, w_near=3.0,
+                      near_radius=2.0, w_barrier=7.0, barrier_start=0.001, w_final=11.0)
+    s = env.reset(jax.random.PRNGKey(5))
+    assert float(s.info["reward_near"]) == float(s.info["reward_final"]) == 0.0  # reset reports zeros
+    a = jnp.array([1.0, -1.0, 1.0])
+    for k in range(4):
+        s = env.step(s, a)
+        d, att = float(s.info["distance"]), float(s.info["attitude_error"])
+        assert not bool(s.terminated) and bool(s.truncated) == (k == 3)
+        np.testing.assert_allclose(float(s.info["reward_near"]), 3.0 * max(0.0, 1.0 - d / 2.0), rtol=1e-12)
+        over = max(0.0, att - 0.001) / (env.max_attitude_error - 0.001)
+        np.testing.assert_allclose(float(s.info["reward_barrier"]), -7.0 * over**2, rtol=1e-9, atol=1e-300)
+        np.testing.assert_allclose(float(s.info["reward_final"]), -11.0 * d if k == 3 else 0.0, rtol=1e-12)
+        assert k == 0 or att > 0.001  # the barrier is active after the first step
+        terms = sum(float(v) for name, v in s.info.items() if name.startswith("reward_"))
+        np.testing.assert_allclose(float(s.reward), terms, rtol=1e-12)
+    off = SpaceArmEnv(dtype=jnp.float64, integrator="euler", substeps=1, max_episode_steps=4, w_near=0.0,
+                      w_barrier=0.0, w_final=0.0).step(env.reset(jax.random.PRNGKey(5)), a)
+    assert all(float(off.info[f"reward_{k}"]) == 0.0 for k in ("near", "barrier", "final"))
+    with pytest.raises(ValueError, match="barrier_start"):
+        SpaceArmEnv(barrier_start=0.5)
+    with pytest.raises(ValueError, match="near_radius"):
+        SpaceArmEnv(near_radius=0.0)
+
+
 @functools.cache
 def space64(dem):
     env = SpaceArmEnv(dem=dem, dtype=jnp.float64, max_episode_steps=40)
