@@ -9,7 +9,8 @@ task's reference baseline (the first of ``envs.baselines.task_baselines(env)``).
   ``envs.baselines.ship_arm_policy`` (thesis eqs. 3.19-3.21, a minimum-jerk path that arrives
   when the goal window opens); kwargs ``residual`` (the kind), ``residual_scale``, ``residual_fade``;
 * ``SpaceArmResidual``: around the generalized-Jacobian resolved-rate controller
-  (``envs.baselines.space_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``;
+  (``envs.baselines.space_arm_policy``), kind ``"torque"``, kwargs ``residual_scale`` and
+  ``residual_reach_fade`` (``reach_fade`` below);
 * ``AUVArmResidual``: around PD station keeping plus the resolved-rate arm
   (``envs.baselines.auv_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``::
 
@@ -20,8 +21,15 @@ task's reference baseline (the first of ``envs.baselines.task_baselines(env)``).
 ``scale`` is a number or one per action channel (e.g. a small rail shift: the carriage's mass
 turns reference noise into large forces).
 
-* ``kind="torque"`` (every task): the task's action is ``clip(baseline(s) + scale a)`` (normalised
-  torques, and for AUVArm thruster commands);
+* ``kind="torque"`` (every task): the task's action is ``clip(baseline(s) + g(d) scale a)`` (normalised
+  torques, and for AUVArm thruster commands), ``g(d) = 1`` or, with ``reach_fade > 0`` m,
+  ``g(d) = clip(d / reach_fade, 0, 1)`` with ``d`` the task's end-effector distance to the target
+  (``info["distance"]`` of the current state): the correction fades out as the end effector
+  comes within ``reach_fade`` of the target, where the baseline alone converges onto it (why:
+  on SpaceArm the policies without the fade end 4-6 cm from the target, outside the 5 cm hold
+  radius, in 9-20 % of the held-out scenarios, against 0.8 % for the controller alone: a small bias
+  of the residual's mean, times torques much larger than the controller's near the target, holds
+  the arm off it; ``docs/measurements/tasks.md``);
 * ``kind="reference"`` (ShipArm): the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
   action), ``q_d(t) + f(t) scale a``, at the path's velocity and acceleration: the policy bends the
   motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
@@ -77,7 +85,7 @@ class ResidualEnv(FunctionalEnv):
     sim is a :class:`ResidualSim` and the observation ends with the shift (``task_state`` gives the
     task's view of a state, ``augment`` the way back)."""
 
-    def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
+    def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0, reach_fade: float = 0.0):
         if kind not in KINDS:
             raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
         if kind != "torque" and not isinstance(env, ShipArmEnv):
@@ -91,7 +99,11 @@ class ResidualEnv(FunctionalEnv):
             raise ValueError(f"residual scale must be positive, one value or {self.action_size}; got {scale}")
         if not fade >= 0:
             raise ValueError(f"residual fade must be >= 0 s, got {fade}")
-        self.env, self.kind, self.fade = env, kind, float(fade)
+        if not reach_fade >= 0:
+            raise ValueError(f"residual reach_fade must be >= 0 m, got {reach_fade}")
+        if reach_fade > 0 and kind != "torque":
+            raise ValueError(f"residual reach_fade is for kind 'torque', got kind {kind!r}")
+        self.env, self.kind, self.fade, self.reach_fade = env, kind, float(fade), float(reach_fade)
         self.scale = np.broadcast_to(arr, (self.action_size,)).copy()
         self.stateful = kind == "rate"
         if self.stateful:
@@ -154,6 +166,8 @@ class ResidualEnv(FunctionalEnv):
         scale = jnp.asarray(self.scale, self.dtype)
         task = self.task_state(state)
         if self.kind == "torque":
+            if self.reach_fade > 0:
+                scale = scale * jnp.clip(task.info["distance"] / self.reach_fade, 0.0, 1.0)
             return jnp.clip(self.baseline(task) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
         f, df = self._fade(task.sim.t, t_arrive)  # the task's time (s)
@@ -205,15 +219,17 @@ class ShipArmResidualEnv(ResidualEnv):
 
 
 class SpaceArmResidualEnv(ResidualEnv):
-    """The task ``SpaceArmResidual``: ``clip(resolved rate + residual_scale a)`` (:class:`ResidualEnv`,
-    kind ``"torque"``) around ``envs.make_functional("SpaceArm", **task_kwargs)``."""
+    """The task ``SpaceArmResidual``: ``clip(resolved rate + g(d) residual_scale a)`` (:class:`ResidualEnv`,
+    kind ``"torque"``, ``reach_fade = residual_reach_fade`` m) around ``envs.make_functional("SpaceArm",
+    **task_kwargs)``."""
 
     task = "SpaceArm"
 
-    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, **task_kwargs):
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = 0.0, **task_kwargs):
         from envs import make_functional
 
-        super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0)
+        super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0,
+                         residual_reach_fade)
 
 
 class AUVArmResidualEnv(SpaceArmResidualEnv):

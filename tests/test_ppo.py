@@ -430,6 +430,35 @@ def test_rate_residual_env_is_a_checked_gymnasium_env_and_records_video(tmp_path
     assert (tmp_path / "eval.gif").stat().st_size > 1000
 
 
+def test_torque_residual_reach_fade_scales_the_correction_by_the_distance():
+    """``residual_reach_fade`` (envs.residual): the correction is ``clip(d / reach_fade, 0, 1) scale a``
+    with d the end-effector distance of the current state: the full residual far from the target, a
+    fraction of it inside ``reach_fade``, none at the target; off (the default) it is ``scale a``;
+    a negative value and a path kind are refused."""
+    import envs
+    from envs import residual
+
+    kw = dict(max_episode_steps=4, substeps=1, integrator="euler")
+    for name in ("SpaceArmResidual", "AUVArmResidual"):
+        a = np.linspace(-1.0, 1.0, envs.make_functional(name, **kw).action_size)
+        for fade in (0.0, 0.5, 100.0):
+            env = envs.make_functional(name, residual_scale=0.25, residual_reach_fade=fade, **kw)
+            s = env.reset(jax.random.PRNGKey(3))
+            base = np.asarray(env.task_action(s, jnp.zeros(env.action_size)))
+            d = float(s.info["distance"])
+            g = 1.0 if fade == 0 else min(d / fade, 1.0)
+            assert fade != 100.0 or g < 0.01  # deep inside the fade: almost no correction
+            np.testing.assert_allclose(np.asarray(env.task_action(s, a)), np.clip(base + 0.25 * g * a, -1, 1),
+                                       rtol=1e-5, atol=1e-6)
+            at = dataclasses.replace(s, info=dict(s.info, distance=jnp.zeros_like(s.info["distance"])))
+            expect = base if fade else np.clip(base + 0.25 * a, -1, 1)
+            np.testing.assert_allclose(np.asarray(env.task_action(at, a)), expect, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="reach_fade"):
+        envs.make_functional("SpaceArmResidual", residual_reach_fade=-0.1, **kw)
+    with pytest.raises(ValueError, match="reach_fade"):
+        residual.ResidualEnv(envs.make_functional("ShipArm"), "rate", 0.5, 1.0, reach_fade=0.1)
+
+
 def test_torque_residual_on_space_and_auv_and_the_held_out_evaluation(tmp_path, unoptimized_xla):
     """``SpaceArmResidual`` / ``AUVArmResidual`` (envs.residual, kind "torque"): a zero action is the
     task's reference baseline, a residual adds ``scale a`` to it (clipped to [-1, 1]), and the path
