@@ -67,7 +67,8 @@ def feasibility_cost(env, W, feedback, w_reach=1.0, w_end=1e3, w_att=1e3, w_rate
 
         _, (d, att2, qdot) = jax.lax.scan(jax.checkpoint(body), state0, plan)
         return (w_reach * jnp.mean(d) + w_end * jnp.mean(jax.nn.relu(d[-end_steps:] - r_end) ** 2)
-                + w_att * jnp.sum(jax.nn.relu(att2 - a2_max)) + w_rate * jnp.sum(jax.nn.relu(jnp.abs(qdot) - v_max) ** 2))
+                + w_att * jnp.sum(jax.nn.relu(att2 - a2_max))
+                + w_rate * jnp.sum(jax.nn.relu(jnp.abs(qdot) - v_max) ** 2))
 
     return cost
 
@@ -114,7 +115,8 @@ def main(argv=None):
     feasible[todo] |= plan_ok
     wall = time.perf_counter() - t0
     per = [dict(scenario=int(i), controller_success=bool(ctrl_ok[i]), controller_failed=bool(base["failed"][i]),
-                controller_attitude_max=float(base["attitude_max"][i]), controller_reach_error=float(base["reach_error"][i]),
+                controller_attitude_max=float(base["attitude_max"][i]),
+                controller_reach_error=float(base["reach_error"][i]),
                 plan_success=bool(plan_ok[j]), plan_failed=bool(planned["failed"][j]),
                 plan_attitude_max=float(planned["attitude_max"][j]), plan_reach_error=float(planned["reach_error"][j]),
                 cost_initial=float(initial[j]), cost_best=float(best[j]))

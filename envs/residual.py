@@ -25,11 +25,14 @@ turns reference noise into large forces).
   torques, and for AUVArm thruster commands), ``g(d) = 1`` or, with ``reach_fade > 0`` m,
   ``g(d) = clip(d / reach_fade, 0, 1)`` with ``d`` the task's end-effector distance to the target
   (``info["distance"]`` of the current state): the correction fades out as the end effector
-  comes within ``reach_fade`` of the target, where the baseline alone converges onto it (why:
-  on SpaceArm the policies without the fade end 4-6 cm from the target, outside the 5 cm hold
-  radius, in 9-20 % of the held-out scenarios, against 0.8 % for the controller alone: a small bias
-  of the residual's mean, times torques much larger than the controller's near the target, holds
-  the arm off it; ``docs/measurements/tasks.md``);
+  comes within ``reach_fade`` of the target, where the baseline alone converges onto it.
+  ``SpaceArmResidual`` fades within 0.1 m by default (``AUVArmResidual``: no fade). Why: the
+  SpaceArm policies trained without it end outside the 5 cm hold radius without failing in 9-18 %
+  of the 128 held-out scenarios (mean final distance 4.9-5.6 cm), against 0.8 % for the controller
+  alone: near the target the controller's torques are small and a small bias of the residual's
+  mean holds the arm off it. The H200 policy (trained without the fade) run with ``reach_fade``
+  0.1: success 82.8 -> 86.7 %, final distance 5.2 -> 2.1 cm, no scenario lost to the controller
+  (``docs/measurements/tasks.md``);
 * ``kind="reference"`` (ShipArm): the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
   action), ``q_d(t) + f(t) scale a``, at the path's velocity and acceleration: the policy bends the
   motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
@@ -203,6 +206,8 @@ class ResidualEnv(FunctionalEnv):
 DEFAULT_KIND, DEFAULT_SCALE, DEFAULT_FADE = "rate", (0.2, 1.0, 1.0, 2.0), 1.0
 # SpaceArm and AUVArm: a correction of up to half the actuator range on top of the baseline's command
 DEFAULT_TORQUE_SCALE = 0.5
+# SpaceArm: the correction fades out within 10 cm of the target (twice the hold radius; see ``reach_fade``)
+DEFAULT_SPACE_REACH_FADE = 0.1
 
 
 class ShipArmResidualEnv(ResidualEnv):
@@ -225,7 +230,8 @@ class SpaceArmResidualEnv(ResidualEnv):
 
     task = "SpaceArm"
 
-    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = 0.0, **task_kwargs):
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = DEFAULT_SPACE_REACH_FADE,
+                 **task_kwargs):
         from envs import make_functional
 
         super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0,
@@ -233,10 +239,14 @@ class SpaceArmResidualEnv(ResidualEnv):
 
 
 class AUVArmResidualEnv(SpaceArmResidualEnv):
-    """The task ``AUVArmResidual``: ``clip(PD station keeping and resolved-rate arm + residual_scale a)``
-    (:class:`ResidualEnv`, kind ``"torque"``) around ``envs.make_functional("AUVArm", **task_kwargs)``."""
+    """The task ``AUVArmResidual``: ``clip(PD station keeping and resolved-rate arm + g(d) residual_scale a)``
+    (:class:`ResidualEnv`, kind ``"torque"``; no fade by default: its policies already end inside the
+    hold radius) around ``envs.make_functional("AUVArm", **task_kwargs)``."""
 
     task = "AUVArm"
+
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = 0.0, **task_kwargs):
+        super().__init__(residual_scale, residual_reach_fade, **task_kwargs)
 
 
 def _signature(cls):

@@ -439,6 +439,8 @@ def test_torque_residual_reach_fade_scales_the_correction_by_the_distance():
     from envs import residual
 
     kw = dict(max_episode_steps=4, substeps=1, integrator="euler")
+    assert envs.make_functional("SpaceArmResidual", **kw).reach_fade == 0.1  # the default (envs.residual)
+    assert envs.make_functional("AUVArmResidual", **kw).reach_fade == 0.0
     for name in ("SpaceArmResidual", "AUVArmResidual"):
         a = np.linspace(-1.0, 1.0, envs.make_functional(name, **kw).action_size)
         for fade in (0.0, 0.5, 100.0):
