@@ -52,6 +52,19 @@ distance 10 (35 %, 11 cm). With attitude 1 and distance 2 the distance slope dom
 attitude slope below the failure limit (``2 x 1 x 0.5 = 1 < 2``), the hold bonus of a step (5) is
 20 times the largest attitude cost of a running step (``w_attitude * max_attitude_error^2``), and
 the base attitude is still bounded by the failure limit and ranked by the attitude term.
+Three optional terms, off by default (weight 0), tried for issue 22's stopping short (the policies
+ended 4-6 cm from the target, outside the hold radius, in 9-18 % of the held-out scenarios):
+``near = w_near max(0, 1 - d / near_radius)`` (a cone bonus: a slope of ``w_near / near_radius``
+per m within ``near_radius``, 0.2 m by default, where the hold bonus alone is flat);
+``barrier = -w_barrier (max(0, |log(R0^T R)| - barrier_start) / (max_attitude_error -
+barrier_start))^2`` (an attitude cost that rises to ``w_barrier`` at the failure limit, from
+``barrier_start``, 0.35 rad by default); ``final = -w_final d`` on the step that truncates a
+running episode (missing the target at the end costs; the observation has no time, so the value
+function sees it as noise). Measured (one seed, 2 M env steps, 128 envs; ``docs/measurements/tasks.md``):
+``w_near`` 5 gave 70.3 % success against 71.9 % for the defaults and the same 5.5 cm final distance;
+``w_barrier`` 20 gave 6.2 % (the policy stopped 17 cm short to keep the base still). The stopping
+short came from the residual, not the reward: ``envs.residual``'s ``reach_fade`` (SpaceArmResidual's
+default) removes it.
 Termination: a non-finite state (``info["nonfinite"]``), or task failure (``info["failure"]``):
 base attitude change above ``max_attitude_error`` rad or a joint rate above ``max_joint_speed``
 rad/s. Truncation at ``max_episode_steps``. ``info`` also reports ``distance`` and
