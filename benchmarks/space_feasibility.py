@@ -105,11 +105,16 @@ def main(argv=None):
     sub = jax.tree.map(lambda x: x[todo], states0)
     W = jnp.asarray(trajopt.interpolation_matrix(env.max_episode_steps, args.knots), states0.obs.dtype)
     config = trajopt.TrajoptConfig(method="adam", iters=args.iters, lr=args.lr, knots=args.knots, clip=10.0)
-    u0 = jnp.zeros((todo.size, W.shape[1], env.action_size), states0.obs.dtype)
-    best_u, initial, best, history = trajopt.descend(feasibility_cost(env, W, feedback), u0, sub, config,
-                                                     progress=False, log_every=25, log=lambda r: print(r, flush=True))
-    plans = jax.vmap(lambda x: W @ x)(best_u)
-    planned = replay(env, sub, plans, feedback)
+    if todo.size:
+        u0 = jnp.zeros((todo.size, W.shape[1], env.action_size), states0.obs.dtype)
+        best_u, initial, best, history = trajopt.descend(feasibility_cost(env, W, feedback), u0, sub, config,
+                                                         progress=False, log_every=25,
+                                                         log=lambda r: print(r, flush=True))
+        planned = replay(env, sub, jax.vmap(lambda x: W @ x)(best_u), feedback)
+    else:  # the controller succeeds everywhere: nothing to plan
+        initial = best = np.zeros(0)
+        history, planned = [], dict(success=np.zeros(0, bool), failed=np.zeros(0, bool),
+                                    attitude_max=np.zeros(0), reach_error=np.zeros(0))
     plan_ok = np.asarray(planned["success"], bool)
     feasible = ctrl_ok.copy()
     feasible[todo] |= plan_ok

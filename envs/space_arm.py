@@ -159,8 +159,10 @@ class SpaceArmEnv(tc.ArmTask):
                          w_failure=w_failure, w_near=w_near, w_barrier=w_barrier, w_final=w_final)
         max_attitude_error = tc.check_number("max_attitude_error", max_attitude_error, tc.POSITIVE)
         near_radius = tc.check_number("near_radius", near_radius, tc.POSITIVE)
+        # the barrier's start must lie below the failure limit only where the barrier is on
         barrier_start = tc.check_number("barrier_start", barrier_start,
-                                        tc.Range(0.0, max_attitude_error, high_open=True))
+                                        tc.Range(0.0, max_attitude_error, high_open=True) if w_barrier > 0
+                                        else tc.NONNEGATIVE)
         max_joint_speed = tc.check_number("max_joint_speed", max_joint_speed, tc.POSITIVE)
         self.model, self.dem, self.end_effector, self.dtype = model, dem, end_effector, dtype
         self.dem_model = dem_lib.from_space_manipulator(model, end_effector) if dem else None
@@ -254,8 +256,11 @@ class SpaceArmEnv(tc.ArmTask):
         obs = jnp.concatenate([tc.rotation_6d(R), full.v[:6], tc.joint_features(model, q), qdot,
                                R.T @ (params["target"] - p), R.T @ err, att])
         failure = (att2 > self.max_attitude_error**2) | jnp.any(jnp.abs(qdot) > self.max_joint_speed)
-        att = jnp.sqrt(att2 + jnp.finfo(att2.dtype).tiny)
-        over = jnp.maximum(att - self.barrier_start, 0.0) / (self.max_attitude_error - self.barrier_start)
+        if self.w_barrier > 0:
+            att = jnp.sqrt(att2 + jnp.finfo(att2.dtype).tiny)
+            over = jnp.maximum(att - self.barrier_start, 0.0) / (self.max_attitude_error - self.barrier_start)
+        else:
+            over = jnp.zeros_like(att2)
         terms = dict(self.reach_terms(dist, action), attitude=-self.w_attitude * att2,
                      failure=self.failure_term(failure),
                      near=self.w_near * jnp.maximum(1.0 - dist / self.near_radius, 0.0),

@@ -335,7 +335,8 @@ def test_space_arm_near_barrier_and_final_terms():
                       w_barrier=0.0, w_final=0.0).step(env.reset(jax.random.PRNGKey(5)), a)
     assert all(float(off.info[f"reward_{k}"]) == 0.0 for k in ("near", "barrier", "final"))
     with pytest.raises(ValueError, match="barrier_start"):
-        SpaceArmEnv(barrier_start=0.5)
+        SpaceArmEnv(w_barrier=1.0, barrier_start=0.5)
+    SpaceArmEnv(max_attitude_error=0.2)  # the barrier off: its default start may exceed the limit
     with pytest.raises(ValueError, match="near_radius"):
         SpaceArmEnv(near_radius=0.0)
 
