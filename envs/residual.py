@@ -9,7 +9,8 @@ task's reference baseline (the first of ``envs.baselines.task_baselines(env)``).
   ``envs.baselines.ship_arm_policy`` (thesis eqs. 3.19-3.21, a minimum-jerk path that arrives
   when the goal window opens); kwargs ``residual`` (the kind), ``residual_scale``, ``residual_fade``;
 * ``SpaceArmResidual``: around the generalized-Jacobian resolved-rate controller
-  (``envs.baselines.space_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``;
+  (``envs.baselines.space_arm_policy``), kind ``"torque"``, kwargs ``residual_scale`` and
+  ``residual_reach_fade`` (``reach_fade`` below);
 * ``AUVArmResidual``: around PD station keeping plus the resolved-rate arm
   (``envs.baselines.auv_arm_policy``), kind ``"torque"``, kwarg ``residual_scale``::
 
@@ -20,8 +21,18 @@ task's reference baseline (the first of ``envs.baselines.task_baselines(env)``).
 ``scale`` is a number or one per action channel (e.g. a small rail shift: the carriage's mass
 turns reference noise into large forces).
 
-* ``kind="torque"`` (every task): the task's action is ``clip(baseline(s) + scale a)`` (normalised
-  torques, and for AUVArm thruster commands);
+* ``kind="torque"`` (every task): the task's action is ``clip(baseline(s) + g(d) scale a)`` (normalised
+  torques, and for AUVArm thruster commands), ``g(d) = 1`` or, with ``reach_fade > 0`` m,
+  ``g(d) = clip(d / reach_fade, 0, 1)`` with ``d`` the task's end-effector distance to the target
+  (``info["distance"]`` of the current state): the correction fades out as the end effector
+  comes within ``reach_fade`` of the target, where the baseline alone converges onto it.
+  ``SpaceArmResidual`` fades within 0.1 m by default (``AUVArmResidual``: no fade). Why: the
+  SpaceArm policies trained without it end outside the 5 cm hold radius without failing in 9-18 %
+  of the 128 held-out scenarios (mean final distance 4.9-5.6 cm), against 0.8 % for the controller
+  alone: near the target the controller's torques are small and a small bias of the residual's
+  mean holds the arm off it. The H200 policy (trained without the fade) run with ``reach_fade``
+  0.1: success 82.8 -> 86.7 %, final distance 5.2 -> 2.1 cm, no scenario lost to the controller
+  (``docs/measurements/tasks.md``);
 * ``kind="reference"`` (ShipArm): the controller tracks its path shifted by ``f(t) scale a`` (m, rad per unit
   action), ``q_d(t) + f(t) scale a``, at the path's velocity and acceleration: the policy bends the
   motion (e.g. holds the boom up while the ship's motion helps), the controller keeps it
@@ -77,7 +88,7 @@ class ResidualEnv(FunctionalEnv):
     sim is a :class:`ResidualSim` and the observation ends with the shift (``task_state`` gives the
     task's view of a state, ``augment`` the way back)."""
 
-    def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0):
+    def __init__(self, env, kind: str = "reference", scale=0.5, fade: float = 1.0, reach_fade: float = 0.0):
         if kind not in KINDS:
             raise ValueError(f"residual kind must be one of {KINDS}, got {kind!r}")
         if kind != "torque" and not isinstance(env, ShipArmEnv):
@@ -91,7 +102,11 @@ class ResidualEnv(FunctionalEnv):
             raise ValueError(f"residual scale must be positive, one value or {self.action_size}; got {scale}")
         if not fade >= 0:
             raise ValueError(f"residual fade must be >= 0 s, got {fade}")
-        self.env, self.kind, self.fade = env, kind, float(fade)
+        if not reach_fade >= 0:
+            raise ValueError(f"residual reach_fade must be >= 0 m, got {reach_fade}")
+        if reach_fade > 0 and kind != "torque":
+            raise ValueError(f"residual reach_fade is for kind 'torque', got kind {kind!r}")
+        self.env, self.kind, self.fade, self.reach_fade = env, kind, float(fade), float(reach_fade)
         self.scale = np.broadcast_to(arr, (self.action_size,)).copy()
         self.stateful = kind == "rate"
         if self.stateful:
@@ -154,6 +169,8 @@ class ResidualEnv(FunctionalEnv):
         scale = jnp.asarray(self.scale, self.dtype)
         task = self.task_state(state)
         if self.kind == "torque":
+            if self.reach_fade > 0:
+                scale = scale * jnp.clip(task.info["distance"] / self.reach_fade, 0.0, 1.0)
             return jnp.clip(self.baseline(task) + scale * a, -1.0, 1.0)
         t_arrive = jnp.asarray(self.env.episode_time - self.env.window, self.dtype)
         f, df = self._fade(task.sim.t, t_arrive)  # the task's time (s)
@@ -189,6 +206,8 @@ class ResidualEnv(FunctionalEnv):
 DEFAULT_KIND, DEFAULT_SCALE, DEFAULT_FADE = "rate", (0.2, 1.0, 1.0, 2.0), 1.0
 # SpaceArm and AUVArm: a correction of up to half the actuator range on top of the baseline's command
 DEFAULT_TORQUE_SCALE = 0.5
+# SpaceArm: the correction fades out within 10 cm of the target (twice the hold radius; see ``reach_fade``)
+DEFAULT_SPACE_REACH_FADE = 0.1
 
 
 class ShipArmResidualEnv(ResidualEnv):
@@ -205,22 +224,29 @@ class ShipArmResidualEnv(ResidualEnv):
 
 
 class SpaceArmResidualEnv(ResidualEnv):
-    """The task ``SpaceArmResidual``: ``clip(resolved rate + residual_scale a)`` (:class:`ResidualEnv`,
-    kind ``"torque"``) around ``envs.make_functional("SpaceArm", **task_kwargs)``."""
+    """The task ``SpaceArmResidual``: ``clip(resolved rate + g(d) residual_scale a)`` (:class:`ResidualEnv`,
+    kind ``"torque"``, ``reach_fade = residual_reach_fade`` m) around ``envs.make_functional("SpaceArm",
+    **task_kwargs)``."""
 
     task = "SpaceArm"
 
-    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, **task_kwargs):
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = DEFAULT_SPACE_REACH_FADE,
+                 **task_kwargs):
         from envs import make_functional
 
-        super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0)
+        super().__init__(make_functional(self.task, **task_kwargs), "torque", residual_scale, 0.0,
+                         residual_reach_fade)
 
 
 class AUVArmResidualEnv(SpaceArmResidualEnv):
-    """The task ``AUVArmResidual``: ``clip(PD station keeping and resolved-rate arm + residual_scale a)``
-    (:class:`ResidualEnv`, kind ``"torque"``) around ``envs.make_functional("AUVArm", **task_kwargs)``."""
+    """The task ``AUVArmResidual``: ``clip(PD station keeping and resolved-rate arm + g(d) residual_scale a)``
+    (:class:`ResidualEnv`, kind ``"torque"``; no fade by default: its policies already end inside the
+    hold radius) around ``envs.make_functional("AUVArm", **task_kwargs)``."""
 
     task = "AUVArm"
+
+    def __init__(self, residual_scale=DEFAULT_TORQUE_SCALE, residual_reach_fade: float = 0.0, **task_kwargs):
+        super().__init__(residual_scale, residual_reach_fade, **task_kwargs)
 
 
 def _signature(cls):
