@@ -18,7 +18,8 @@ over steps, and one table is printed (mean over episodes, +- one standard deviat
 
 Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``;
 a policy trained on a wrapped task, e.g. ``ShipArmResidual`` (``envs.residual``), acts through
-its wrapper, as in training); ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes)
+its wrapper, as in training, with the task arguments it was trained with; ``--env-kwargs JSON``
+is merged over them, or passed to the task without a policy); ``--plan plan.npz`` a plan saved by ``training.trajopt`` (same env, seed and episodes)
 or ``--trajopt-iters N`` to optimise plans here on the same scenarios. ``--trajopt-mode``:
 ``path`` (ShipArm: per-joint motion windows and a smooth shape, ``trajopt.path_from``, tracked
 by the compensating controller: the path arrives at the goal when the window opens and is exact
@@ -41,6 +42,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import dataclasses
 import functools
 import json
 import os
@@ -347,6 +349,9 @@ def main(argv=None):
     parser.add_argument("--episodes", type=int, default=128)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default=None, help="PPO checkpoint directory (training.ppo --out)")
+    parser.add_argument("--env-kwargs", default="{}",
+                        help="JSON object of the task's arguments, merged over those the policy was trained with "
+                             "(e.g. '{\"residual_reach_fade\": 0.0}' for the residual as it was before the fade)")
     parser.add_argument("--plan", default=None, help="plan.npz from training.trajopt (same env/seed/episodes)")
     parser.add_argument("--trajopt-iters", type=int, default=0, help="optimise plans here (0: no trajopt row)")
     parser.add_argument("--trajopt-method", default="adam", choices=("adam", "lbfgs"))
@@ -364,11 +369,19 @@ def main(argv=None):
         args.episodes = 4
         args.trajopt_iters = min(args.trajopt_iters, 5) if args.trajopt_iters else 5
     mode = args.trajopt_mode or ("path" if args.env == "ShipArm" else "residual")
+    from training.ppo import parse_env_kwargs
+
+    try:
+        overrides = parse_env_kwargs(args.env_kwargs)
+    except ValueError as e:
+        parser.error(f"--env-kwargs: {e}")
     policy = None
     if args.policy:
         from training.ppo import config_env, load_config, load_policy
 
         cfg = load_config(args.policy)
+        if overrides:
+            cfg = dataclasses.replace(cfg, env_kwargs=json.dumps({**parse_env_kwargs(cfg.env_kwargs), **overrides}))
         policy = (load_policy(args.policy), cfg)
         # the task the policy was trained on, with its arguments (e.g. its observation's motion
         # prediction), inside its wrapper if it had one; the seeded scenarios and the metrics do
@@ -378,7 +391,7 @@ def main(argv=None):
         if type(env) is not type(envs.make_functional(args.env)):
             raise ValueError(f"{args.policy} was trained on {cfg.env}, a {type(env).__name__}, not {args.env}")
     else:
-        env = envs.make_functional(args.env)
+        env = envs.make_functional(args.env, **overrides)
     plan, config = None, None
     if args.plan:
         data = np.load(args.plan)
