@@ -21,8 +21,8 @@ a policy trained on a wrapped task, e.g. ``ShipArmResidual`` (``envs.residual``)
 its wrapper, as in training, with the task arguments it was trained with; ``--env-kwargs JSON``
 is merged over them, or passed to the task without a policy); ``--plan plan.npz`` a plan saved
 by ``training.trajopt`` (same env, seed and episodes) or ``--trajopt-iters N`` to optimise plans
-here on the same scenarios. ``--trajopt-mode``: ``path`` (ShipArm: per-joint motion windows and a smooth shape, ``trajopt.path_from``, tracked
-by the compensating controller: the path arrives at the goal when the window opens and is exact
+here on the same scenarios. ``--trajopt-mode``: ``path`` (ShipArm: per-joint motion windows and
+a smooth shape, ``trajopt.path_from``, tracked by the compensating controller: the path arrives at the goal when the window opens and is exact
 there), ``residual`` (one value per step added to the first baseline controller, ``clip(controller(s)
 + plan_t)``: it starts as the controller and stays stabilised) or ``open-loop`` (actions
 warm-started from the controller's; ill-conditioned over long horizons for unstable arms). The
