@@ -16,23 +16,23 @@ over steps, and one table is printed (mean over episodes, +- one standard deviat
   attitude error; final reach error; effort with D = I on the generalised forces.
   Baseline: PD station keeping + resolved-rate arm.
 
-Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``;
-a policy trained on a wrapped task, e.g. ``ShipArmResidual`` (``envs.residual``), acts through
-its wrapper, as in training, with the task arguments it was trained with; ``--env-kwargs JSON``
-is merged over them, or passed to the task without a policy); ``--plan plan.npz`` a plan saved
-by ``training.trajopt`` (same env, seed and episodes) or ``--trajopt-iters N`` to optimise plans
-here on the same scenarios. ``--trajopt-mode``: ``path`` (ShipArm: per-joint motion windows and
-a smooth shape, ``trajopt.path_from``, tracked by the compensating controller: the path arrives at the goal when the window opens and is exact
-there), ``residual`` (one value per step added to the first baseline controller, ``clip(controller(s)
-+ plan_t)``: it starts as the controller and stays stabilised) or ``open-loop`` (actions
-warm-started from the controller's; ill-conditioned over long horizons for unstable arms). The
-plans know the scenario (the ship's future motion), as the thesis's planner does (ch. 3-4).
-ShipArm also reports ``window_error`` (mean goal error over the goal window) and the **hold
-floor**: the effort of holding ``q_goal`` at rest through the goal window under each episode's
-ship motion (``integral tau_hold^T D tau_hold dt`` with ``tau_hold`` the inverse dynamics of
-eq. 3.16 at ``q = q_goal``, ``qdot = qddot = 0``), which no plan that holds the goal in the window
-can avoid: ``1 - floor / effort(compensating)`` bounds the possible saving.
-Writes ``evaluate.json`` and ``evaluate.csv`` to ``--out``::
+Methods: the baselines always; ``--policy DIR`` a PPO checkpoint (``training.ppo.load_policy``; a
+policy trained on a wrapped task, e.g. ``ShipArmResidual`` (``envs.residual``), acts through its
+wrapper, as in training, with the task arguments it was trained with; ``--env-kwargs JSON`` is
+merged over them, or passed to the task without a policy); ``--plan plan.npz`` a plan saved by
+``training.trajopt`` (same env, seed and episodes) or ``--trajopt-iters N`` to optimise plans here
+on the same scenarios. ``--trajopt-mode``: ``path`` (ShipArm: per-joint motion windows and a smooth
+shape, ``trajopt.path_from``, tracked by the compensating controller: the path arrives at the goal
+when the window opens and is exact there), ``residual`` (one value per step added to the first
+baseline controller, ``clip(controller(s) + plan_t)``: it starts as the controller and stays
+stabilised) or ``open-loop`` (actions warm-started from the controller's; ill-conditioned over long
+horizons for unstable arms). The plans know the scenario (the ship's future motion), as the thesis's
+planner does (ch. 3-4). ShipArm also reports ``window_error`` (mean goal error over the goal window)
+and the **hold floor**: the effort of holding ``q_goal`` at rest through the goal window under each
+episode's ship motion (``integral tau_hold^T D tau_hold dt`` with ``tau_hold`` the inverse dynamics
+of eq. 3.16 at ``q = q_goal``, ``qdot = qddot = 0``), which no plan that holds the goal in the
+window can avoid: ``1 - floor / effort(compensating)`` bounds the possible saving. Writes
+``evaluate.json`` and ``evaluate.csv`` to ``--out``::
 
     python -m training.evaluate --env ShipArm --episodes 128 --trajopt-iters 300 --policy runs/ppo_ship
 """
