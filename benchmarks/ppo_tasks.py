@@ -98,7 +98,8 @@ def baseline_rows(config, episodes: int, seed: int) -> dict:
     from training import evaluate as ev
     from training.ppo import config_env
 
-    task = getattr(config_env(config), "env", config_env(config))
+    policy_env = config_env(config)
+    task = getattr(policy_env, "env", policy_env)  # the task a residual wraps, built once
     system = ev.task_name(task)
     name, act = next(iter(baselines.task_baselines(task).items()))
     out = {"name": name}
